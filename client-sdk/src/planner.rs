@@ -1,0 +1,85 @@
+//! [`PlannerSubscriber`]: reads prediction sets from shared memory.
+
+use std::time::{Duration, Instant};
+
+use cogtraj_proto::{PredictionHeader, TargetPrediction, names};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+
+use crate::error::checked_namespace;
+use crate::{ClientError, services};
+
+/// A prediction set in shared memory, borrowed until dropped.
+pub struct PredictionSample(Sample<ipc::Service, [TargetPrediction], PredictionHeader>);
+
+impl PredictionSample {
+    /// Which frame it answers, which model, what cost.
+    pub fn header(&self) -> &PredictionHeader {
+        self.0.user_header()
+    }
+
+    /// One prediction per target.
+    pub fn targets(&self) -> &[TargetPrediction] {
+        self.0.payload()
+    }
+}
+
+/// Receives the server's prediction sets from shared memory without copying them.
+pub struct PlannerSubscriber {
+    service: String,
+    subscriber: Subscriber<ipc::Service, [TargetPrediction], PredictionHeader>,
+    listener: Listener<ipc::Service>,
+    _node: Node<ipc::Service>,
+}
+
+impl PlannerSubscriber {
+    /// A subscriber to the predictions of a namespace. Sets published before it exists are not
+    /// received.
+    ///
+    /// # Errors
+    /// [`ClientError::InvalidNamespace`], or [`ClientError::Ipc`] when the services cannot be
+    /// opened.
+    pub fn new(namespace: &str) -> Result<Self, ClientError> {
+        let namespace = checked_namespace(namespace)?;
+        let node = services::node("cogtraj-planner")?;
+        let service = names::predictions_service(namespace);
+        let subscriber = services::predictions(&node, namespace)?
+            .subscriber_builder()
+            .create()
+            .map_err(ClientError::ipc("create a subscriber", &service))?;
+        let listener = services::listener(&node, &service)?;
+        Ok(Self { service, subscriber, listener, _node: node })
+    }
+
+    /// The oldest unread prediction set, if any; never blocks.
+    ///
+    /// # Errors
+    /// [`ClientError::Ipc`] when the subscriber lost its connection to shared memory.
+    pub fn receive(&self) -> Result<Option<PredictionSample>, ClientError> {
+        let sample = self.subscriber.receive().map_err(ClientError::ipc("receive", &self.service))?;
+        Ok(sample.map(PredictionSample))
+    }
+
+    /// The oldest unread prediction set, waiting up to `timeout` for one to arrive; `None` when
+    /// none came.
+    ///
+    /// # Errors
+    /// [`ClientError::Ipc`] when receiving or waiting fails.
+    pub fn receive_timeout(&self, timeout: Duration) -> Result<Option<PredictionSample>, ClientError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(sample) = self.receive()? {
+                return Ok(Some(sample));
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(None);
+            }
+            self.listener
+                .timed_wait(|_| {}, left)
+                .map_err(ClientError::ipc("wait for predictions", &self.service))?;
+        }
+    }
+}

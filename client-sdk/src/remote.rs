@@ -1,0 +1,118 @@
+//! [`RemoteSubscriber`]: receives prediction sets over zenoh and queries the server's metrics.
+
+use std::time::{Duration, Instant};
+
+use cogtraj_proto::metrics::MetricsReport;
+use cogtraj_proto::{PredictionSet, codec, names};
+use zenoh::Wait;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::Subscriber;
+use zenoh::sample::Sample;
+
+use crate::error::checked_namespace;
+use crate::{ClientError, ZenohEndpoints};
+
+/// Receives the server's prediction sets over zenoh, on any host that reaches the server.
+///
+/// A payload the codec refuses comes back as [`ClientError::Decode`]; the subscriber stays usable
+/// and the next call returns the next set.
+pub struct RemoteSubscriber {
+    key: String,
+    metrics_key: String,
+    subscriber: Subscriber<FifoChannelHandler<Sample>>,
+    session: zenoh::Session,
+}
+
+impl RemoteSubscriber {
+    /// Opens a zenoh session with `endpoints` and subscribes to the predictions of a namespace.
+    ///
+    /// # Errors
+    /// [`ClientError::InvalidNamespace`], or [`ClientError::Zenoh`] when the session or the
+    /// subscriber cannot be created.
+    pub fn new(namespace: &str, endpoints: &ZenohEndpoints) -> Result<Self, ClientError> {
+        let namespace = checked_namespace(namespace)?;
+        let key = names::predictions_service(namespace);
+        let session = endpoints.open()?;
+        let subscriber = session
+            .declare_subscriber(&key)
+            .wait()
+            .map_err(ClientError::zenoh("declare a subscriber", &key))?;
+        Ok(Self { metrics_key: names::metrics_key(namespace), key, subscriber, session })
+    }
+
+    fn decode(&self, sample: Sample) -> Result<PredictionSet, ClientError> {
+        codec::decode_prediction_set(&sample.payload().to_bytes())
+            .map_err(|source| ClientError::Decode { key: self.key.clone(), source })
+    }
+
+    /// The next prediction set if one is queued; never blocks.
+    ///
+    /// # Errors
+    /// [`ClientError::Decode`] for a refused payload, [`ClientError::Zenoh`] when the session closed.
+    pub fn try_recv(&self) -> Result<Option<PredictionSet>, ClientError> {
+        match self.subscriber.try_recv().map_err(ClientError::zenoh("receive", &self.key))? {
+            Some(sample) => self.decode(sample).map(Some),
+            None => Ok(None),
+        }
+    }
+
+    /// The next prediction set, waiting up to `timeout`; `None` when none came.
+    ///
+    /// # Errors
+    /// [`ClientError::Decode`] for a refused payload, [`ClientError::Zenoh`] when the session closed.
+    pub fn recv_timeout(&self, timeout: Duration) -> Result<Option<PredictionSet>, ClientError> {
+        match self.subscriber.recv_timeout(timeout).map_err(ClientError::zenoh("receive", &self.key))? {
+            Some(sample) => self.decode(sample).map(Some),
+            None => Ok(None),
+        }
+    }
+
+    /// The next prediction set, awaited on any async runtime.
+    ///
+    /// # Errors
+    /// [`ClientError::Decode`] for a refused payload, [`ClientError::Zenoh`] when the session closed.
+    pub async fn recv_async(&self) -> Result<PredictionSet, ClientError> {
+        let sample =
+            self.subscriber.recv_async().await.map_err(ClientError::zenoh("receive", &self.key))?;
+        self.decode(sample)
+    }
+
+    /// Asks the server for its metrics, waiting up to `timeout` for the answer.
+    ///
+    /// # Errors
+    /// [`ClientError::Timeout`] when no server answered, [`ClientError::Metrics`] for a reply that
+    /// is not a report, [`ClientError::Zenoh`] when the query fails.
+    pub fn metrics(&self, timeout: Duration) -> Result<MetricsReport, ClientError> {
+        let replies = self
+            .session
+            .get(&self.metrics_key)
+            .timeout(timeout)
+            .wait()
+            .map_err(ClientError::zenoh("query", &self.metrics_key))?;
+        while let Ok(reply) = replies.recv() {
+            if let Ok(sample) = reply.result() {
+                return serde_json::from_slice(&sample.payload().to_bytes())
+                    .map_err(|source| ClientError::Metrics { key: self.metrics_key.clone(), source });
+            }
+        }
+        Err(ClientError::Timeout { key: self.metrics_key.clone(), timeout })
+    }
+
+    /// Queries the metrics until the server answers or `timeout` passes. Once it has answered, the
+    /// server has also seen this subscriber's declaration (zenoh keeps a session's messages in
+    /// order), so every set it publishes from then on reaches this subscriber.
+    ///
+    /// # Errors
+    /// [`ClientError::Timeout`] when no server answered in time.
+    pub fn wait_for_server(&self, timeout: Duration) -> Result<MetricsReport, ClientError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.metrics(left.min(Duration::from_millis(500))) {
+                Ok(report) => return Ok(report),
+                Err(error) if Instant::now() >= deadline => return Err(error),
+                Err(_) => std::thread::sleep(Duration::from_millis(50)),
+            }
+        }
+    }
+}

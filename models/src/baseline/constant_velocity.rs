@@ -1,0 +1,119 @@
+//! The constant-velocity baseline: every target keeps its current velocity for 5 s.
+//!
+//! Mean: `mu(t) = p + v t` for `t = 0.2 s, 0.4 s, ... 5 s`. Uncertainty grows linearly,
+//! `sigma_s(t) = sigma0_s + growth_s t` (likewise across the road), with zero correlation. The
+//! growth rates are round defaults, not fitted to data: treat the baseline's NLL accordingly.
+
+use cogtraj_proto::{FUTURE_STEPS, GaussianStep, ModelId, STEP_SECONDS, TargetPrediction};
+
+use crate::{PredictError, Predictor, Scene};
+
+/// Settings of [`ConstantVelocity`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConstantVelocityConfig {
+    /// Standard deviation along the road at t = 0, metres. Default 0.5.
+    pub sigma0_s: f32,
+    /// Growth of the standard deviation along the road, metres per second. Default 1.0.
+    pub growth_s: f32,
+    /// Standard deviation across the road at t = 0, metres. Default 0.2.
+    pub sigma0_d: f32,
+    /// Growth of the standard deviation across the road, metres per second. Default 0.3.
+    pub growth_d: f32,
+}
+
+impl Default for ConstantVelocityConfig {
+    fn default() -> Self {
+        Self { sigma0_s: 0.5, growth_s: 1.0, sigma0_d: 0.2, growth_d: 0.3 }
+    }
+}
+
+/// Predicts one mode (probability 1) by extrapolating each target's newest velocity.
+#[derive(Debug, Clone, Default)]
+pub struct ConstantVelocity {
+    config: ConstantVelocityConfig,
+}
+
+impl ConstantVelocity {
+    /// The model id it reports.
+    pub const MODEL_ID: &'static str = "constant-velocity";
+
+    /// A baseline with the given uncertainty growth.
+    pub fn new(config: ConstantVelocityConfig) -> Self {
+        Self { config }
+    }
+}
+
+impl Predictor for ConstantVelocity {
+    fn model_id(&self) -> ModelId {
+        ModelId::new(Self::MODEL_ID)
+    }
+
+    fn predict(
+        &mut self,
+        stream_id: u32,
+        scene: &Scene,
+        targets: &[u32],
+        out: &mut [TargetPrediction],
+    ) -> Result<(), PredictError> {
+        if targets.len() != out.len() {
+            return Err(PredictError::OutputLength { targets: targets.len(), out: out.len() });
+        }
+        let c = self.config;
+        for (&id, slot) in targets.iter().zip(out.iter_mut()) {
+            let track = scene.track(id).ok_or(PredictError::UnknownTarget { stream_id, id })?;
+            let now = track.latest().state;
+            *slot = TargetPrediction { agent_id: id, mode_count: 1, ..TargetPrediction::default() };
+            slot.probabilities[0] = 1.0;
+            for (k, step) in slot.modes[0].iter_mut().enumerate().take(FUTURE_STEPS) {
+                let t = (k + 1) as f32 * STEP_SECONDS;
+                *step = GaussianStep {
+                    mu_s: now.s + now.v_s * t,
+                    mu_d: now.d + now.v_d * t,
+                    sigma_s: c.sigma0_s + c.growth_s * t,
+                    sigma_d: c.sigma0_d + c.growth_d * t,
+                    rho: 0.0,
+                };
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cogtraj_proto::{AgentKind, AgentState};
+
+    /// A car at s = 10 m, d = 1 m moving at (25, -0.5) m/s: at t = 5 s (the last step) it is at
+    /// s = 10 + 125 = 135 m, d = 1 - 2.5 = -1.5 m, with sigma_s = 0.5 + 5 = 5.5 m.
+    #[test]
+    fn the_last_step_is_five_seconds_of_constant_velocity() {
+        let mut scene = Scene::new(16);
+        let car = AgentState::new(7, AgentKind::Human).with_position(10.0, 1.0).with_velocity(25.0, -0.5);
+        scene.observe(0, [&car]);
+        let mut out = [TargetPrediction::default()];
+        ConstantVelocity::default().predict(0, &scene, &[7], &mut out).unwrap();
+        let last = out[0].modes[0][FUTURE_STEPS - 1];
+        assert!((last.mu_s - 135.0).abs() < 1e-4);
+        assert!((last.mu_d + 1.5).abs() < 1e-5);
+        assert!((last.sigma_s - 5.5).abs() < 1e-5);
+        assert_eq!(out[0].mode_count, 1);
+        assert_eq!(out[0].probabilities[0], 1.0);
+        assert_eq!(out[0].agent_id, 7);
+    }
+
+    #[test]
+    fn an_unknown_target_is_an_error() {
+        let scene = Scene::new(16);
+        let mut out = [TargetPrediction::default()];
+        let err = ConstantVelocity::default().predict(3, &scene, &[1], &mut out).unwrap_err();
+        assert!(matches!(err, PredictError::UnknownTarget { stream_id: 3, id: 1 }));
+    }
+
+    #[test]
+    fn a_mismatched_output_is_an_error() {
+        let scene = Scene::new(16);
+        let err = ConstantVelocity::default().predict(0, &scene, &[1, 2], &mut []).unwrap_err();
+        assert!(matches!(err, PredictError::OutputLength { targets: 2, out: 0 }));
+    }
+}

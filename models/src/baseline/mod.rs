@@ -1,0 +1,3 @@
+//! Physics baselines: predictors without learned parameters, the floor every model must beat.
+
+pub mod constant_velocity;

@@ -1,0 +1,30 @@
+//! Trajectory predictors of cogtraj and the scene memory they read.
+//!
+//! The server feeds every accepted frame into a [`Scene`] (each agent's recent states), then asks
+//! a [`Predictor`] to update its features and to predict all targets of the frame in one batch.
+//! This crate holds the [`Predictor`] trait and its implementations; the first is the
+//! [`ConstantVelocity`] baseline, the cognitive model of the paper comes in later.
+//!
+//! ```
+//! use cogtraj_models::{ConstantVelocity, Predictor, Scene};
+//! use cogtraj_proto::{AgentKind, AgentState, TargetPrediction};
+//!
+//! let mut scene = Scene::new(16);
+//! let car = AgentState::new(1, AgentKind::Human).with_position(100.0, 0.0).with_velocity(20.0, 0.0);
+//! scene.observe(1_000_000_000, [&car]);
+//!
+//! let mut predictor = ConstantVelocity::default();
+//! let mut out = [TargetPrediction::default()];
+//! predictor.predict(0, &scene, &[1], &mut out).unwrap();
+//! // One second ahead (step index 4 at 5 Hz) the car is 20 m further.
+//! assert!((out[0].modes[0][4].mu_s - 120.0).abs() < 1e-4);
+//! ```
+#![deny(missing_docs)]
+
+mod baseline;
+mod predictor;
+mod scene;
+
+pub use baseline::constant_velocity::{ConstantVelocity, ConstantVelocityConfig};
+pub use predictor::{PredictError, Predictor};
+pub use scene::{AgentTrack, Scene, TimedState};

@@ -1,0 +1,164 @@
+//! The remote wire form: an 8-byte envelope, then bincode 2.
+//!
+//! Every message starts with the magic `b"CGTJ"`, the schema version ([`SCHEMA_VERSION`], u16
+//! little endian), a message kind byte and a reserved zero byte. The body is bincode 2 with fixed
+//! width little-endian integers. The decoder checks the envelope, refuses messages larger than
+//! [`MAX_MESSAGE_BYTES`], and requires the body to be consumed exactly, so a truncated, oversized
+//! or foreign payload gives a [`DecodeError`], never a panic.
+//!
+//! This module is the only place that names bincode: replacing the codec touches nothing else.
+//!
+//! ```
+//! use cogtraj_proto::{codec, PredictionSet};
+//!
+//! let set = PredictionSet::default();
+//! let bytes = codec::encode_prediction_set(set.view());
+//! assert_eq!(codec::decode_prediction_set(&bytes).unwrap(), set);
+//! assert!(codec::decode_prediction_set(&bytes[..bytes.len() - 1]).is_err());
+//! ```
+
+use crate::{AGENT_CAPACITY, PredictionSet, PredictionSetView, TargetPrediction};
+
+/// First four bytes of every cogtraj message.
+pub const MAGIC: [u8; 4] = *b"CGTJ";
+
+/// Version of the body layout; bumped whenever a wire type changes.
+pub const SCHEMA_VERSION: u16 = 1;
+
+/// Bytes of the envelope in front of the body.
+pub const ENVELOPE_BYTES: usize = 8;
+
+/// Largest message accepted: a full frame of [`AGENT_CAPACITY`] targets plus headroom.
+pub const MAX_MESSAGE_BYTES: usize =
+    ENVELOPE_BYTES + 1024 + AGENT_CAPACITY * (std::mem::size_of::<TargetPrediction>() + 64);
+
+/// What a message body holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum MessageKind {
+    /// A [`PredictionSet`].
+    PredictionSet = 1,
+}
+
+/// Why a payload was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum DecodeError {
+    /// Shorter than the envelope.
+    #[error("payload of {len} bytes is shorter than the {ENVELOPE_BYTES}-byte cogtraj envelope")]
+    Truncated {
+        /// Bytes received.
+        len: usize,
+    },
+    /// The magic bytes are wrong: not a cogtraj message.
+    #[error("payload does not start with the cogtraj magic (found {found:02x?})")]
+    Foreign {
+        /// The first four bytes received.
+        found: [u8; 4],
+    },
+    /// Written by another schema version.
+    #[error("payload has schema version {found}, this build reads version {SCHEMA_VERSION}")]
+    UnsupportedVersion {
+        /// The version in the envelope.
+        found: u16,
+    },
+    /// A different kind of message than expected.
+    #[error("payload holds message kind {found}, expected {expected:?}")]
+    WrongKind {
+        /// The kind byte in the envelope.
+        found: u8,
+        /// The kind the caller asked for.
+        expected: MessageKind,
+    },
+    /// Larger than [`MAX_MESSAGE_BYTES`].
+    #[error("payload of {len} bytes exceeds the limit of {MAX_MESSAGE_BYTES} bytes")]
+    Oversized {
+        /// Bytes received.
+        len: usize,
+    },
+    /// The body does not decode (cut short, or not this layout).
+    #[error("payload body is malformed: {0}")]
+    Malformed(#[from] bincode::error::DecodeError),
+    /// The body decoded but bytes were left over.
+    #[error("payload body has {extra} trailing bytes")]
+    TrailingBytes {
+        /// Bytes after the decoded body.
+        extra: usize,
+    },
+    /// The body decoded but contradicts itself.
+    #[error("payload is inconsistent: {0}")]
+    Inconsistent(&'static str),
+}
+
+fn config() -> impl bincode::config::Config {
+    bincode::config::standard()
+        .with_little_endian()
+        .with_fixed_int_encoding()
+        .with_limit::<MAX_MESSAGE_BYTES>()
+}
+
+fn envelope(kind: MessageKind) -> [u8; ENVELOPE_BYTES] {
+    let v = SCHEMA_VERSION.to_le_bytes();
+    [MAGIC[0], MAGIC[1], MAGIC[2], MAGIC[3], v[0], v[1], kind as u8, 0]
+}
+
+/// Checks the envelope and returns the body.
+fn open_envelope(bytes: &[u8], expected: MessageKind) -> Result<&[u8], DecodeError> {
+    if bytes.len() < ENVELOPE_BYTES {
+        return Err(DecodeError::Truncated { len: bytes.len() });
+    }
+    let found = [bytes[0], bytes[1], bytes[2], bytes[3]];
+    if found != MAGIC {
+        return Err(DecodeError::Foreign { found });
+    }
+    let version = u16::from_le_bytes([bytes[4], bytes[5]]);
+    if version != SCHEMA_VERSION {
+        return Err(DecodeError::UnsupportedVersion { found: version });
+    }
+    if bytes[6] != expected as u8 {
+        return Err(DecodeError::WrongKind { found: bytes[6], expected });
+    }
+    if bytes.len() > MAX_MESSAGE_BYTES {
+        return Err(DecodeError::Oversized { len: bytes.len() });
+    }
+    Ok(&bytes[ENVELOPE_BYTES..])
+}
+
+/// Encodes a prediction set, envelope included, appending to `out` (cleared first), so a caller
+/// can reuse one buffer for every frame.
+pub fn encode_prediction_set_into(set: PredictionSetView<'_>, out: &mut Vec<u8>) {
+    out.clear();
+    out.extend_from_slice(&envelope(MessageKind::PredictionSet));
+    // Writing into a Vec cannot fail, and the types have no fallible Serialize impl; the only
+    // error left is the size limit, which a set of at most AGENT_CAPACITY targets stays under.
+    if let Err(error) = bincode::serde::encode_into_std_write(set, out, config()) {
+        unreachable!("encoding a prediction set into memory failed: {error}");
+    }
+}
+
+/// Encodes a prediction set into a new buffer, envelope included.
+pub fn encode_prediction_set(set: PredictionSetView<'_>) -> Vec<u8> {
+    let mut out = Vec::with_capacity(
+        ENVELOPE_BYTES + 64 + set.targets.len() * std::mem::size_of::<TargetPrediction>(),
+    );
+    encode_prediction_set_into(set, &mut out);
+    out
+}
+
+/// Decodes a prediction set.
+///
+/// # Errors
+/// A [`DecodeError`] naming what is wrong with the payload.
+pub fn decode_prediction_set(bytes: &[u8]) -> Result<PredictionSet, DecodeError> {
+    let body = open_envelope(bytes, MessageKind::PredictionSet)?;
+    let (set, used): (PredictionSet, usize) = bincode::serde::decode_from_slice(body, config())?;
+    if used != body.len() {
+        return Err(DecodeError::TrailingBytes { extra: body.len() - used });
+    }
+    if set.targets.len() > AGENT_CAPACITY {
+        return Err(DecodeError::Inconsistent("more targets than an agent frame can hold"));
+    }
+    if set.header.target_count as usize != set.targets.len() {
+        return Err(DecodeError::Inconsistent("header target count differs from the targets sent"));
+    }
+    Ok(set)
+}

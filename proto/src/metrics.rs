@@ -1,0 +1,76 @@
+//! The server's metrics report, answered on the zenoh queryable `cogtraj/<namespace>/metrics`
+//! as JSON so any zenoh tool can read it.
+
+use serde::{Deserialize, Serialize};
+
+/// Latency percentiles of one stage, microseconds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StageSummary {
+    /// Stage name: `receive`, `features`, `inference`, `publish` or `end_to_end`.
+    pub stage: String,
+    /// Frames recorded.
+    pub count: u64,
+    /// Median, microseconds.
+    pub p50_us: f64,
+    /// 90th percentile, microseconds.
+    pub p90_us: f64,
+    /// 99th percentile, microseconds.
+    pub p99_us: f64,
+    /// 99.9th percentile, microseconds.
+    pub p999_us: f64,
+    /// Largest value, microseconds.
+    pub max_us: f64,
+}
+
+/// Counters of what the server received, answered and refused since it started.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct Counters {
+    /// Frames taken from shared memory.
+    pub frames_received: u64,
+    /// Prediction sets published.
+    pub frames_answered: u64,
+    /// Frames refused whole because their agent or target count exceeds the capacity.
+    pub frames_over_capacity: u64,
+    /// Frames refused whole because their timestamp is not after the stream's previous frame.
+    pub frames_time_backwards: u64,
+    /// Frames refused whole because their target mode is unknown.
+    pub frames_bad_target_mode: u64,
+    /// Frames refused whole because the server already tracks its maximum number of streams.
+    pub frames_too_many_streams: u64,
+    /// Agents dropped because a state value was NaN or infinite.
+    pub agents_non_finite: u64,
+    /// Agents dropped because their id appeared more than once in the frame (every copy is dropped).
+    pub agents_duplicate_id: u64,
+    /// Agents dropped because their kind byte names no kind.
+    pub agents_unknown_kind: u64,
+    /// Requested target ids that were not among the frame's valid agents.
+    pub targets_unknown: u64,
+    /// Agents evicted after being unseen for longer than the eviction time.
+    pub agents_evicted: u64,
+    /// Prediction sets that could not be sent (shared-memory loan or zenoh put failed).
+    pub publish_failures: u64,
+}
+
+/// A snapshot of the server's metrics.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MetricsReport {
+    /// The predictor's model id.
+    pub model: String,
+    /// Seconds since the server started.
+    pub uptime_s: f64,
+    /// Streams with a live scene.
+    pub streams: usize,
+    /// Agents tracked over all streams.
+    pub agents: usize,
+    /// What was received, answered and refused.
+    pub counters: Counters,
+    /// Per-stage latency, in the order receive, features, inference, publish, end_to_end.
+    pub stages: Vec<StageSummary>,
+}
+
+impl MetricsReport {
+    /// The summary of one stage by name.
+    pub fn stage(&self, name: &str) -> Option<&StageSummary> {
+        self.stages.iter().find(|s| s.stage == name)
+    }
+}
