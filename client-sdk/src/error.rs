@@ -58,14 +58,17 @@ pub enum ClientError {
 }
 
 impl ClientError {
-    pub(crate) fn ipc<E: Error + Send + Sync + 'static>(
+    /// A mapper from an iceoryx2 error to [`ClientError::Ipc`] for `op` on `service`, for
+    /// `map_err`.
+    pub fn ipc<E: Error + Send + Sync + 'static>(
         op: &'static str,
         service: &str,
     ) -> impl FnOnce(E) -> Self {
         move |e| Self::Ipc { op, service: service.to_owned(), source: Box::new(e) }
     }
 
-    pub(crate) fn zenoh(op: &'static str, key: &str) -> impl FnOnce(zenoh::Error) -> Self {
+    /// A mapper from a zenoh error to [`ClientError::Zenoh`] for `op` on `key`, for `map_err`.
+    pub fn zenoh(op: &'static str, key: &str) -> impl FnOnce(zenoh::Error) -> Self {
         move |e| Self::Zenoh { op, key: key.to_owned(), source: e }
     }
 }

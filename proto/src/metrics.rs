@@ -45,6 +45,8 @@ pub struct Counters {
     pub agents_unknown_kind: u64,
     /// Requested target ids that were not among the frame's valid agents.
     pub targets_unknown: u64,
+    /// Requested target ids listed more than once in a frame (the repeats are skipped).
+    pub targets_repeated: u64,
     /// Agents evicted after being unseen for longer than the eviction time.
     pub agents_evicted: u64,
     /// Prediction sets that could not be sent (shared-memory loan or zenoh put failed).

@@ -1,0 +1,140 @@
+//! The `cogtraj-server` command line: `serve`, `demo` and `config`.
+
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use tracing_subscriber::EnvFilter;
+
+use crate::config::{DEFAULT_CONFIG_TOML, ModelChoice, RawConfig, RawZenoh, WaitMode};
+use crate::demo::{DemoArgs, run_demo};
+use crate::Server;
+
+/// cogtraj inference server: agent frames in over iceoryx2, multimodal trajectory predictions
+/// out over iceoryx2 and zenoh.
+#[derive(Debug, Parser)]
+#[command(name = "cogtraj-server", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Serve predictions until SIGINT or SIGTERM. Prints one line `ready namespace=<ns>` on stdout
+    /// once every service is open; logs go to stderr (RUST_LOG sets the level, default info).
+    Serve(ServeArgs),
+    /// Start a server, a synthetic highway replay, a planner and a zenoh subscriber, run for a
+    /// while and print frame rate and latency percentiles of both paths.
+    Demo(DemoArgs),
+    /// Print the default configuration file, with every key documented.
+    Config,
+}
+
+/// Flags of `serve`; each overrides the same key of the config file.
+#[derive(Debug, Args, Default)]
+pub struct ServeArgs {
+    /// TOML config file; keys it leaves out keep their defaults (see `cogtraj-server config`).
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Namespace of the services and keys.
+    #[arg(long)]
+    pub namespace: Option<String>,
+    /// How to wait for frames.
+    #[arg(long, value_enum)]
+    pub wait: Option<WaitMode>,
+    /// Predictor to serve.
+    #[arg(long, value_enum)]
+    pub model: Option<ModelChoice>,
+    /// Raw frames of history kept per agent.
+    #[arg(long, value_name = "FRAMES")]
+    pub history_frames: Option<usize>,
+    /// Forget agents unseen and streams silent for this long, milliseconds.
+    #[arg(long, value_name = "MS")]
+    pub evict_after_ms: Option<u64>,
+    /// Most perception streams served at once.
+    #[arg(long, value_name = "N")]
+    pub max_streams: Option<usize>,
+    /// Seconds between latency summaries in the log; 0 turns them off.
+    #[arg(long, value_name = "SECONDS")]
+    pub log_interval_s: Option<f64>,
+    /// zenoh endpoint to listen on (repeatable; replaces the configured list; `none` for none).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub zenoh_listen: Vec<String>,
+    /// zenoh endpoint to connect to, e.g. a zenohd router (repeatable; replaces the list).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub zenoh_connect: Vec<String>,
+    /// Publish over shared memory only.
+    #[arg(long)]
+    pub no_zenoh: bool,
+    /// Discover zenoh peers by UDP multicast.
+    #[arg(long)]
+    pub multicast_scouting: bool,
+}
+
+impl ServeArgs {
+    /// The configuration these flags set, on top of the config file.
+    ///
+    /// # Errors
+    /// When the config file cannot be read or parsed.
+    pub fn raw_config(&self) -> anyhow::Result<RawConfig> {
+        let file = match &self.config {
+            Some(path) => RawConfig::from_file(path)?,
+            None => RawConfig::default(),
+        };
+        let list = |items: &[String]| {
+            (!items.is_empty()).then(|| items.iter().filter(|s| *s != "none").cloned().collect())
+        };
+        let zenoh = RawZenoh {
+            enabled: self.no_zenoh.then_some(false),
+            listen: list(&self.zenoh_listen),
+            connect: list(&self.zenoh_connect),
+            multicast_scouting: self.multicast_scouting.then_some(true),
+        };
+        let flags = RawConfig {
+            namespace: self.namespace.clone(),
+            wait: self.wait,
+            model: self.model,
+            history_frames: self.history_frames,
+            evict_after_ms: self.evict_after_ms,
+            max_streams: self.max_streams,
+            log_interval_s: self.log_interval_s,
+            zenoh: Some(zenoh),
+        };
+        Ok(file.overridden_by(flags))
+    }
+}
+
+fn init_tracing() {
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info,zenoh=error"));
+    let _ = tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).try_init();
+    // iceoryx2 logs through its own logger: only its errors, unless IOX2_LOG_LEVEL says otherwise.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+}
+
+/// Runs the command line of `cogtraj-server`.
+///
+/// # Errors
+/// Whatever stopped the command, with context.
+pub fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    init_tracing();
+    match cli.command {
+        Command::Serve(args) => serve(&args),
+        Command::Demo(args) => run_demo(&args),
+        Command::Config => {
+            print!("{DEFAULT_CONFIG_TOML}");
+            Ok(())
+        }
+    }
+}
+
+fn serve(args: &ServeArgs) -> anyhow::Result<()> {
+    let config = args.raw_config()?.validate()?;
+    let namespace = config.namespace.clone();
+    let mut server = Server::new(config).context("starting the server")?;
+    println!("ready namespace={namespace}");
+    server.run(&AtomicBool::new(false)).context("serving")?;
+    Ok(())
+}

@@ -1,0 +1,287 @@
+//! Server configuration: [`RawConfig`] as read from TOML and flags, validated into
+//! [`ServerConfig`], which is what the server runs with.
+//!
+//! The documented defaults live in `config/default.toml`, which is compiled into the binary
+//! ([`DEFAULT_CONFIG_TOML`]) and printed by `cogtraj-server config`.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use cogtraj_client::ZenohEndpoints;
+use cogtraj_proto::names;
+use serde::Deserialize;
+
+/// The default configuration file, with a comment on every key.
+pub const DEFAULT_CONFIG_TOML: &str = include_str!("../config/default.toml");
+
+/// How the server waits for new frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum WaitMode {
+    /// Sleep in an iceoryx2 WaitSet until perception's event arrives.
+    Waitset,
+    /// Spin on the subscriber: lowest latency, one core busy.
+    BusyPoll,
+}
+
+/// Which predictor serves the frames.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelChoice {
+    /// [`cogtraj_models::ConstantVelocity`].
+    ConstantVelocity,
+}
+
+/// The `[zenoh]` table as written.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawZenoh {
+    /// Publish over zenoh at all.
+    pub enabled: Option<bool>,
+    /// Listen endpoints.
+    pub listen: Option<Vec<String>>,
+    /// Connect endpoints.
+    pub connect: Option<Vec<String>>,
+    /// Multicast scouting.
+    pub multicast_scouting: Option<bool>,
+}
+
+/// The configuration as written in a TOML file or given by flags: every key optional.
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct RawConfig {
+    /// See `config/default.toml` for every key.
+    pub namespace: Option<String>,
+    /// Wait mode.
+    pub wait: Option<WaitMode>,
+    /// Predictor.
+    pub model: Option<ModelChoice>,
+    /// Frames of history per agent.
+    pub history_frames: Option<usize>,
+    /// Eviction time, milliseconds.
+    pub evict_after_ms: Option<u64>,
+    /// Most streams.
+    pub max_streams: Option<usize>,
+    /// Log summary interval, seconds.
+    pub log_interval_s: Option<f64>,
+    /// The `[zenoh]` table.
+    pub zenoh: Option<RawZenoh>,
+}
+
+/// Why a configuration was refused.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML for this configuration.
+    #[error("config file {path} is invalid: {source}")]
+    Parse {
+        /// The file.
+        path: PathBuf,
+        /// What the parser says, with line and column.
+        source: Box<toml::de::Error>,
+    },
+    /// A value is out of its range.
+    #[error("config key `{key}` is invalid: {reason}")]
+    Invalid {
+        /// The key.
+        key: &'static str,
+        /// Why.
+        reason: String,
+    },
+}
+
+impl RawConfig {
+    /// The built-in defaults ([`DEFAULT_CONFIG_TOML`]).
+    pub fn defaults() -> Self {
+        toml::from_str(DEFAULT_CONFIG_TOML).expect("the built-in default config parses")
+    }
+
+    /// Reads a TOML file.
+    ///
+    /// # Errors
+    /// [`ConfigError::Read`] when the file cannot be read, [`ConfigError::Parse`] when it is not
+    /// valid (unknown keys included).
+    pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|source| ConfigError::Read { path: path.to_owned(), source })?;
+        toml::from_str(&text)
+            .map_err(|source| ConfigError::Parse { path: path.to_owned(), source: Box::new(source) })
+    }
+
+    /// This configuration with every key that `over` sets taken from `over`.
+    pub fn overridden_by(self, over: RawConfig) -> Self {
+        let zenoh = match (self.zenoh, over.zenoh) {
+            (Some(base), Some(o)) => Some(RawZenoh {
+                enabled: o.enabled.or(base.enabled),
+                listen: o.listen.or(base.listen),
+                connect: o.connect.or(base.connect),
+                multicast_scouting: o.multicast_scouting.or(base.multicast_scouting),
+            }),
+            (base, o) => o.or(base),
+        };
+        Self {
+            namespace: over.namespace.or(self.namespace),
+            wait: over.wait.or(self.wait),
+            model: over.model.or(self.model),
+            history_frames: over.history_frames.or(self.history_frames),
+            evict_after_ms: over.evict_after_ms.or(self.evict_after_ms),
+            max_streams: over.max_streams.or(self.max_streams),
+            log_interval_s: over.log_interval_s.or(self.log_interval_s),
+            zenoh,
+        }
+    }
+
+    /// Checks every value and fills what is missing from the defaults.
+    ///
+    /// # Errors
+    /// [`ConfigError::Invalid`] naming the first bad key.
+    pub fn validate(self) -> Result<ServerConfig, ConfigError> {
+        let d = Self::defaults();
+        let full = d.overridden_by(self);
+        let invalid = |key, reason: &str| ConfigError::Invalid { key, reason: reason.to_owned() };
+        // The defaults set every key, so each `unwrap_or_default` below only guards the types.
+        let namespace = full.namespace.unwrap_or_default();
+        if !names::is_valid_namespace(&namespace) {
+            return Err(invalid("namespace", "use 1 to 64 ASCII letters, digits, '-' or '_'"));
+        }
+        let history_frames = full.history_frames.unwrap_or_default();
+        if !(2..=1024).contains(&history_frames) {
+            return Err(invalid("history_frames", "must be between 2 and 1024"));
+        }
+        let evict_after_ms = full.evict_after_ms.unwrap_or_default();
+        if evict_after_ms == 0 {
+            return Err(invalid("evict_after_ms", "must be positive"));
+        }
+        let max_streams = full.max_streams.unwrap_or_default();
+        if !(1..=1024).contains(&max_streams) {
+            return Err(invalid("max_streams", "must be between 1 and 1024"));
+        }
+        let log_interval_s = full.log_interval_s.unwrap_or_default();
+        if !(log_interval_s.is_finite() && log_interval_s >= 0.0) {
+            return Err(invalid("log_interval_s", "must be a non-negative number of seconds"));
+        }
+        let z = full.zenoh.unwrap_or(RawZenoh { enabled: None, listen: None, connect: None, multicast_scouting: None });
+        let endpoints = ZenohEndpoints {
+            listen: z.listen.unwrap_or_default(),
+            connect: z.connect.unwrap_or_default(),
+            multicast_scouting: z.multicast_scouting.unwrap_or_default(),
+        };
+        let zenoh_enabled = z.enabled.unwrap_or(true);
+        if zenoh_enabled {
+            endpoints.to_config().map_err(|e| ConfigError::Invalid { key: "zenoh", reason: e.to_string() })?;
+        }
+        Ok(ServerConfig {
+            namespace,
+            wait: full.wait.unwrap_or(WaitMode::Waitset),
+            model: full.model.unwrap_or(ModelChoice::ConstantVelocity),
+            history_frames,
+            evict_after: Duration::from_millis(evict_after_ms),
+            max_streams,
+            log_interval: (log_interval_s > 0.0).then(|| Duration::from_secs_f64(log_interval_s)),
+            zenoh: zenoh_enabled.then_some(endpoints),
+        })
+    }
+}
+
+/// The validated configuration the server runs with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ServerConfig {
+    /// Namespace of the services and keys.
+    pub namespace: String,
+    /// How to wait for frames.
+    pub wait: WaitMode,
+    /// The predictor.
+    pub model: ModelChoice,
+    /// Raw frames of history per agent.
+    pub history_frames: usize,
+    /// Agents unseen (frame time) and streams silent (wall time) for longer are dropped.
+    pub evict_after: Duration,
+    /// Most streams served at once.
+    pub max_streams: usize,
+    /// Interval of the log summary; `None`: no summary.
+    pub log_interval: Option<Duration>,
+    /// zenoh endpoints; `None`: zenoh off.
+    pub zenoh: Option<ZenohEndpoints>,
+}
+
+impl Default for ServerConfig {
+    fn default() -> Self {
+        RawConfig::default().validate().expect("the built-in default config is valid")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_default_file_gives_the_documented_defaults() {
+        let c = ServerConfig::default();
+        assert_eq!(c.namespace, "default");
+        assert_eq!(c.wait, WaitMode::Waitset);
+        assert_eq!(c.history_frames, 32);
+        assert_eq!(c.evict_after, Duration::from_secs(1));
+        assert_eq!(c.max_streams, 16);
+        assert_eq!(c.log_interval, Some(Duration::from_secs(10)));
+        let z = c.zenoh.expect("zenoh on by default");
+        assert_eq!(z.listen, ["tcp/127.0.0.1:7447"]);
+        assert!(z.connect.is_empty());
+        assert!(!z.multicast_scouting);
+    }
+
+    #[test]
+    fn flags_override_the_file_key_by_key() {
+        let file: RawConfig = toml::from_str("namespace = \"a\"\nmax_streams = 3\n[zenoh]\nconnect = [\"tcp/127.0.0.1:9\"]").unwrap();
+        let flags = RawConfig {
+            namespace: Some("b".into()),
+            zenoh: Some(RawZenoh { enabled: None, listen: Some(vec![]), connect: None, multicast_scouting: None }),
+            ..RawConfig::default()
+        };
+        let c = file.overridden_by(flags).validate().unwrap();
+        assert_eq!(c.namespace, "b");
+        assert_eq!(c.max_streams, 3);
+        let z = c.zenoh.unwrap();
+        assert!(z.listen.is_empty());
+        assert_eq!(z.connect, ["tcp/127.0.0.1:9"]);
+    }
+
+    #[test]
+    fn unknown_keys_are_refused_with_their_line() {
+        let dir = std::env::temp_dir().join(format!("cogtraj-config-test-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("bad.toml");
+        std::fs::write(&path, "namespace = \"x\"\nmax_stream = 3\n").unwrap();
+        let err = RawConfig::from_file(&path).unwrap_err().to_string();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(err.contains("bad.toml") && err.contains("max_stream") && err.contains("line 2"), "{err}");
+    }
+
+    #[test]
+    fn a_missing_file_names_the_file() {
+        let err = RawConfig::from_file(Path::new("/nonexistent/cogtraj.toml")).unwrap_err();
+        assert!(err.to_string().contains("/nonexistent/cogtraj.toml"), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_values_name_their_key() {
+        for (toml, key) in [
+            ("namespace = \"a/b\"", "namespace"),
+            ("history_frames = 1", "history_frames"),
+            ("evict_after_ms = 0", "evict_after_ms"),
+            ("max_streams = 0", "max_streams"),
+            ("log_interval_s = -1.0", "log_interval_s"),
+            ("[zenoh]\nlisten = [\"nonsense\"]", "zenoh"),
+        ] {
+            let raw: RawConfig = toml::from_str(toml).unwrap();
+            let err = raw.validate().unwrap_err();
+            assert!(matches!(&err, ConfigError::Invalid { key: k, .. } if *k == key), "{toml}: {err}");
+        }
+    }
+}

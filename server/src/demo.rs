@@ -1,0 +1,193 @@
+//! `cogtraj-server demo`: the whole product on one machine for a few seconds.
+//!
+//! Starts this binary's `serve` as a child process, then in this process a perception replay of
+//! a synthetic highway ([`HighwayScene`]), a planner reading shared memory and a remote subscriber
+//! reading zenoh; prints frame rate and latency percentiles of both paths (from the frame's
+//! timestamp to its prediction set's arrival), and the server's own stage percentiles.
+
+use std::net::TcpListener;
+use std::process::Command;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use clap::Args;
+use cogtraj_client::{HighwayConfig, HighwayScene, PerceptionPublisher, PlannerSubscriber, RemoteSubscriber, ZenohEndpoints};
+use cogtraj_proto::metrics::{MetricsReport, StageSummary};
+use cogtraj_proto::now_ns;
+use hdrhistogram::Histogram;
+
+use crate::config::WaitMode;
+use crate::metrics::{latency_histogram, record_ns, summarize};
+use crate::process::ChildGuard;
+
+/// Flags of `demo`.
+#[derive(Debug, Args)]
+pub struct DemoArgs {
+    /// How long perception sends frames, seconds.
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Frames per second sent by perception.
+    #[arg(long, default_value_t = 100.0)]
+    pub rate_hz: f64,
+    /// Vehicles on the synthetic highway (at most 256).
+    #[arg(long, default_value_t = 40)]
+    pub agents: u32,
+    /// How the server waits for frames.
+    #[arg(long, value_enum, default_value_t = WaitMode::Waitset)]
+    pub wait: WaitMode,
+    /// Seed of the synthetic traffic.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+}
+
+/// What one subscriber saw.
+struct PathResult {
+    received: u64,
+    latency: Histogram<u64>,
+}
+
+/// Runs the demo.
+///
+/// # Errors
+/// When the server does not start, or a participant fails.
+pub fn run_demo(args: &DemoArgs) -> anyhow::Result<()> {
+    if !(args.seconds > 0.0 && args.rate_hz > 0.0) || !(1..=256).contains(&args.agents) {
+        bail!("--seconds and --rate-hz must be positive and --agents between 1 and 256");
+    }
+    let namespace = format!("demo-{}", std::process::id());
+    let port = free_port()?;
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+
+    let mut command = Command::new(std::env::current_exe().context("locating this binary")?);
+    command.args(["serve", "--namespace", &namespace, "--zenoh-listen", &endpoint, "--log-interval-s", "0"]);
+    command.args(["--wait", if args.wait == WaitMode::BusyPoll { "busy-poll" } else { "waitset" }]);
+    let mut server = ChildGuard::spawn("cogtraj-server", command).context("starting the server")?;
+    server
+        .wait_for_line(Duration::from_secs(20), |l| l.starts_with("ready"))
+        .context("the server did not report ready within 20 s")?;
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let planner = spawn_planner(&namespace, Arc::clone(&stop))?;
+    let remote = RemoteSubscriber::new(&namespace, &ZenohEndpoints::connect_to(&endpoint))?;
+    remote.wait_for_server(Duration::from_secs(10)).context("the server's zenoh side did not answer")?;
+    let remote = Arc::new(remote);
+    let listener = spawn_listener(Arc::clone(&remote), Arc::clone(&stop));
+
+    println!(
+        "cogtraj demo: {} vehicles on a synthetic highway, {} frames/s for {} s, server wait mode {:?}",
+        args.agents, args.rate_hz, args.seconds, args.wait
+    );
+    let (sent, elapsed) = replay(&namespace, args)?;
+    thread::sleep(Duration::from_millis(300));
+    let report = remote.metrics(Duration::from_secs(2)).context("querying the server's metrics")?;
+    // Relaxed: the flag only tells the threads to return.
+    stop.store(true, Ordering::Relaxed);
+    let planner = planner.join().map_err(|_| anyhow::anyhow!("the planner thread panicked"))??;
+    let listener = listener.join().map_err(|_| anyhow::anyhow!("the listener thread panicked"))??;
+    let status = server.stop();
+
+    print_results(sent, elapsed, &planner, &listener, &report);
+    match status {
+        Some(s) if s.success() => Ok(()),
+        other => bail!("the server did not exit cleanly: {other:?}"),
+    }
+}
+
+fn free_port() -> anyhow::Result<u16> {
+    let socket = TcpListener::bind("127.0.0.1:0").context("finding a free loopback port")?;
+    Ok(socket.local_addr()?.port())
+}
+
+fn spawn_planner(namespace: &str, stop: Arc<AtomicBool>) -> anyhow::Result<thread::JoinHandle<anyhow::Result<PathResult>>> {
+    let namespace = namespace.to_owned();
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let handle = thread::spawn(move || -> anyhow::Result<PathResult> {
+        // iceoryx2 ports stay on the thread that made them.
+        let planner = PlannerSubscriber::new(&namespace)?;
+        let _ = ready_tx.send(());
+        let mut result = PathResult { received: 0, latency: latency_histogram() };
+        while !stop.load(Ordering::Relaxed) {
+            if let Some(set) = planner.receive_timeout(Duration::from_millis(50))? {
+                record_ns(&mut result.latency, now_ns().saturating_sub(set.header().frame_timestamp_ns));
+                result.received += 1;
+            }
+        }
+        Ok(result)
+    });
+    ready_rx.recv_timeout(Duration::from_secs(10)).context("the planner did not start")?;
+    Ok(handle)
+}
+
+fn spawn_listener(remote: Arc<RemoteSubscriber>, stop: Arc<AtomicBool>) -> thread::JoinHandle<anyhow::Result<PathResult>> {
+    thread::spawn(move || {
+        let mut result = PathResult { received: 0, latency: latency_histogram() };
+        while !stop.load(Ordering::Relaxed) {
+            if let Some(set) = remote.recv_timeout(Duration::from_millis(50))? {
+                record_ns(&mut result.latency, now_ns().saturating_sub(set.header.frame_timestamp_ns));
+                result.received += 1;
+            }
+        }
+        Ok(result)
+    })
+}
+
+/// Sends the synthetic highway at the requested rate; returns frames sent and the time taken.
+fn replay(namespace: &str, args: &DemoArgs) -> anyhow::Result<(u64, Duration)> {
+    let mut perception = PerceptionPublisher::new(namespace, 0)?;
+    let mut scene = HighwayScene::new(HighwayConfig { vehicles: args.agents, seed: args.seed, ..HighwayConfig::default() });
+    let period = Duration::from_secs_f64(1.0 / args.rate_hz);
+    let frames = (args.seconds * args.rate_hz).round() as u64;
+    let start = Instant::now();
+    for k in 0..frames {
+        // An absolute schedule: a late frame does not delay the ones after it.
+        let due = start + period.mul_f64(k as f64);
+        if let Some(wait) = due.checked_duration_since(Instant::now()) {
+            thread::sleep(wait);
+        }
+        scene.step(period.as_secs_f32());
+        let mut frame = perception.loan()?;
+        for agent in scene.agents() {
+            frame.push(*agent)?;
+        }
+        frame.send()?;
+    }
+    Ok((frames, start.elapsed()))
+}
+
+fn print_results(sent: u64, elapsed: Duration, planner: &PathResult, listener: &PathResult, report: &MetricsReport) {
+    let rate = sent as f64 / elapsed.as_secs_f64();
+    println!(
+        "frames sent {sent} in {:.2} s ({rate:.1} frames/s); answered {} of them",
+        elapsed.as_secs_f64(),
+        report.counters.frames_answered
+    );
+    println!("\nlatency from frame timestamp to prediction set received, microseconds:");
+    print_header("path");
+    print_row(&summarize("shared memory", &planner.latency));
+    print_row(&summarize("zenoh", &listener.latency));
+    println!("\nserver stages ({}), microseconds:", report.model);
+    print_header("stage");
+    for stage in &report.stages {
+        print_row(stage);
+    }
+    if planner.received != sent || listener.received != sent {
+        println!(
+            "\nnote: {} of {sent} sets reached the planner and {} the zenoh subscriber",
+            planner.received, listener.received
+        );
+    }
+}
+
+fn print_header(first: &str) {
+    println!("{first:<14} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9}", "count", "p50", "p90", "p99", "p99.9", "max");
+}
+
+fn print_row(s: &StageSummary) {
+    println!(
+        "{:<14} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+        s.stage, s.count, s.p50_us, s.p90_us, s.p99_us, s.p999_us, s.max_us
+    );
+}

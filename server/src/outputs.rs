@@ -1,0 +1,117 @@
+//! [`Outputs`]: publication of prediction sets over shared memory and zenoh.
+
+use cogtraj_client::{ClientError, ZenohEndpoints, services};
+use cogtraj_proto::{PredictionHeader, PredictionSetView, TargetPrediction, codec, names};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
+use zenoh::Wait;
+use zenoh::qos::CongestionControl;
+
+use crate::ServerError;
+
+/// Why one prediction set was not (fully) published.
+#[derive(Debug, thiserror::Error)]
+pub enum PublishError {
+    /// Shared memory refused the set.
+    #[error(transparent)]
+    SharedMemory(#[from] ClientError),
+    /// zenoh refused the set.
+    #[error("zenoh put on {key:?} failed: {source}")]
+    Zenoh {
+        /// The key.
+        key: String,
+        /// zenoh's error.
+        source: zenoh::Error,
+    },
+}
+
+struct ZenohOutput {
+    key: String,
+    publisher: zenoh::pubsub::Publisher<'static>,
+}
+
+/// The server's publishers: iceoryx2 first (the local planner is the most latency-critical
+/// consumer), then zenoh.
+pub struct Outputs {
+    service: String,
+    publisher: Publisher<ipc::Service, [TargetPrediction], PredictionHeader>,
+    notifier: Notifier<ipc::Service>,
+    zenoh: Option<ZenohOutput>,
+}
+
+impl Outputs {
+    /// Opens the prediction services of `namespace` on `node`, and a zenoh publisher on `session`
+    /// when given.
+    ///
+    /// # Errors
+    /// [`ServerError`] when a service or the zenoh publisher cannot be created.
+    pub fn new(
+        node: &Node<ipc::Service>,
+        namespace: &str,
+        session: Option<&zenoh::Session>,
+    ) -> Result<Self, ServerError> {
+        let service = names::predictions_service(namespace);
+        let publisher = services::predictions(node, namespace)?
+            .publisher_builder()
+            .initial_max_slice_len(services::MAX_TARGETS)
+            .create()
+            .map_err(ClientError::ipc("create a publisher", &service))?;
+        let notifier = services::notifier(node, &service)?;
+        let zenoh = match session {
+            Some(session) => {
+                let key = service.clone();
+                // Express: send at once instead of batching; Drop: a slow remote subscriber never
+                // stalls the frame loop, it loses sets instead.
+                let publisher = session
+                    .declare_publisher(key.clone())
+                    .congestion_control(CongestionControl::Drop)
+                    .express(true)
+                    .wait()
+                    .map_err(|source| ServerError::Zenoh { op: "declare the publisher", key: key.clone(), source })?;
+                Some(ZenohOutput { key, publisher })
+            }
+            None => None,
+        };
+        Ok(Self { service, publisher, notifier, zenoh })
+    }
+
+    /// Publishes one prediction set on every transport.
+    ///
+    /// # Errors
+    /// The first [`PublishError`]; shared memory failing does not keep zenoh from sending.
+    pub fn publish(&self, header: &PredictionHeader, targets: &[TargetPrediction]) -> Result<(), PublishError> {
+        let shm = self.publish_shared_memory(header, targets);
+        let remote = match &self.zenoh {
+            Some(z) => {
+                let bytes = codec::encode_prediction_set(PredictionSetView { header, targets });
+                z.publisher
+                    .put(bytes)
+                    .wait()
+                    .map_err(|source| PublishError::Zenoh { key: z.key.clone(), source })
+            }
+            None => Ok(()),
+        };
+        shm.and(remote)
+    }
+
+    fn publish_shared_memory(&self, header: &PredictionHeader, targets: &[TargetPrediction]) -> Result<(), PublishError> {
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(targets.len())
+            .map_err(ClientError::ipc("loan a prediction set", &self.service))?;
+        *sample.user_header_mut() = *header;
+        let sample = sample.write_from_slice(targets);
+        sample.send().map_err(ClientError::ipc("send a prediction set", &self.service))?;
+        self.notifier.notify().map_err(ClientError::ipc("notify a prediction set", &self.service))?;
+        Ok(())
+    }
+}
+
+/// Opens the server's zenoh session.
+///
+/// # Errors
+/// [`ServerError::Client`] when the session cannot be opened (a listen endpoint taken, say).
+pub fn open_session(endpoints: &ZenohEndpoints) -> Result<zenoh::Session, ServerError> {
+    Ok(endpoints.open()?)
+}

@@ -1,0 +1,373 @@
+//! [`Server`]: the frame loop. Wait for frames, admit them, update the scene, predict, publish.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
+use std::time::{Duration, Instant};
+
+use cogtraj_client::{ClientError, services};
+use cogtraj_models::{ConstantVelocity, Predictor, Scene};
+use cogtraj_proto::{AgentFrame, ModelId, PredictionHeader, StageTimings, TargetPrediction, names, now_ns};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use tracing::{debug, info, warn};
+use zenoh::Wait;
+
+use crate::admission::{Admission, FrameRejection};
+use crate::config::{ModelChoice, ServerConfig, WaitMode};
+use crate::metrics::{Metrics, Stage};
+use crate::outputs::{Outputs, open_session};
+use crate::ServerError;
+
+/// How long the loop sleeps at most before looking at the shutdown flag and housekeeping.
+const TICK: Duration = Duration::from_millis(50);
+
+/// One perception stream's state.
+struct Stream {
+    scene: Scene,
+    last_timestamp_ns: u64,
+    last_frame_at: Instant,
+}
+
+/// Everything the loop needs per frame, apart from the input ports.
+struct Engine {
+    streams: HashMap<u32, Stream>,
+    admission: Admission,
+    predictor: Box<dyn Predictor>,
+    model: ModelId,
+    predictions: Vec<TargetPrediction>,
+    outputs: Outputs,
+    metrics: Arc<Mutex<Metrics>>,
+    history_frames: usize,
+    evict_after: Duration,
+    max_streams: usize,
+}
+
+/// The cogtraj server: subscribes to agent frames, answers each with a prediction set.
+pub struct Server {
+    config: ServerConfig,
+    subscriber: Subscriber<ipc::Service, AgentFrame, ()>,
+    listener: Listener<ipc::Service>,
+    engine: Engine,
+    last_log: Instant,
+    // Kept alive for as long as the server runs; dropped after the ports above.
+    _queryable: Option<zenoh::query::Queryable<()>>,
+    _session: Option<zenoh::Session>,
+    node: Node<ipc::Service>,
+}
+
+fn lock(metrics: &Mutex<Metrics>) -> MutexGuard<'_, Metrics> {
+    // A panic while holding the lock leaves plain counters behind: still worth reporting.
+    metrics.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// The predictor a configuration names.
+pub fn predictor_for(model: ModelChoice) -> Box<dyn Predictor> {
+    match model {
+        ModelChoice::ConstantVelocity => Box::new(ConstantVelocity::default()),
+    }
+}
+
+impl Server {
+    /// Opens every service and port; the server is ready for frames when this returns.
+    ///
+    /// # Errors
+    /// [`ServerError`] when a service, port or the zenoh session cannot be created.
+    pub fn new(config: ServerConfig) -> Result<Self, ServerError> {
+        let predictor = predictor_for(config.model);
+        let model = predictor.model_id();
+        let metrics = Arc::new(Mutex::new(Metrics::new(model.as_str())));
+        let node = services::node("cogtraj-server")?;
+        let agents = names::agents_service(&config.namespace);
+        let subscriber = services::agents(&node, &config.namespace)?
+            .subscriber_builder()
+            .create()
+            .map_err(ClientError::ipc("create a subscriber", &agents))?;
+        let listener = services::listener(&node, &agents)?;
+
+        let session = config.zenoh.as_ref().map(open_session).transpose()?;
+        let queryable = match &session {
+            Some(session) => Some(declare_metrics(session, &config.namespace, Arc::clone(&metrics))?),
+            None => None,
+        };
+        let outputs = Outputs::new(&node, &config.namespace, session.as_ref())?;
+        let engine = Engine {
+            streams: HashMap::new(),
+            admission: Admission::new(),
+            predictor,
+            model,
+            predictions: Vec::with_capacity(services::MAX_TARGETS),
+            outputs,
+            metrics,
+            history_frames: config.history_frames,
+            evict_after: config.evict_after,
+            max_streams: config.max_streams,
+        };
+        info!(namespace = %config.namespace, model = model.as_str(), wait = ?config.wait,
+              zenoh = ?config.zenoh, "server ready");
+        Ok(Self {
+            config,
+            subscriber,
+            listener,
+            engine,
+            last_log: Instant::now(),
+            _queryable: queryable,
+            _session: session,
+            node,
+        })
+    }
+
+    /// A snapshot of the metrics, as the zenoh queryable answers it.
+    pub fn metrics(&self) -> cogtraj_proto::metrics::MetricsReport {
+        lock(&self.engine.metrics).report()
+    }
+
+    /// Serves frames until SIGINT or SIGTERM arrives or `shutdown` becomes true.
+    ///
+    /// # Errors
+    /// [`ServerError`] when waiting or receiving fails for good.
+    pub fn run(&mut self, shutdown: &AtomicBool) -> Result<(), ServerError> {
+        match self.config.wait {
+            WaitMode::Waitset => self.run_waitset(shutdown),
+            WaitMode::BusyPoll => self.run_busy_poll(shutdown),
+        }?;
+        info!("server stopping");
+        self.engine.log_summary();
+        Ok(())
+    }
+
+    fn run_waitset(&mut self, shutdown: &AtomicBool) -> Result<(), ServerError> {
+        let waitset = WaitSetBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(|e| ServerError::Wait(format!("cannot create the WaitSet: {e:?}")))?;
+        let guard = waitset
+            .attach_notification(&self.listener)
+            .map_err(|e| ServerError::Wait(format!("cannot attach the frame listener: {e:?}")))?;
+        // Relaxed: the flag only asks the loop to stop; it orders no other memory.
+        while !shutdown.load(Ordering::Relaxed) {
+            let mut failure = None;
+            let result = waitset
+                .wait_and_process_once_with_timeout(
+                    |id| {
+                        if id.has_event_from(&guard) {
+                            // Consume the notifications; the frames themselves are drained below.
+                            if let Err(e) = self.listener.try_wait(|_| {}) {
+                                failure = Some(ServerError::Wait(format!("listener failed: {e:?}")));
+                                return CallbackProgression::Stop;
+                            }
+                        }
+                        CallbackProgression::Continue
+                    },
+                    TICK,
+                )
+                .map_err(|e| ServerError::Wait(format!("WaitSet failed: {e:?}")))?;
+            if let Some(failure) = failure {
+                return Err(failure);
+            }
+            // Drain also on a timeout: a frame whose notification was lost is still served.
+            drain(&self.subscriber, &mut self.engine)?;
+            self.engine.housekeeping(&mut self.last_log, self.config.log_interval);
+            if matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+                break;
+            }
+        }
+        Ok(())
+    }
+
+    fn run_busy_poll(&mut self, shutdown: &AtomicBool) -> Result<(), ServerError> {
+        let mut last_check = Instant::now();
+        loop {
+            if drain(&self.subscriber, &mut self.engine)? == 0 {
+                std::hint::spin_loop();
+            }
+            if last_check.elapsed() >= Duration::from_millis(1) {
+                last_check = Instant::now();
+                // Relaxed: see run_waitset. `node.wait(ZERO)` reports SIGINT / SIGTERM.
+                if shutdown.load(Ordering::Relaxed) || self.node.wait(Duration::ZERO).is_err() {
+                    return Ok(());
+                }
+                self.engine.housekeeping(&mut self.last_log, self.config.log_interval);
+            }
+        }
+    }
+
+}
+
+/// Serves every frame waiting in the subscriber; returns how many there were.
+fn drain(subscriber: &Subscriber<ipc::Service, AgentFrame, ()>, engine: &mut Engine) -> Result<usize, ServerError> {
+    let mut served = 0;
+    loop {
+        let sample = subscriber.receive().map_err(ClientError::ipc("receive a frame", "agents"))?;
+        let Some(sample) = sample else { return Ok(served) };
+        served += 1;
+        engine.serve(sample.payload(), Instant::now());
+    }
+}
+
+impl Engine {
+    /// Drops silent streams and writes the periodic summary when `log_interval` has passed
+    /// since `last_log`.
+    fn housekeeping(&mut self, last_log: &mut Instant, log_interval: Option<Duration>) {
+        let evict_after = self.evict_after;
+        let before = self.streams.len();
+        let predictor = &mut self.predictor;
+        self.streams.retain(|id, stream| {
+            let keep = stream.last_frame_at.elapsed() <= evict_after;
+            if !keep {
+                debug!(stream = id, "stream silent, dropping its scene");
+                predictor.forget_stream(*id);
+            }
+            keep
+        });
+        if self.streams.len() != before {
+            let agents = self.streams.values().map(|s| s.scene.len()).sum();
+            let mut m = lock(&self.metrics);
+            m.streams = self.streams.len();
+            m.agents = agents;
+        }
+        if log_interval.is_some_and(|interval| last_log.elapsed() >= interval) {
+            *last_log = Instant::now();
+            self.log_summary();
+        }
+    }
+
+    fn log_summary(&self) {
+        let report = lock(&self.metrics).report();
+        let c = report.counters;
+        let e2e = report.stage("end_to_end");
+        info!(
+            received = c.frames_received,
+            answered = c.frames_answered,
+            refused_frames = c.frames_over_capacity + c.frames_time_backwards + c.frames_bad_target_mode + c.frames_too_many_streams,
+            dropped_agents = c.agents_non_finite + c.agents_duplicate_id + c.agents_unknown_kind,
+            e2e_p50_us = e2e.map(|s| s.p50_us),
+            e2e_p99_us = e2e.map(|s| s.p99_us),
+            e2e_p999_us = e2e.map(|s| s.p999_us),
+            "metrics"
+        );
+    }
+
+    /// Admits one frame, updates its stream's scene, predicts and publishes.
+    fn serve(&mut self, frame: &AgentFrame, received_at: Instant) {
+        let mut m = lock(&self.metrics);
+        m.counters.frames_received += 1;
+        drop(m);
+
+        let stream_count = self.streams.len();
+        let stream = match self.streams.get_mut(&frame.stream_id) {
+            Some(stream) => Some(stream),
+            None if stream_count < self.max_streams => None,
+            None => return self.refuse(frame, FrameRejection::TooManyStreams(self.max_streams)),
+        };
+        let previous_ns = stream.as_ref().map(|s| s.last_timestamp_ns);
+        let dropped = match self.admission.check(frame, previous_ns) {
+            Ok(dropped) => dropped,
+            Err(rejection) => return self.refuse(frame, rejection),
+        };
+        let history_frames = self.history_frames;
+        let stream = self.streams.entry(frame.stream_id).or_insert_with(|| Stream {
+            scene: Scene::new(history_frames),
+            last_timestamp_ns: 0,
+            last_frame_at: received_at,
+        });
+        stream.last_timestamp_ns = frame.timestamp_ns;
+        stream.last_frame_at = received_at;
+        stream.scene.observe(frame.timestamp_ns, self.admission.agents());
+        let evicted = stream.scene.evict_unseen(u64::try_from(self.evict_after.as_nanos()).unwrap_or(u64::MAX));
+        if !dropped.is_empty() {
+            debug!(stream = frame.stream_id, sequence = frame.sequence, ?dropped, "dropped part of a frame");
+        }
+        let t_received = Instant::now();
+
+        let stream_id = frame.stream_id;
+        let scene = &stream.scene;
+        let features = self.predictor.update_features(stream_id, scene);
+        let t_features = Instant::now();
+
+        let targets = self.admission.targets();
+        self.predictions.clear();
+        self.predictions.resize(targets.len(), TargetPrediction::default());
+        let inference = features.and_then(|()| self.predictor.predict(stream_id, scene, targets, &mut self.predictions));
+        let t_inference = Instant::now();
+
+        let mut publish_failed = false;
+        if let Err(error) = inference {
+            // Admission only passes targets that are in the scene, so this is a predictor bug.
+            warn!(stream = stream_id, sequence = frame.sequence, %error, "prediction failed; frame not answered");
+            publish_failed = true;
+        } else {
+            let header = PredictionHeader {
+                stream_id,
+                target_count: targets.len() as u32,
+                sequence: frame.sequence,
+                frame_timestamp_ns: frame.timestamp_ns,
+                published_at_ns: now_ns(),
+                model: self.model,
+                timings: StageTimings {
+                    receive_ns: nanos(t_received - received_at),
+                    features_ns: nanos(t_features - t_received),
+                    inference_ns: nanos(t_inference - t_features),
+                },
+            };
+            if let Err(error) = self.outputs.publish(&header, &self.predictions) {
+                warn!(stream = stream_id, sequence = frame.sequence, %error, "publishing failed");
+                publish_failed = true;
+            }
+        }
+        let t_published = Instant::now();
+        let end_to_end_ns = now_ns().saturating_sub(frame.timestamp_ns);
+
+        let agents = self.streams.values().map(|s| s.scene.len()).sum();
+        let mut m = lock(&self.metrics);
+        dropped.count(&mut m.counters);
+        m.counters.agents_evicted += evicted as u64;
+        if publish_failed {
+            m.counters.publish_failures += 1;
+        } else {
+            m.counters.frames_answered += 1;
+        }
+        m.streams = self.streams.len();
+        m.agents = agents;
+        m.record(Stage::Receive, t_received - received_at);
+        m.record(Stage::Features, t_features - t_received);
+        m.record(Stage::Inference, t_inference - t_features);
+        m.record(Stage::Publish, t_published - t_inference);
+        m.record(Stage::EndToEnd, Duration::from_nanos(end_to_end_ns));
+    }
+
+    fn refuse(&mut self, frame: &AgentFrame, rejection: FrameRejection) {
+        warn!(stream = frame.stream_id, sequence = frame.sequence, %rejection, "frame refused");
+        rejection.count(&mut lock(&self.metrics).counters);
+    }
+}
+
+fn nanos(d: Duration) -> u64 {
+    u64::try_from(d.as_nanos()).unwrap_or(u64::MAX)
+}
+
+/// Declares the metrics queryable: every query is answered with the current report as JSON.
+fn declare_metrics(
+    session: &zenoh::Session,
+    namespace: &str,
+    metrics: Arc<Mutex<Metrics>>,
+) -> Result<zenoh::query::Queryable<()>, ServerError> {
+    let key = names::metrics_key(namespace);
+    let reply_key = key.clone();
+    session
+        .declare_queryable(key.clone())
+        .callback(move |query| {
+            let report = lock(&metrics).report();
+            match serde_json::to_vec(&report) {
+                Ok(json) => {
+                    if let Err(error) = query.reply(reply_key.clone(), json).wait() {
+                        debug!(%error, "metrics reply failed");
+                    }
+                }
+                Err(error) => warn!(%error, "metrics report does not serialise"),
+            }
+        })
+        .wait()
+        .map_err(|source| ServerError::Zenoh { op: "declare the metrics queryable", key, source })
+}
