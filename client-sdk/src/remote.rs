@@ -77,6 +77,11 @@ impl RemoteSubscriber {
         self.decode(sample)
     }
 
+    /// The zenoh session, for declaring further subscribers or queries on the same connection.
+    pub fn session(&self) -> &zenoh::Session {
+        &self.session
+    }
+
     /// Asks the server for its metrics, waiting up to `timeout` for the answer.
     ///
     /// # Errors

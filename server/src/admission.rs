@@ -185,3 +185,96 @@ impl Admission {
         &self.targets
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cogtraj_proto::AgentKind;
+
+    fn frame(ids: &[u32], timestamp_ns: u64) -> AgentFrame {
+        let mut f = AgentFrame { timestamp_ns, ..AgentFrame::default() };
+        for &id in ids {
+            f.push(AgentState::new(id, AgentKind::Human).with_position(id as f32, 0.0)).unwrap();
+        }
+        f
+    }
+
+    fn accepted_ids(a: &Admission) -> Vec<u32> {
+        a.agents().iter().map(|s| s.id).collect()
+    }
+
+    #[test]
+    fn a_clean_frame_passes_whole_in_frame_order() {
+        let mut a = Admission::new();
+        let dropped = a.check(&frame(&[5, 1, 3], 10), Some(9)).unwrap();
+        assert!(dropped.is_empty());
+        assert_eq!(accepted_ids(&a), [5, 1, 3]);
+        assert_eq!(a.targets(), [5, 1, 3]);
+    }
+
+    #[test]
+    fn non_finite_and_unknown_kind_agents_are_dropped_alone() {
+        let mut f = frame(&[1, 2, 3, 4], 10);
+        f.agents[1].a_s = f32::NAN;
+        f.agents[2].kind = 200;
+        let mut a = Admission::new();
+        let dropped = a.check(&f, None).unwrap();
+        assert_eq!(dropped, Dropped { non_finite: 1, unknown_kind: 1, ..Dropped::default() });
+        assert_eq!(accepted_ids(&a), [1, 4]);
+    }
+
+    #[test]
+    fn every_copy_of_a_duplicated_id_is_dropped() {
+        let mut a = Admission::new();
+        let dropped = a.check(&frame(&[7, 2, 7, 9, 7], 10), None).unwrap();
+        assert_eq!(dropped.duplicate_id, 3);
+        assert_eq!(accepted_ids(&a), [2, 9]);
+    }
+
+    #[test]
+    fn time_that_does_not_move_forward_refuses_the_frame() {
+        let mut a = Admission::new();
+        for ts in [9, 10] {
+            let err = a.check(&frame(&[1], ts), Some(10)).unwrap_err();
+            assert_eq!(err, FrameRejection::TimeBackwards { previous_ns: 10, got_ns: ts });
+        }
+    }
+
+    #[test]
+    fn counts_over_capacity_refuse_the_frame() {
+        let mut f = frame(&[1], 10);
+        f.agent_count = 257;
+        assert!(matches!(Admission::new().check(&f, None), Err(FrameRejection::OverCapacity { agents: 257, .. })));
+        let mut f = frame(&[1], 10);
+        f.target_mode = AgentFrame::TARGETS_LISTED;
+        f.target_count = 1000;
+        assert!(matches!(Admission::new().check(&f, None), Err(FrameRejection::OverCapacity { targets: 1000, .. })));
+    }
+
+    #[test]
+    fn an_unknown_target_mode_refuses_the_frame() {
+        let mut f = frame(&[1], 10);
+        f.target_mode = 2;
+        assert_eq!(Admission::new().check(&f, None), Err(FrameRejection::BadTargetMode(2)));
+    }
+
+    #[test]
+    fn listed_targets_skip_unknown_dropped_and_repeated_ids() {
+        let mut f = frame(&[1, 2, 3], 10);
+        f.agents[2].s = f32::INFINITY;
+        f.select_targets(&[3, 2, 42, 2, 1]).unwrap();
+        let mut a = Admission::new();
+        let dropped = a.check(&f, None).unwrap();
+        // 3 was dropped as non-finite, so it is unknown as a target, like 42.
+        assert_eq!(dropped, Dropped { non_finite: 1, unknown_targets: 2, repeated_targets: 1, ..Dropped::default() });
+        assert_eq!(a.targets(), [2, 1]);
+    }
+
+    #[test]
+    fn a_full_frame_of_distinct_agents_passes() {
+        let ids: Vec<u32> = (0..AGENT_CAPACITY as u32).rev().collect();
+        let mut a = Admission::new();
+        assert!(a.check(&frame(&ids, 1), None).unwrap().is_empty());
+        assert_eq!(a.agents().len(), AGENT_CAPACITY);
+    }
+}

@@ -1,0 +1,99 @@
+//! Round-trip latency through the server: perception sends a frame of 40 agents, the bench waits
+//! for its prediction set on shared memory and then on zenoh before sending the next (ping-pong,
+//! one frame in flight). Latency is measured from the frame's timestamp to the set's arrival.
+//!
+//! The server runs in-process on its own thread, exactly as `serve` runs it; the machine has two
+//! cores, so server and bench each get one (not pinned). Bounded: at most `FRAMES` frames or
+//! `BUDGET` per wait mode.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use cogtraj_client::{HighwayConfig, HighwayScene, PerceptionPublisher, PlannerSubscriber, RemoteSubscriber, ZenohEndpoints};
+use cogtraj_proto::now_ns;
+use cogtraj_server::Server;
+use cogtraj_server::config::{RawConfig, RawZenoh, WaitMode};
+use cogtraj_server::metrics::{latency_histogram, record_ns, summarize};
+
+const WARMUP: u64 = 200;
+const FRAMES: u64 = 3_000;
+const BUDGET: Duration = Duration::from_secs(30);
+
+fn main() -> anyhow::Result<()> {
+    println!("round trip perception -> server -> subscriber, 40 agents per frame, microseconds");
+    println!("{:<10} {:<14} {:>7} {:>9} {:>9} {:>9} {:>9}", "wait", "path", "count", "p50", "p99", "p99.9", "max");
+    for wait in [WaitMode::Waitset, WaitMode::BusyPoll] {
+        bench(wait)?;
+    }
+    Ok(())
+}
+
+fn bench(wait: WaitMode) -> anyhow::Result<()> {
+    let namespace = format!("bench-{}-{wait:?}", std::process::id()).to_lowercase();
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let config = RawConfig {
+        namespace: Some(namespace.clone()),
+        wait: Some(wait),
+        log_interval_s: Some(0.0),
+        zenoh: Some(RawZenoh { enabled: Some(true), listen: Some(vec![endpoint.clone()]), connect: None, multicast_scouting: None }),
+        ..RawConfig::default()
+    }
+    .validate()?;
+
+    let stop = Arc::new(AtomicBool::new(false));
+    let (ready_tx, ready_rx) = std::sync::mpsc::channel();
+    let server_stop = Arc::clone(&stop);
+    let server = std::thread::spawn(move || -> anyhow::Result<()> {
+        let mut server = Server::new(config)?;
+        let _ = ready_tx.send(());
+        server.run(&server_stop)?;
+        Ok(())
+    });
+    ready_rx.recv_timeout(Duration::from_secs(30)).context("server did not start")?;
+
+    let planner = PlannerSubscriber::new(&namespace)?;
+    let remote = RemoteSubscriber::new(&namespace, &ZenohEndpoints::connect_to(&endpoint))?;
+    remote.wait_for_server(Duration::from_secs(10))?;
+    let mut perception = PerceptionPublisher::new(&namespace, 0)?;
+    let mut scene = HighwayScene::new(HighwayConfig::default());
+
+    let (mut shm, mut zenoh) = (latency_histogram(), latency_histogram());
+    let start = Instant::now();
+    for k in 0..WARMUP + FRAMES {
+        if start.elapsed() > BUDGET {
+            break;
+        }
+        scene.step(0.1);
+        let mut frame = perception.loan()?;
+        for agent in scene.agents() {
+            frame.push(*agent)?;
+        }
+        let sequence = frame.send()?;
+        let set = planner.receive_timeout(Duration::from_secs(1))?.context("no answer on shared memory")?;
+        let shm_ns = now_ns().saturating_sub(set.header().frame_timestamp_ns);
+        anyhow::ensure!(set.header().sequence == sequence, "shared memory answered another frame");
+        drop(set);
+        let set = remote.recv_timeout(Duration::from_secs(1))?.context("no answer on zenoh")?;
+        let zenoh_ns = now_ns().saturating_sub(set.header.frame_timestamp_ns);
+        anyhow::ensure!(set.header.sequence == sequence, "zenoh answered another frame");
+        if k >= WARMUP {
+            record_ns(&mut shm, shm_ns);
+            record_ns(&mut zenoh, zenoh_ns);
+        }
+    }
+    // Relaxed: the flag only asks the server loop to return.
+    stop.store(true, Ordering::Relaxed);
+    server.join().map_err(|_| anyhow::anyhow!("server thread panicked"))??;
+
+    for (path, histogram) in [("shared memory", &shm), ("zenoh", &zenoh)] {
+        let s = summarize(path, histogram);
+        println!(
+            "{:<10} {:<14} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+            format!("{wait:?}").to_lowercase(), s.stage, s.count, s.p50_us, s.p99_us, s.p999_us, s.max_us
+        );
+    }
+    Ok(())
+}
