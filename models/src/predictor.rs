@@ -48,6 +48,9 @@ pub trait Predictor: Send {
     /// Predicts every target, writing `out[i]` for `targets[i]`. Runs in the server's `inference`
     /// stage.
     ///
+    /// The slots are reused from frame to frame and hold an earlier prediction: start each with
+    /// [`TargetPrediction::reset`] and then write its modes, so no stale mode survives.
+    ///
     /// # Errors
     /// [`PredictError::OutputLength`] when `out` and `targets` differ in length,
     /// [`PredictError::UnknownTarget`] when a target has no track.

@@ -25,12 +25,15 @@ fn main() -> anyhow::Result<()> {
     println!("round trip perception -> server -> subscriber, 40 agents per frame, microseconds");
     println!("{:<10} {:<14} {:>7} {:>9} {:>9} {:>9} {:>9}", "wait", "path", "count", "p50", "p99", "p99.9", "max");
     for wait in [WaitMode::Waitset, WaitMode::BusyPoll] {
-        bench(wait)?;
+        bench(wait, false)?;
+        bench(wait, true)?;
     }
     Ok(())
 }
 
-fn bench(wait: WaitMode) -> anyhow::Result<()> {
+/// One configuration; `with_zenoh` false runs the server with shared memory only, so the two
+/// transports can be told apart.
+fn bench(wait: WaitMode, with_zenoh: bool) -> anyhow::Result<()> {
     let namespace = format!("bench-{}-{wait:?}", std::process::id()).to_lowercase();
     let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
@@ -38,7 +41,7 @@ fn bench(wait: WaitMode) -> anyhow::Result<()> {
         namespace: Some(namespace.clone()),
         wait: Some(wait),
         log_interval_s: Some(0.0),
-        zenoh: Some(RawZenoh { enabled: Some(true), listen: Some(vec![endpoint.clone()]), connect: None, multicast_scouting: None }),
+        zenoh: Some(RawZenoh { enabled: Some(with_zenoh), listen: Some(vec![endpoint.clone()]), connect: None, multicast_scouting: None }),
         ..RawConfig::default()
     }
     .validate()?;
@@ -46,17 +49,22 @@ fn bench(wait: WaitMode) -> anyhow::Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let server_stop = Arc::clone(&stop);
-    let server = std::thread::spawn(move || -> anyhow::Result<()> {
+    let server = std::thread::spawn(move || -> anyhow::Result<cogtraj_proto::metrics::MetricsReport> {
         let mut server = Server::new(config)?;
         let _ = ready_tx.send(());
         server.run(&server_stop)?;
-        Ok(())
+        Ok(server.metrics())
     });
     ready_rx.recv_timeout(Duration::from_secs(30)).context("server did not start")?;
 
     let planner = PlannerSubscriber::new(&namespace)?;
-    let remote = RemoteSubscriber::new(&namespace, &ZenohEndpoints::connect_to(&endpoint))?;
-    remote.wait_for_server(Duration::from_secs(10))?;
+    let remote = if with_zenoh {
+        let remote = RemoteSubscriber::new(&namespace, &ZenohEndpoints::connect_to(&endpoint))?;
+        remote.wait_for_server(Duration::from_secs(10))?;
+        Some(remote)
+    } else {
+        None
+    };
     let mut perception = PerceptionPublisher::new(&namespace, 0)?;
     let mut scene = HighwayScene::new(HighwayConfig::default());
 
@@ -76,24 +84,33 @@ fn bench(wait: WaitMode) -> anyhow::Result<()> {
         let shm_ns = now_ns().saturating_sub(set.header().frame_timestamp_ns);
         anyhow::ensure!(set.header().sequence == sequence, "shared memory answered another frame");
         drop(set);
-        let set = remote.recv_timeout(Duration::from_secs(1))?.context("no answer on zenoh")?;
-        let zenoh_ns = now_ns().saturating_sub(set.header.frame_timestamp_ns);
-        anyhow::ensure!(set.header.sequence == sequence, "zenoh answered another frame");
         if k >= WARMUP {
             record_ns(&mut shm, shm_ns);
-            record_ns(&mut zenoh, zenoh_ns);
+        }
+        if let Some(remote) = &remote {
+            let set = remote.recv_timeout(Duration::from_secs(1))?.context("no answer on zenoh")?;
+            let zenoh_ns = now_ns().saturating_sub(set.header.frame_timestamp_ns);
+            anyhow::ensure!(set.header.sequence == sequence, "zenoh answered another frame");
+            if k >= WARMUP {
+                record_ns(&mut zenoh, zenoh_ns);
+            }
         }
     }
     // Relaxed: the flag only asks the server loop to return.
     stop.store(true, Ordering::Relaxed);
-    server.join().map_err(|_| anyhow::anyhow!("server thread panicked"))??;
+    let report = server.join().map_err(|_| anyhow::anyhow!("server thread panicked"))??;
 
-    for (path, histogram) in [("shared memory", &shm), ("zenoh", &zenoh)] {
+    let paths: &[(&str, &_)] =
+        if with_zenoh { &[("shared memory", &shm), ("zenoh", &zenoh)] } else { &[("shm only", &shm)] };
+    for (path, histogram) in paths {
         let s = summarize(path, histogram);
         println!(
             "{:<10} {:<14} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
             format!("{wait:?}").to_lowercase(), s.stage, s.count, s.p50_us, s.p99_us, s.p999_us, s.max_us
         );
     }
+    let stage_p50s: Vec<String> =
+        report.stages.iter().map(|s| format!("{} {:.1}", s.stage, s.p50_us)).collect();
+    println!("{:<10} server stage p50s: {}", "", stage_p50s.join(", "));
     Ok(())
 }

@@ -160,6 +160,25 @@ impl Default for TargetPrediction {
 }
 
 impl TargetPrediction {
+    /// Readies a reused slot for a new target with `mode_count` modes: sets the id and count,
+    /// clears the probabilities and scores, and zeroes the modes the previous occupant used beyond
+    /// `mode_count`. Modes below `mode_count` are left for the caller to overwrite.
+    ///
+    /// This keeps "modes at `mode_count` and above are zero" true without clearing all
+    /// 4.5 KB of a slot for every target of every frame.
+    pub fn reset(&mut self, agent_id: u32, mode_count: u32) {
+        let previous = (self.mode_count as usize).min(MAX_MODES);
+        let keep = (mode_count as usize).min(MAX_MODES);
+        if previous > keep {
+            self.modes[keep..previous].fill([GaussianStep::default(); FUTURE_STEPS]);
+        }
+        self.agent_id = agent_id;
+        self.mode_count = mode_count;
+        self.probabilities = [0.0; MAX_MODES];
+        self.safety = SafetyScores::default();
+        self.behaviour = BehaviourScores::default();
+    }
+
     /// The valid modes, each with its probability; empty when `mode_count` is out of range.
     pub fn modes(&self) -> impl Iterator<Item = (f32, &[GaussianStep; FUTURE_STEPS])> {
         let count = if (1..=MAX_MODES as u32).contains(&self.mode_count) {

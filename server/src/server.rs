@@ -98,7 +98,8 @@ impl Server {
             admission: Admission::new(),
             predictor,
             model,
-            predictions: Vec::with_capacity(services::MAX_TARGETS),
+            // Allocated and zeroed once; predictors reset the slots they use (see Predictor::predict).
+            predictions: vec![TargetPrediction::default(); services::MAX_TARGETS],
             outputs,
             metrics,
             history_frames: config.history_frames,
@@ -287,9 +288,8 @@ impl Engine {
         let t_features = Instant::now();
 
         let targets = self.admission.targets();
-        self.predictions.clear();
-        self.predictions.resize(targets.len(), TargetPrediction::default());
-        let inference = features.and_then(|()| self.predictor.predict(stream_id, scene, targets, &mut self.predictions));
+        let predictions = &mut self.predictions[..targets.len()];
+        let inference = features.and_then(|()| self.predictor.predict(stream_id, scene, targets, predictions));
         let t_inference = Instant::now();
 
         let mut publish_failed = false;
@@ -311,7 +311,7 @@ impl Engine {
                     inference_ns: nanos(t_inference - t_features),
                 },
             };
-            if let Err(error) = self.outputs.publish(&header, &self.predictions) {
+            if let Err(error) = self.outputs.publish(&header, &self.predictions[..targets.len()]) {
                 warn!(stream = stream_id, sequence = frame.sequence, %error, "publishing failed");
                 publish_failed = true;
             }

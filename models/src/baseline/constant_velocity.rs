@@ -62,7 +62,7 @@ impl Predictor for ConstantVelocity {
         for (&id, slot) in targets.iter().zip(out.iter_mut()) {
             let track = scene.track(id).ok_or(PredictError::UnknownTarget { stream_id, id })?;
             let now = track.latest().state;
-            *slot = TargetPrediction { agent_id: id, mode_count: 1, ..TargetPrediction::default() };
+            slot.reset(id, 1);
             slot.probabilities[0] = 1.0;
             for (k, step) in slot.modes[0].iter_mut().enumerate().take(FUTURE_STEPS) {
                 let t = (k + 1) as f32 * STEP_SECONDS;
