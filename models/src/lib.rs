@@ -22,6 +22,7 @@
 #![deny(missing_docs)]
 
 mod baseline;
+pub mod data;
 mod predictor;
 mod scene;
 

@@ -7,6 +7,7 @@
 //! or foreign payload gives a [`DecodeError`], never a panic.
 //!
 //! This module is the only place that names bincode: replacing the codec touches nothing else.
+//! [`encode_file_value`] / [`decode_file_value`] use the same envelope and codec for files.
 //!
 //! ```
 //! use cogtraj_proto::{codec, PredictionSet};
@@ -38,6 +39,53 @@ pub const MAX_MESSAGE_BYTES: usize =
 pub enum MessageKind {
     /// A [`PredictionSet`].
     PredictionSet = 1,
+    /// A dataset of windows (`cogtraj-models` cache files).
+    Dataset = 2,
+}
+
+/// Largest file [`decode_file_value`] accepts: 4 GiB.
+pub const MAX_FILE_BYTES: usize = 4 << 30;
+
+fn file_config() -> impl bincode::config::Config {
+    bincode::config::standard().with_little_endian().with_fixed_int_encoding().with_limit::<MAX_FILE_BYTES>()
+}
+
+/// Why a value could not be encoded.
+#[derive(Debug, thiserror::Error)]
+pub enum EncodeError {
+    /// The writer failed.
+    #[error("writing failed: {0}")]
+    Io(#[from] std::io::Error),
+    /// The value does not encode (too large, say).
+    #[error("encoding failed: {0}")]
+    Codec(#[from] bincode::error::EncodeError),
+}
+
+/// Encodes any serde value as a file body of `kind` (envelope included) into `out`. Used for
+/// caches that live on disk: the same envelope and codec as the wire, with a larger size limit.
+///
+/// # Errors
+/// [`EncodeError`] when the value exceeds [`MAX_FILE_BYTES`] or the writer fails.
+pub fn encode_file_value<T: serde::Serialize>(kind: MessageKind, value: &T, out: &mut impl std::io::Write) -> Result<(), EncodeError> {
+    out.write_all(&envelope(kind))?;
+    bincode::serde::encode_into_std_write(value, out, file_config())?;
+    Ok(())
+}
+
+/// Decodes a file body written by [`encode_file_value`].
+///
+/// # Errors
+/// [`DecodeError`] for a foreign, truncated, other-version or other-kind file.
+pub fn decode_file_value<T: serde::de::DeserializeOwned>(kind: MessageKind, bytes: &[u8]) -> Result<T, DecodeError> {
+    if bytes.len() > MAX_FILE_BYTES {
+        return Err(DecodeError::Oversized { len: bytes.len() });
+    }
+    let body = check_envelope(bytes, kind)?;
+    let (value, used): (T, usize) = bincode::serde::decode_from_slice(body, file_config())?;
+    if used != body.len() {
+        return Err(DecodeError::TrailingBytes { extra: body.len() - used });
+    }
+    Ok(value)
 }
 
 /// Why a payload was refused.
@@ -101,8 +149,8 @@ fn envelope(kind: MessageKind) -> [u8; ENVELOPE_BYTES] {
     [MAGIC[0], MAGIC[1], MAGIC[2], MAGIC[3], v[0], v[1], kind as u8, 0]
 }
 
-/// Checks the envelope and returns the body.
-fn open_envelope(bytes: &[u8], expected: MessageKind) -> Result<&[u8], DecodeError> {
+/// Checks magic, version and kind; returns the body.
+fn check_envelope(bytes: &[u8], expected: MessageKind) -> Result<&[u8], DecodeError> {
     if bytes.len() < ENVELOPE_BYTES {
         return Err(DecodeError::Truncated { len: bytes.len() });
     }
@@ -117,10 +165,16 @@ fn open_envelope(bytes: &[u8], expected: MessageKind) -> Result<&[u8], DecodeErr
     if bytes[6] != expected as u8 {
         return Err(DecodeError::WrongKind { found: bytes[6], expected });
     }
+    Ok(&bytes[ENVELOPE_BYTES..])
+}
+
+/// Checks the envelope and the message size limit; returns the body.
+fn open_envelope(bytes: &[u8], expected: MessageKind) -> Result<&[u8], DecodeError> {
+    let body = check_envelope(bytes, expected)?;
     if bytes.len() > MAX_MESSAGE_BYTES {
         return Err(DecodeError::Oversized { len: bytes.len() });
     }
-    Ok(&bytes[ENVELOPE_BYTES..])
+    Ok(body)
 }
 
 /// Encodes a prediction set, envelope included, appending to `out` (cleared first), so a caller

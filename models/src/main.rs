@@ -1,0 +1,166 @@
+//! `cogtraj`: data generation and inspection (training and evaluation come in later releases).
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::{Args, Parser, Subcommand};
+use cogtraj_models::data::sumo::{self, SumoSpec};
+use cogtraj_models::data::windows::{Dataset, DatasetSpec};
+use cogtraj_models::data::{Recording, cache, commonroad, highd, ngsim, stats::Stats};
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// cogtraj model tools: datasets now; training and evaluation in later releases.
+#[derive(Debug, Parser)]
+#[command(name = "cogtraj", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Datasets: generate, build, inspect.
+    #[command(subcommand)]
+    Data(DataCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum DataCommand {
+    /// Generate mixed-autonomy highway traffic with SUMO and build its dataset cache.
+    Sumo(SumoArgs),
+    /// Build a dataset cache from NGSIM, HighD or CommonRoad files.
+    Build(BuildArgs),
+    /// Print what a dataset holds: a `.cgds` cache, or source files read on the fly.
+    Stats {
+        /// A `.cgds` cache, a CommonRoad `.xml` file or a directory of them, an NGSIM `.csv`, or
+        /// a HighD directory (with `XX_tracks.csv` files).
+        dataset: PathBuf,
+    },
+}
+
+#[derive(Debug, Args)]
+struct SumoArgs {
+    /// Output directory (network, SUMO output per run, `dataset.cgds`).
+    #[arg(long, default_value = "data/sumo")]
+    out: PathBuf,
+    /// Virtual environment holding SUMO; created and filled by pip when missing.
+    #[arg(long, default_value = ".venv/sumo")]
+    venv: PathBuf,
+    /// Independent runs.
+    #[arg(long, default_value_t = SumoSpec::default().runs)]
+    runs: u32,
+    /// Seed of the first run.
+    #[arg(long, default_value_t = SumoSpec::default().first_seed)]
+    seed: u64,
+    /// Simulated seconds recorded per run (after the warm-up).
+    #[arg(long, default_value_t = SumoSpec::default().seconds)]
+    seconds: f64,
+    /// Simulated seconds of warm-up per run.
+    #[arg(long, default_value_t = SumoSpec::default().warmup_s)]
+    warmup_s: f64,
+    #[command(flatten)]
+    windows: WindowArgs,
+}
+
+#[derive(Debug, Args)]
+struct WindowArgs {
+    /// A window every this many 5 Hz steps per target.
+    #[arg(long, default_value_t = DatasetSpec::default().window_stride)]
+    window_stride: u32,
+    /// Seed of the vehicle split.
+    #[arg(long, default_value_t = DatasetSpec::default().split_seed)]
+    split_seed: u64,
+}
+
+impl WindowArgs {
+    fn spec(&self) -> DatasetSpec {
+        DatasetSpec { window_stride: self.window_stride, split_seed: self.split_seed, ..DatasetSpec::default() }
+    }
+}
+
+#[derive(Debug, Args)]
+struct BuildArgs {
+    /// Source files or directories (see `stats`).
+    #[arg(required = true)]
+    sources: Vec<PathBuf>,
+    /// The cache to write.
+    #[arg(long)]
+    out: PathBuf,
+    #[command(flatten)]
+    windows: WindowArgs,
+}
+
+fn main() -> anyhow::Result<()> {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
+    match Cli::parse().command {
+        Command::Data(DataCommand::Sumo(args)) => data_sumo(&args),
+        Command::Data(DataCommand::Build(args)) => {
+            let mut recordings = Vec::new();
+            for source in &args.sources {
+                recordings.extend(read_sources(source)?);
+            }
+            let dataset = Dataset::build(&recordings, args.windows.spec());
+            cache::save(&dataset, &args.out)?;
+            println!("{} windows from {} recordings written to {}", dataset.windows.len(), recordings.len(), args.out.display());
+            Ok(())
+        }
+        Command::Data(DataCommand::Stats { dataset }) => {
+            let dataset = if dataset.extension().is_some_and(|e| e == cache::EXTENSION) {
+                cache::load(&dataset)?
+            } else {
+                Dataset::build(&read_sources(&dataset)?, DatasetSpec::default())
+            };
+            println!("{}", Stats::of(&dataset));
+            Ok(())
+        }
+    }
+}
+
+fn data_sumo(args: &SumoArgs) -> anyhow::Result<()> {
+    let spec = SumoSpec { runs: args.runs, first_seed: args.seed, seconds: args.seconds, warmup_s: args.warmup_s, ..SumoSpec::default() };
+    if spec.runs == 0 || !(spec.seconds > 0.0) || spec.warmup_s < 0.0 {
+        bail!("--runs and --seconds must be positive and --warmup-s not negative");
+    }
+    let bar = ProgressBar::new(u64::from(spec.runs));
+    bar.set_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} runs, {elapsed} elapsed, eta {eta}")?.progress_chars("=> "));
+    bar.set_message("simulating");
+    let recordings = sumo::generate(&spec, &args.out, &args.venv, |done| bar.set_position(u64::from(done)))?;
+    bar.finish_with_message("simulated");
+    let dataset = Dataset::build(&recordings, args.windows.spec());
+    let path = args.out.join(format!("dataset.{}", cache::EXTENSION));
+    cache::save(&dataset, &path)?;
+    println!("{} windows from {} runs written to {}", dataset.windows.len(), spec.runs, path.display());
+    println!("{}", Stats::of(&dataset));
+    Ok(())
+}
+
+/// Reads whatever `path` is: a CommonRoad XML or a directory of them, an NGSIM CSV, a HighD
+/// directory.
+fn read_sources(path: &Path) -> anyhow::Result<Vec<Recording>> {
+    if path.is_file() {
+        return match path.extension().and_then(|e| e.to_str()) {
+            Some("xml") => Ok(vec![commonroad::load(path)?]),
+            Some("csv") => Ok(vec![ngsim::load(path)?]),
+            _ => bail!("{}: expected a .xml (CommonRoad), .csv (NGSIM) or .cgds file", path.display()),
+        };
+    }
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(path)
+        .with_context(|| format!("reading {}", path.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    entries.sort();
+    let mut recordings = Vec::new();
+    for entry in &entries {
+        let name = entry.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if name.ends_with(".xml") {
+            recordings.push(commonroad::load(entry)?);
+        } else if let Some(id) = name.strip_suffix("_tracks.csv") {
+            recordings.extend(highd::load(path, id)?);
+        }
+    }
+    if recordings.is_empty() {
+        bail!("{}: no CommonRoad .xml or HighD XX_tracks.csv files", path.display());
+    }
+    Ok(recordings)
+}
