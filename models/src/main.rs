@@ -1,12 +1,12 @@
 //! `cogtraj`: data generation and inspection (training and evaluation come in later releases).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{Context, bail};
+use anyhow::bail;
 use clap::{Args, Parser, Subcommand};
 use cogtraj_models::data::sumo::{self, SumoSpec};
 use cogtraj_models::data::windows::{Dataset, DatasetSpec};
-use cogtraj_models::data::{Recording, cache, commonroad, highd, ngsim, stats::Stats};
+use cogtraj_models::data::{cache, read_path, stats::Stats};
 use indicatif::{ProgressBar, ProgressStyle};
 
 /// cogtraj model tools: datasets now; training and evaluation in later releases.
@@ -98,7 +98,7 @@ fn main() -> anyhow::Result<()> {
         Command::Data(DataCommand::Build(args)) => {
             let mut recordings = Vec::new();
             for source in &args.sources {
-                recordings.extend(read_sources(source)?);
+                recordings.extend(read_path(source)?);
             }
             let dataset = Dataset::build(&recordings, args.windows.spec());
             cache::save(&dataset, &args.out)?;
@@ -109,7 +109,7 @@ fn main() -> anyhow::Result<()> {
             let dataset = if dataset.extension().is_some_and(|e| e == cache::EXTENSION) {
                 cache::load(&dataset)?
             } else {
-                Dataset::build(&read_sources(&dataset)?, DatasetSpec::default())
+                Dataset::build(&read_path(&dataset)?, DatasetSpec::default())
             };
             println!("{}", Stats::of(&dataset));
             Ok(())
@@ -133,34 +133,4 @@ fn data_sumo(args: &SumoArgs) -> anyhow::Result<()> {
     println!("{} windows from {} runs written to {}", dataset.windows.len(), spec.runs, path.display());
     println!("{}", Stats::of(&dataset));
     Ok(())
-}
-
-/// Reads whatever `path` is: a CommonRoad XML or a directory of them, an NGSIM CSV, a HighD
-/// directory.
-fn read_sources(path: &Path) -> anyhow::Result<Vec<Recording>> {
-    if path.is_file() {
-        return match path.extension().and_then(|e| e.to_str()) {
-            Some("xml") => Ok(vec![commonroad::load(path)?]),
-            Some("csv") => Ok(vec![ngsim::load(path)?]),
-            _ => bail!("{}: expected a .xml (CommonRoad), .csv (NGSIM) or .cgds file", path.display()),
-        };
-    }
-    let mut entries: Vec<PathBuf> = std::fs::read_dir(path)
-        .with_context(|| format!("reading {}", path.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .collect();
-    entries.sort();
-    let mut recordings = Vec::new();
-    for entry in &entries {
-        let name = entry.file_name().and_then(|n| n.to_str()).unwrap_or("");
-        if name.ends_with(".xml") {
-            recordings.push(commonroad::load(entry)?);
-        } else if let Some(id) = name.strip_suffix("_tracks.csv") {
-            recordings.extend(highd::load(path, id)?);
-        }
-    }
-    if recordings.is_empty() {
-        bail!("{}: no CommonRoad .xml or HighD XX_tracks.csv files", path.display());
-    }
-    Ok(recordings)
 }

@@ -120,26 +120,35 @@ fn contains(poly: &[[f64; 2]], p: [f64; 2]) -> bool {
     inside
 }
 
-fn line_of(text: &str, node: roxmltree::Node<'_, '_>) -> u64 {
-    text[..node.range().start].bytes().filter(|&b| b == b'\n').count() as u64 + 1
+/// Byte offsets of the line starts of a document, to name lines in errors in O(log n).
+struct Lines(Vec<usize>);
+
+impl Lines {
+    fn new(text: &str) -> Self {
+        Self(std::iter::once(0).chain(text.match_indices('\n').map(|(i, _)| i + 1)).collect())
+    }
+
+    fn of(&self, node: roxmltree::Node<'_, '_>) -> u64 {
+        self.0.partition_point(|&start| start <= node.range().start) as u64
+    }
 }
 
 fn child<'a, 'i>(node: roxmltree::Node<'a, 'i>, name: &str) -> Option<roxmltree::Node<'a, 'i>> {
     node.children().find(|c| c.has_tag_name(name))
 }
 
-fn number(path: &Path, text: &str, node: roxmltree::Node<'_, '_>, tags: &[&str]) -> Result<f64, DataError> {
+fn number(path: &Path, text: &Lines, node: roxmltree::Node<'_, '_>, tags: &[&str]) -> Result<f64, DataError> {
     let mut cur = node;
     for tag in tags {
         cur = child(cur, tag).ok_or_else(|| {
-            DataError::malformed(path, line_of(text, node), format!("<{}> has no <{}>", node.tag_name().name(), tags.join("><")))
+            DataError::malformed(path, text.of(node), format!("<{}> has no <{}>", node.tag_name().name(), tags.join("><")))
         })?;
     }
     let raw = cur.text().unwrap_or("").trim();
-    raw.parse().map_err(|_| DataError::malformed(path, line_of(text, cur), format!("<{}>: `{raw}` is not a number", tags.join("><"))))
+    raw.parse().map_err(|_| DataError::malformed(path, text.of(cur), format!("<{}>: `{raw}` is not a number", tags.join("><"))))
 }
 
-fn points(path: &Path, text: &str, bound: roxmltree::Node<'_, '_>) -> Result<Vec<[f64; 2]>, DataError> {
+fn points(path: &Path, text: &Lines, bound: roxmltree::Node<'_, '_>) -> Result<Vec<[f64; 2]>, DataError> {
     bound.children().filter(|c| c.has_tag_name("point")).map(|p| Ok([number(path, text, p, &["x"])?, number(path, text, p, &["y"])?])).collect()
 }
 
@@ -150,6 +159,7 @@ fn points(path: &Path, text: &str, bound: roxmltree::Node<'_, '_>) -> Result<Vec
 /// position or time, a non-number, a repeated time step.
 pub fn load(path: &Path) -> Result<Recording, DataError> {
     let text = std::fs::read_to_string(path).map_err(DataError::io(path))?;
+    let lines = Lines::new(&text);
     let doc = roxmltree::Document::parse(&text).map_err(|e| DataError::malformed(path, e.pos().row as u64, e.to_string()))?;
     let root = doc.root_element();
     if !root.has_tag_name("commonRoad") {
@@ -162,15 +172,15 @@ pub fn load(path: &Path) -> Result<Recording, DataError> {
         .map_err(|_| DataError::malformed(path, 1, "timeStepSize is not a number"))?;
     let mut lanelets = Vec::new();
     for l in root.children().filter(|c| c.has_tag_name("lanelet")) {
-        let bound = |name| child(l, name).ok_or_else(|| DataError::malformed(path, line_of(&text, l), format!("lanelet without <{name}>")));
-        lanelets.push(Lanelet { left: points(path, &text, bound("leftBound")?)?, right: points(path, &text, bound("rightBound")?)? });
+        let bound = |name| child(l, name).ok_or_else(|| DataError::malformed(path, lines.of(l), format!("lanelet without <{name}>")));
+        lanelets.push(Lanelet { left: points(path, &lines, bound("leftBound")?)?, right: points(path, &lines, bound("rightBound")?)? });
     }
     let frame = RoadFrame::from_lanelets(&lanelets).ok_or_else(|| DataError::malformed(path, 0, "no usable lanelets to define the road"))?;
     let heading = frame.along[1].atan2(frame.along[0]);
 
     let mut tracks = TrackAssembler::new(path);
     for obstacle in root.children().filter(|c| c.has_tag_name("dynamicObstacle")) {
-        let line = line_of(&text, obstacle);
+        let line = lines.of(obstacle);
         let id: u32 = obstacle
             .attribute("id")
             .and_then(|v| v.parse().ok())
@@ -180,17 +190,17 @@ pub fn load(path: &Path) -> Result<Recording, DataError> {
         let meta = TrackMeta {
             kind: AgentKind::Human,
             profile: None,
-            length: number(path, &text, rect, &["length"])? as f32,
-            width: number(path, &text, rect, &["width"])? as f32,
+            length: number(path, &lines, rect, &["length"])? as f32,
+            width: number(path, &lines, rect, &["width"])? as f32,
         };
         let initial = child(obstacle, "initialState").ok_or_else(|| DataError::malformed(path, line, format!("obstacle {id} has no initialState")))?;
         let trajectory = child(obstacle, "trajectory").into_iter().flat_map(|t| t.children().filter(|c| c.has_tag_name("state")));
         for state in std::iter::once(initial).chain(trajectory) {
-            let xy = [number(path, &text, state, &["position", "point", "x"])?, number(path, &text, state, &["position", "point", "y"])?];
-            let step = number(path, &text, state, &["time", "exact"])?;
-            let theta = number(path, &text, state, &["orientation", "exact"])? - heading;
-            let speed = number(path, &text, state, &["velocity", "exact"])?;
-            let accel = number(path, &text, state, &["acceleration", "exact"]).unwrap_or(0.0);
+            let xy = [number(path, &lines, state, &["position", "point", "x"])?, number(path, &lines, state, &["position", "point", "y"])?];
+            let step = number(path, &lines, state, &["time", "exact"])?;
+            let theta = number(path, &lines, state, &["orientation", "exact"])? - heading;
+            let speed = number(path, &lines, state, &["velocity", "exact"])?;
+            let accel = number(path, &lines, state, &["acceleration", "exact"]).unwrap_or(0.0);
             let sd = frame.project(xy);
             let point = TrackPoint {
                 t: step * dt,
@@ -202,7 +212,7 @@ pub fn load(path: &Path) -> Result<Recording, DataError> {
                 a_d: (accel * theta.sin()) as f32,
                 lane: frame.lane_of(sd),
             };
-            tracks.push(line_of(&text, state), id, meta, point)?;
+            tracks.push(lines.of(state), id, meta, point)?;
         }
     }
     Ok(Recording { name: super::ngsim::file_stem(path), source: Source::CommonRoad, sample_rate_hz: 1.0 / dt, tracks: tracks.finish()? })

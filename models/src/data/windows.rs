@@ -336,56 +336,64 @@ fn windows_of(recording: u32, scenes: &Scenes, spec: &DatasetSpec) -> Vec<Window
             at_step.entry(a.first_step + k).or_default().push(i as u32);
         }
     }
-    let mut out = Vec::new();
-    for (i, a) in scenes.agents.iter().enumerate() {
-        let split = split_of(&scenes.name, a.vehicle, spec.split_seed);
-        let quarter = in_quarter_subset(&scenes.name, a.vehicle, spec.split_seed);
-        let n = a.states.len();
-        for c in (HISTORY - 1)..n {
-            let step = a.first_step + c as i64;
-            let future_len = (n - 1 - c).min(FUTURE);
-            if step.rem_euclid(stride) != 0 || future_len < spec.min_future_steps as usize {
-                continue;
-            }
-            let me = a.states[c];
-            let mut grid = [[0u32; GRID_COLUMNS]; GRID_ROWS];
-            let mut nearest = [f32::INFINITY; GRID_CELLS];
-            for &j in at_step.get(&step).into_iter().flatten() {
-                if j as usize == i {
-                    continue;
+    scenes
+        .agents
+        .par_iter()
+        .enumerate()
+        .flat_map_iter(|(i, a)| {
+            let split = split_of(&scenes.name, a.vehicle, spec.split_seed);
+            let quarter = in_quarter_subset(&scenes.name, a.vehicle, spec.split_seed);
+            let n = a.states.len();
+            let at_step = &at_step;
+            ((HISTORY - 1)..n).filter_map(move |c| {
+                let step = a.first_step + c as i64;
+                let future_len = (n - 1 - c).min(FUTURE);
+                if step.rem_euclid(stride) != 0 || future_len < spec.min_future_steps as usize {
+                    return None;
                 }
-                let Some(other) = scenes.agents[j as usize].at(step) else { continue };
-                let row = match other.lane - me.lane {
-                    1 => 0,
-                    0 => 1,
-                    -1 => 2,
-                    _ => continue,
-                };
-                let column = ((other.s - me.s) / CELL_M + GRID_COLUMNS as f32 / 2.0).floor();
-                if !(0.0..GRID_COLUMNS as f32).contains(&column) {
-                    continue;
-                }
-                let cell = row * GRID_COLUMNS + column as usize;
-                let gap = (other.s - me.s).abs();
-                if gap < nearest[cell] {
-                    nearest[cell] = gap;
-                    grid[row][column as usize] = j + 1;
-                }
-            }
-            out.push(Window {
-                recording,
-                agent: i as u32,
-                step,
-                future_len: future_len as u8,
-                lateral: lateral(&a.states, c),
-                longitudinal: longitudinal(&a.states, c, future_len),
-                grid,
-                split,
-                quarter,
-            });
+                Some(Window {
+                    recording,
+                    agent: i as u32,
+                    step,
+                    future_len: future_len as u8,
+                    lateral: lateral(&a.states, c),
+                    longitudinal: longitudinal(&a.states, c, future_len),
+                    grid: grid_of(scenes, at_step.get(&step).map_or(&[][..], Vec::as_slice), i, step, &a.states[c]),
+                    split,
+                    quarter,
+                })
+            })
+        })
+        .collect()
+}
+
+/// The neighbour grid of agent `i` in state `me` at `step`, from the agents present then.
+fn grid_of(scenes: &Scenes, present: &[u32], i: usize, step: i64, me: &State) -> [[u32; GRID_COLUMNS]; GRID_ROWS] {
+    let mut grid = [[0u32; GRID_COLUMNS]; GRID_ROWS];
+    let mut nearest = [[f32::INFINITY; GRID_COLUMNS]; GRID_ROWS];
+    for &j in present {
+        if j as usize == i {
+            continue;
+        }
+        let Some(other) = scenes.agents[j as usize].at(step) else { continue };
+        let row = match other.lane - me.lane {
+            1 => 0,
+            0 => 1,
+            -1 => 2,
+            _ => continue,
+        };
+        let column = ((other.s - me.s) / CELL_M + GRID_COLUMNS as f32 / 2.0).floor();
+        if !(0.0..GRID_COLUMNS as f32).contains(&column) {
+            continue;
+        }
+        let column = column as usize;
+        let gap = (other.s - me.s).abs();
+        if gap < nearest[row][column] {
+            nearest[row][column] = gap;
+            grid[row][column] = j + 1;
         }
     }
-    out
+    grid
 }
 
 fn lateral(states: &[State], c: usize) -> Lateral {
