@@ -58,6 +58,12 @@ struct SumoArgs {
     /// Simulated seconds of warm-up per run.
     #[arg(long, default_value_t = SumoSpec::default().warmup_s)]
     warmup_s: f64,
+    /// Mainline demand, vehicles per hour.
+    #[arg(long, default_value_t = SumoSpec::default().mainline_veh_per_hour)]
+    mainline_veh_per_hour: f64,
+    /// On-ramp demand, vehicles per hour.
+    #[arg(long, default_value_t = SumoSpec::default().ramp_veh_per_hour)]
+    ramp_veh_per_hour: f64,
     #[command(flatten)]
     windows: WindowArgs,
 }
@@ -118,7 +124,15 @@ fn main() -> anyhow::Result<()> {
 }
 
 fn data_sumo(args: &SumoArgs) -> anyhow::Result<()> {
-    let spec = SumoSpec { runs: args.runs, first_seed: args.seed, seconds: args.seconds, warmup_s: args.warmup_s, ..SumoSpec::default() };
+    let spec = SumoSpec {
+        runs: args.runs,
+        first_seed: args.seed,
+        seconds: args.seconds,
+        warmup_s: args.warmup_s,
+        mainline_veh_per_hour: args.mainline_veh_per_hour,
+        ramp_veh_per_hour: args.ramp_veh_per_hour,
+        ..SumoSpec::default()
+    };
     if spec.runs == 0 || !(spec.seconds > 0.0) || spec.warmup_s < 0.0 {
         bail!("--runs and --seconds must be positive and --warmup-s not negative");
     }

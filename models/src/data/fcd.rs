@@ -54,6 +54,10 @@ pub fn load(path: &Path, name: &str, layout: &FcdLayout) -> Result<Recording, Da
             step_s.get_or_insert(t - last_t);
         }
         last_t = t;
+        // A step without any vehicle is written as one row with empty vehicle fields.
+        if row.text(line, id)?.is_empty() {
+            return Ok(());
+        }
         let xv: f32 = row.number(line, x, "vehicle_x")?;
         let dv = row.number::<f32>(line, y, "vehicle_y")? - layout.lane0_y;
         let lane = (dv / layout.lane_width).round() as i32;
@@ -111,7 +115,7 @@ mod tests {
     fn rows_become_road_coordinates_with_profiles() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("fcd.csv");
-        let body = "0.00;h.0;10.0;-12.81;90.00;aggressive;25.0;10;s1_1;0.5;0;0\n0.10;h.0;12.5;-12.81;90.00;aggressive;25.0;12.5;s1_1;0.5;0;0\n0.10;ramp.0;700.0;-40.0;80.00;acc;20.0;0;on_0;0;0;0\n";
+        let body = "0.00;;;;;;;;;;;\n0.00;h.0;10.0;-12.81;90.00;aggressive;25.0;10;s1_1;0.5;0;0\n0.10;h.0;12.5;-12.81;90.00;aggressive;25.0;12.5;s1_1;0.5;0;0\n0.10;ramp.0;700.0;-40.0;80.00;acc;20.0;0;on_0;0;0;0\n";
         std::fs::write(&path, format!("{HEADER}\n{body}")).unwrap();
         let rec = load(&path, "seed-1", &layout()).unwrap();
         assert_eq!(rec.tracks.len(), 1, "the ramp vehicle is outside the study area");

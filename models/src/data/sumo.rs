@@ -57,8 +57,8 @@ impl Default for SumoSpec {
             first_seed: 1,
             seconds: 600.0,
             warmup_s: 60.0,
-            mainline_veh_per_hour: 4400.0,
-            ramp_veh_per_hour: 500.0,
+            mainline_veh_per_hour: 6500.0,
+            ramp_veh_per_hour: 900.0,
             exit_share: 0.1,
             automated_share: 0.2,
         }
