@@ -23,6 +23,7 @@
 
 mod baseline;
 pub mod data;
+pub mod features;
 mod predictor;
 mod scene;
 

@@ -369,13 +369,21 @@ fn windows_of(recording: u32, scenes: &Scenes, spec: &DatasetSpec) -> Vec<Window
 
 /// The neighbour grid of agent `i` in state `me` at `step`, from the agents present then.
 fn grid_of(scenes: &Scenes, present: &[u32], i: usize, step: i64, me: &State) -> [[u32; GRID_COLUMNS]; GRID_ROWS] {
-    let mut grid = [[0u32; GRID_COLUMNS]; GRID_ROWS];
+    let others = present
+        .iter()
+        .filter(|&&j| j as usize != i)
+        .filter_map(|&j| scenes.agents[j as usize].at(step).map(|s| (j + 1, s)));
+    neighbour_grid(me, others).map(|row| row.map(|cell| cell.unwrap_or(0)))
+}
+
+/// The CS-LSTM neighbour grid around `me`: for each cell `[row][column]` the key of the agent
+/// nearest along the road among `others` that fall in it. Rows are the lane to the left, the
+/// own lane and the lane to the right; columns are 4.572 m long, centred on `me`. Used by the
+/// offline windows and by the online feature cache alike.
+pub fn neighbour_grid<'a, K: Copy>(me: &State, others: impl Iterator<Item = (K, &'a State)>) -> [[Option<K>; GRID_COLUMNS]; GRID_ROWS] {
+    let mut grid = [[None; GRID_COLUMNS]; GRID_ROWS];
     let mut nearest = [[f32::INFINITY; GRID_COLUMNS]; GRID_ROWS];
-    for &j in present {
-        if j as usize == i {
-            continue;
-        }
-        let Some(other) = scenes.agents[j as usize].at(step) else { continue };
+    for (key, other) in others {
         let row = match other.lane - me.lane {
             1 => 0,
             0 => 1,
@@ -390,7 +398,7 @@ fn grid_of(scenes: &Scenes, present: &[u32], i: usize, step: i64, me: &State) ->
         let gap = (other.s - me.s).abs();
         if gap < nearest[row][column] {
             nearest[row][column] = gap;
-            grid[row][column] = j + 1;
+            grid[row][column] = Some(key);
         }
     }
     grid

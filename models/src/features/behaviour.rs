@@ -1,0 +1,165 @@
+//! Driver Behavior Profiling (paper section 4.1, "Driver Behavior Profiling", equations 14 to 22)
+//! on the dynamic geometric graph of a step.
+//!
+//! The graph of a step holds every agent of the scene at that step (the recording's agents
+//! offline, the frame's agents online: the same set for the same scene), nodes in ascending id
+//! order. Agents closer than [`RADIUS_M`] are linked. Shortest paths use the distance as the
+//! edge length; the spectral measures use the tie strength `w = 1 - d / r`, so a closer agent is
+//! a stronger tie, the strength is bounded (unlike `1 / d`) and falls continuously to 0 at the
+//! radius, so an agent crossing it does not make the centralities jump. (The paper weights edges
+//! by the distance itself, which makes far agents the strongest ties.)
+//!
+//! Six centralities per agent and step, [`CENTRALITIES`] in this order:
+//! degree `|N_i|` (accumulated over the window by the assembly: `J_t = |N_t| + J_{t-1}`),
+//! closeness, eigenvector, betweenness, power and Katz (alpha 0.5 on the normalised adjacency,
+//! whose lambda_max is 1), all from [`super::centrality`].
+//!
+//! From the window's sequence `C_t` of the six: BMI = `|C_t|`, BTI = `|C_t - C_{t-1}| / 0.2 s`,
+//! BCI = `|C_t - 2 C_{t-1} + C_{t-2}| / (0.2 s)^2` (first and second differences; a step whose
+//! predecessor is unknown differences against 0 change), 18 numbers per agent and step.
+
+use petgraph::graph::NodeIndex;
+
+use super::FeatureError;
+use super::centrality::{self, Link, SceneGraph};
+use super::safety::check_finite;
+use crate::data::windows::{STEP_S, State};
+
+/// Interaction radius of the dynamic geometric graph, metres.
+pub const RADIUS_M: f32 = 30.0;
+/// Katz's attenuation on the normalised adjacency.
+pub const KATZ_ALPHA: f64 = 0.5;
+/// Centralities per agent and step.
+pub const CENTRALITIES: usize = 6;
+/// Behaviour numbers per agent and step: BMI, BTI and BCI of each centrality.
+pub const BEHAVIOUR_FEATURES: usize = 3 * CENTRALITIES;
+
+/// The six raw centralities of one agent at one step: degree count, closeness (1/m),
+/// eigenvector, betweenness, power, Katz.
+pub type Centralities = [f32; CENTRALITIES];
+
+/// Builds the graph of one step and returns every agent's centralities, in the order of
+/// `agents`, which must be sorted by id.
+///
+/// # Errors
+/// [`FeatureError::NonFinite`] for a NaN or infinite state.
+pub fn step_centralities(agents: &[(u32, State)]) -> Result<Vec<Centralities>, FeatureError> {
+    debug_assert!(agents.windows(2).all(|w| w[0].0 < w[1].0), "agents sorted by id");
+    for (id, s) in agents {
+        check_finite(*id, s)?;
+    }
+    let mut g = SceneGraph::with_capacity(agents.len(), agents.len() * 8);
+    for _ in agents {
+        g.add_node(());
+    }
+    let mut degree = vec![0u32; agents.len()];
+    for (a, (_, si)) in agents.iter().enumerate() {
+        for (b, (_, sj)) in agents.iter().enumerate().skip(a + 1) {
+            let (ds, dd) = (si.s - sj.s, si.d - sj.d);
+            if ds.abs() >= RADIUS_M {
+                continue;
+            }
+            let d = (ds * ds + dd * dd).sqrt();
+            if d < RADIUS_M {
+                let link = Link { length: f64::from(d), weight: f64::from(1.0 - d / RADIUS_M) };
+                g.add_edge(NodeIndex::new(a), NodeIndex::new(b), link);
+                degree[a] += 1;
+                degree[b] += 1;
+            }
+        }
+    }
+    let (closeness, betweenness) = centrality::closeness_betweenness(&g);
+    let eigen = centrality::eigenvector(&g);
+    let power = centrality::power(&g);
+    // alpha 0.5 on the normalised adjacency (lambda_max <= 1) always converges.
+    let katz = centrality::katz(&g, KATZ_ALPHA).unwrap_or_else(|_| vec![0.0; agents.len()]);
+    Ok((0..agents.len())
+        .map(|k| [degree[k] as f32, closeness[k] as f32, eigen[k] as f32, betweenness[k] as f32, power[k] as f32, katz[k] as f32])
+        .collect())
+}
+
+/// BMI, BTI and BCI over a window, `[step][18]`, from the centralities of the window's steps
+/// preceded by the two steps before it (`c[0]`, `c[1]`; `c[2..]` are the window). The degree
+/// (index 0) is accumulated from the window's first step on.
+pub fn behaviour_window(c: &[Option<Centralities>]) -> Vec<[f32; BEHAVIOUR_FEATURES]> {
+    let dt = STEP_S as f32;
+    let mut cumulative = 0.0f32;
+    // The degree sequence as the model sees it: accumulated within the window, 0 before it.
+    let seq: Vec<Option<Centralities>> = c
+        .iter()
+        .enumerate()
+        .map(|(k, x)| {
+            x.map(|mut x| {
+                if k >= 2 {
+                    cumulative += x[0];
+                    x[0] = cumulative;
+                } else {
+                    x[0] = 0.0;
+                }
+                x
+            })
+        })
+        .collect();
+    (2..seq.len())
+        .map(|k| {
+            let mut out = [0.0f32; BEHAVIOUR_FEATURES];
+            let Some(now) = seq[k] else { return out };
+            for m in 0..CENTRALITIES {
+                let prev = seq[k - 1].map_or(now[m], |p| p[m]);
+                let prev2 = seq[k - 2].map_or(prev, |p| p[m]);
+                out[m] = now[m].abs();
+                out[CENTRALITIES + m] = (now[m] - prev).abs() / dt;
+                out[2 * CENTRALITIES + m] = (now[m] - 2.0 * prev + prev2).abs() / (dt * dt);
+            }
+            out
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn at(s: f32, d: f32) -> State {
+        State { s, d, ..State::default() }
+    }
+
+    /// Cars at 0, 20 and 40 m: 0-20 and 20-40 are linked, 0-40 is beyond 30 m, so a path
+    /// graph; the middle car has degree 2 and betweenness 1. A car at 140 m is isolated.
+    /// Moving the last car to 25 m links all three (a triangle, degree 2 each).
+    #[test]
+    fn a_platoon_is_a_path_graph() {
+        let agents = [(1, at(0.0, 0.0)), (2, at(20.0, 0.0)), (3, at(40.0, 0.0)), (4, at(140.0, 0.0))];
+        let c = step_centralities(&agents).unwrap();
+        assert_eq!([c[0][0], c[1][0], c[2][0], c[3][0]], [1.0, 2.0, 1.0, 0.0]);
+        assert!((c[1][3] - 1.0).abs() < 1e-6 && c[0][3] == 0.0);
+        assert_eq!(c[3], [0.0; 6], "an isolated agent has no centrality");
+        let triangle = step_centralities(&[(1, at(0.0, 0.0)), (2, at(20.0, 0.0)), (3, at(25.0, 0.0))]).unwrap();
+        assert!(triangle.iter().all(|c| c[0] == 2.0));
+    }
+
+    #[test]
+    fn a_single_agent_has_zero_centralities() {
+        assert_eq!(step_centralities(&[(9, at(0.0, 0.0))]).unwrap(), vec![[0.0; 6]]);
+    }
+
+    #[test]
+    fn nan_input_is_an_error_not_nan_output() {
+        let err = step_centralities(&[(1, at(0.0, 0.0)), (2, at(f32::NAN, 0.0))]).unwrap_err();
+        assert!(matches!(err, FeatureError::NonFinite { agent: 2 }));
+    }
+
+    /// Closeness 1, 2, 4 over three window steps (after two absent steps): BTI at the last step
+    /// is |4 - 2| / 0.2 = 10, BCI |4 - 4 + 1| / 0.04 = 25. The degree 1, 1, 1 accumulates to
+    /// 1, 2, 3.
+    #[test]
+    fn behaviour_indices_are_differences_of_the_centralities() {
+        let step = |c: f32| Some([1.0, c, 0.0, 0.0, 0.0, 0.0]);
+        let w = behaviour_window(&[None, None, step(1.0), step(2.0), step(4.0)]);
+        assert_eq!(w.len(), 3);
+        assert_eq!((w[2][1], w[2][7]), (4.0, 10.0));
+        assert!((w[2][13] - 25.0).abs() < 1e-4, "{}", w[2][13]);
+        assert_eq!((w[0][0], w[1][0], w[2][0]), (1.0, 2.0, 3.0));
+        assert_eq!(w[0][7], 0.0, "no predecessor: no change");
+    }
+}

@@ -1,0 +1,142 @@
+//! The cognitive features of the paper, one definition used offline (training, evaluation) and
+//! online (the server), so both see the same numbers.
+//!
+//! - [`safety`]: Quantitative Safety Assessment, target against each neighbour (eq. 3-13).
+//! - [`behaviour`]: Driver Behavior Profiling on the dynamic geometric graph (eq. 14-22), with the
+//!   graph algorithms in [`centrality`].
+//! - [`priority`]: the Priority-Aware vectors S and P (section 4.2).
+//!
+//! Per-step values are computed once per step: an agent's centralities at a step depend only on
+//! the scene at that step, and its state deltas only on its own states, so a past step never
+//! changes. A window's features ([`WindowFeatures`]) are then assembled from the 18 steps ending
+//! at its current step (16 of history and 2 before them for the differences) by [`assemble`].
+//! [`offline`] computes the steps from a [`Dataset`](crate::data::windows::Dataset);
+//! [`online`] keeps them per agent as frames arrive.
+//!
+//! Slots: 0 is the target, 1..=39 the cells of the 13 x 3 neighbour grid (`row * 13 + column`).
+//! Shapes (row-major, flat `f32`): `present [40, 16]`, `safety [40, 16, 5]` (slot 0 zero),
+//! `behaviour [40, 16, 18]`, `deltas [40, 16, 6]`, `relative [40, 16, 6]`.
+
+pub mod behaviour;
+pub mod centrality;
+pub mod offline;
+pub mod online;
+pub mod priority;
+pub mod safety;
+
+use crate::data::windows::{GRID_CELLS, HISTORY, State};
+use behaviour::{BEHAVIOUR_FEATURES, Centralities, behaviour_window};
+use priority::{PRIORITY_FEATURES, relative, step_delta};
+use safety::{PAIR_FEATURES, pair_window};
+
+/// Agent slots of a window: the target and the 39 grid cells.
+pub const SLOTS: usize = 1 + GRID_CELLS;
+/// Steps kept per agent: the 16 of history and the 2 before them.
+pub const STEPS_KEPT: usize = HISTORY + 2;
+
+/// Why features cannot be computed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum FeatureError {
+    /// A state holds NaN or an infinite value.
+    #[error("agent {agent} has a NaN or infinite state")]
+    NonFinite {
+        /// The agent's id.
+        agent: u32,
+    },
+    /// The target is not in the scene at the window's current step.
+    #[error("target {target} is not in the scene at step {step}")]
+    UnknownTarget {
+        /// The target's id.
+        target: u32,
+        /// The step asked for.
+        step: i64,
+    },
+    /// A frame's step is not after the previous one.
+    #[error("step {got} is not after the previous step {previous}")]
+    TimeBackwards {
+        /// The last step observed.
+        previous: i64,
+        /// The step offered.
+        got: i64,
+    },
+}
+
+/// One agent's last [`STEPS_KEPT`] steps, oldest first, as the assembly reads them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentSteps {
+    /// The vehicle's id.
+    pub vehicle: u32,
+    /// States; `None` where the agent was not in the scene.
+    pub states: [Option<State>; STEPS_KEPT],
+    /// Centralities at the same steps.
+    pub centralities: [Option<Centralities>; STEPS_KEPT],
+}
+
+/// The features of one window, flat, shapes in the module docs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct WindowFeatures {
+    /// The vehicle id in each slot (`None`: empty grid cell).
+    pub vehicles: [Option<u32>; SLOTS],
+    /// 1 where the slot's agent is in the scene at the step, else 0. `[40, 16]`.
+    pub present: Vec<f32>,
+    /// Target against the slot's agent: 1/TTC, TET, TIT, SPR, DRV. `[40, 16, 5]`.
+    pub safety: Vec<f32>,
+    /// BMI, BTI, BCI of the six centralities. `[40, 16, 18]`.
+    pub behaviour: Vec<f32>,
+    /// S: the agent's own step deltas. `[40, 16, 6]`.
+    pub deltas: Vec<f32>,
+    /// P: the agent minus the target. `[40, 16, 6]`.
+    pub relative: Vec<f32>,
+}
+
+impl WindowFeatures {
+    /// The largest absolute difference between two windows' features, over every tensor
+    /// (infinite when the slots hold different vehicles).
+    pub fn max_abs_diff(&self, other: &WindowFeatures) -> f32 {
+        if self.vehicles != other.vehicles {
+            return f32::INFINITY;
+        }
+        let pairs = [
+            (&self.present, &other.present),
+            (&self.safety, &other.safety),
+            (&self.behaviour, &other.behaviour),
+            (&self.deltas, &other.deltas),
+            (&self.relative, &other.relative),
+        ];
+        pairs.iter().flat_map(|(a, b)| a.iter().zip(b.iter()).map(|(x, y)| (x - y).abs())).fold(0.0, f32::max)
+    }
+}
+
+/// Assembles a window from the steps of its target (slot 0) and its grid neighbours.
+pub fn assemble(slots: &[Option<AgentSteps>; SLOTS]) -> WindowFeatures {
+    let h = HISTORY;
+    let mut f = WindowFeatures {
+        vehicles: std::array::from_fn(|k| slots[k].as_ref().map(|a| a.vehicle)),
+        present: vec![0.0; SLOTS * h],
+        safety: vec![0.0; SLOTS * h * PAIR_FEATURES],
+        behaviour: vec![0.0; SLOTS * h * BEHAVIOUR_FEATURES],
+        deltas: vec![0.0; SLOTS * h * PRIORITY_FEATURES],
+        relative: vec![0.0; SLOTS * h * PRIORITY_FEATURES],
+    };
+    let Some(target) = &slots[0] else { return f };
+    let target_window = &target.states[2..];
+    for (slot, agent) in slots.iter().enumerate() {
+        let Some(agent) = agent else { continue };
+        let window = &agent.states[2..];
+        let behaviour = behaviour_window(&agent.centralities);
+        let pairs = (slot > 0).then(|| pair_window(target_window, window));
+        for k in 0..h {
+            let at = slot * h + k;
+            f.present[at] = f32::from(u8::from(window[k].is_some()));
+            f.behaviour[at * BEHAVIOUR_FEATURES..(at + 1) * BEHAVIOUR_FEATURES].copy_from_slice(&behaviour[k]);
+            let delta = step_delta(agent.states[k + 2].as_ref(), agent.states[k + 1].as_ref());
+            f.deltas[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES].copy_from_slice(&delta);
+            let rel = relative(window[k].as_ref(), target_window[k].as_ref());
+            f.relative[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES].copy_from_slice(&rel);
+            if let Some(pairs) = &pairs {
+                f.safety[at * PAIR_FEATURES..(at + 1) * PAIR_FEATURES].copy_from_slice(&pairs[k]);
+            }
+        }
+    }
+    f
+}

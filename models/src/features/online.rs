@@ -1,0 +1,153 @@
+//! Window features as frames arrive: the server's incremental path.
+//!
+//! [`OnlineFeatures`] takes one scene per 5 Hz step. For that step it builds the step's graph once
+//! (all agents) and appends every agent's state and centralities to its ring of the last
+//! [`STEPS_KEPT`] steps: work proportional to agents x neighbours, independent of the history
+//! length. A window is then assembled from the rings of the target and its grid neighbours.
+//!
+//! Missed perception frames: when the step jumps by up to [`MAX_GAP_STEPS`] + 1, every agent seen
+//! both before and after the gap is filled in by linear interpolation, and the filled steps get
+//! their own graphs, exactly as the drop-k test sets are built offline. Longer gaps are not
+//! filled: the steps stay unknown.
+
+use std::collections::{HashMap, VecDeque};
+
+use super::behaviour::{Centralities, step_centralities};
+use super::safety::check_finite;
+use super::{AgentSteps, FeatureError, SLOTS, STEPS_KEPT, WindowFeatures, assemble};
+use crate::data::windows::{GRID_COLUMNS, State, neighbour_grid};
+
+/// The longest run of missed steps filled by interpolation (1.6 s at 5 Hz).
+pub const MAX_GAP_STEPS: i64 = 8;
+
+#[derive(Debug, Clone)]
+struct Ring {
+    steps: VecDeque<(i64, State, Centralities)>,
+}
+
+/// The per-stream feature cache.
+#[derive(Debug, Clone, Default)]
+pub struct OnlineFeatures {
+    agents: HashMap<u32, Ring>,
+    last_step: Option<i64>,
+}
+
+impl OnlineFeatures {
+    /// An empty cache.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The last step observed.
+    pub fn last_step(&self) -> Option<i64> {
+        self.last_step
+    }
+
+    /// Agents with kept steps.
+    pub fn len(&self) -> usize {
+        self.agents.len()
+    }
+
+    /// Whether no agent is kept.
+    pub fn is_empty(&self) -> bool {
+        self.agents.is_empty()
+    }
+
+    /// Adds the scene of `step`: every agent's id and state. Filling a gap of up to
+    /// [`MAX_GAP_STEPS`] steps first, as described in the module docs.
+    ///
+    /// # Errors
+    /// [`FeatureError::TimeBackwards`] when `step` is not after the last one,
+    /// [`FeatureError::NonFinite`] for a NaN or infinite state; the cache is unchanged then.
+    pub fn observe(&mut self, step: i64, agents: &[(u32, State)]) -> Result<(), FeatureError> {
+        if let Some(previous) = self.last_step.filter(|&p| step <= p) {
+            return Err(FeatureError::TimeBackwards { previous, got: step });
+        }
+        for (id, s) in agents {
+            check_finite(*id, s)?;
+        }
+        let mut now: Vec<(u32, State)> = agents.to_vec();
+        now.sort_by_key(|(id, _)| *id);
+        if let Some(last) = self.last_step.filter(|&l| step - l > 1 && step - l - 1 <= MAX_GAP_STEPS) {
+            let before: Vec<(u32, State)> = now
+                .iter()
+                .filter_map(|(id, _)| {
+                    let ring = self.agents.get(id)?;
+                    let &(s, state, _) = ring.steps.back()?;
+                    (s == last).then_some((*id, state))
+                })
+                .collect();
+            for k in last + 1..step {
+                let w = (k - last) as f32 / (step - last) as f32;
+                let filled: Vec<(u32, State)> = before
+                    .iter()
+                    .map(|(id, b)| {
+                        let after = now.iter().find(|(j, _)| j == id).map(|(_, s)| s).unwrap_or(b);
+                        (*id, b.lerp(after, w))
+                    })
+                    .collect();
+                self.push(k, &filled)?;
+            }
+        }
+        self.push(step, &now)?;
+        // Agents unseen for longer than the kept steps can no longer be in any window.
+        self.agents.retain(|_, ring| ring.steps.back().is_some_and(|(s, _, _)| step - s < STEPS_KEPT as i64));
+        Ok(())
+    }
+
+    fn push(&mut self, step: i64, agents: &[(u32, State)]) -> Result<(), FeatureError> {
+        let centralities = step_centralities(agents)?;
+        for ((id, state), c) in agents.iter().zip(centralities) {
+            let ring = self.agents.entry(*id).or_insert_with(|| Ring { steps: VecDeque::with_capacity(STEPS_KEPT) });
+            if ring.steps.len() == STEPS_KEPT {
+                ring.steps.pop_front();
+            }
+            ring.steps.push_back((step, *state, c));
+        }
+        self.last_step = Some(step);
+        Ok(())
+    }
+
+    fn steps_of(&self, id: u32, step: i64) -> Option<AgentSteps> {
+        let ring = self.agents.get(&id)?;
+        let first = step - (STEPS_KEPT as i64 - 1);
+        let mut steps = AgentSteps { vehicle: id, states: [None; STEPS_KEPT], centralities: [None; STEPS_KEPT] };
+        for &(s, state, c) in &ring.steps {
+            if let Ok(k) = usize::try_from(s - first) {
+                if k < STEPS_KEPT {
+                    steps.states[k] = Some(state);
+                    steps.centralities[k] = Some(c);
+                }
+            }
+        }
+        Some(steps)
+    }
+
+    /// The features of the window of `target` at the last observed step, its neighbours found
+    /// with the same grid as the offline windows.
+    ///
+    /// # Errors
+    /// [`FeatureError::UnknownTarget`] when the target is not in the last scene.
+    pub fn window(&self, target: u32) -> Result<WindowFeatures, FeatureError> {
+        let step = self.last_step.ok_or(FeatureError::UnknownTarget { target, step: 0 })?;
+        let current = |id: &u32| -> Option<State> {
+            let &(s, state, _) = self.agents.get(id)?.steps.back()?;
+            (s == step).then_some(state)
+        };
+        let me = current(&target).ok_or(FeatureError::UnknownTarget { target, step })?;
+        let mut present: Vec<(u32, State)> =
+            self.agents.keys().filter(|&&id| id != target).filter_map(|id| current(id).map(|s| (*id, s))).collect();
+        present.sort_by_key(|(id, _)| *id);
+        let grid = neighbour_grid(&me, present.iter().map(|(id, s)| (*id, s)));
+        let mut slots: [Option<AgentSteps>; SLOTS] = std::array::from_fn(|_| None);
+        slots[0] = self.steps_of(target, step);
+        for (row, cells) in grid.iter().enumerate() {
+            for (column, cell) in cells.iter().enumerate() {
+                if let Some(id) = cell {
+                    slots[1 + row * GRID_COLUMNS + column] = self.steps_of(*id, step);
+                }
+            }
+        }
+        Ok(assemble(&slots))
+    }
+}

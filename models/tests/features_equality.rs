@@ -1,0 +1,82 @@
+//! The server's incremental feature path gives the same numbers as the offline path, window by
+//! window, on synthetic traffic (always) and on the real CommonRoad files (when present); also
+//! when perception misses frames, against the drop-k test sets.
+
+mod support;
+
+use std::path::PathBuf;
+
+use cogtraj_models::data::windows::{Dataset, DatasetSpec, Drop};
+use cogtraj_models::data::{Recording, Source, Track, TrackPoint, read_path};
+
+/// Six lanes of traffic at 10 Hz for 40 s with lane changes and speed waves.
+fn synthetic() -> Recording {
+    let mut tracks = Vec::new();
+    for id in 0..36u32 {
+        let lane0 = (id % 6) as i32;
+        let s0 = (id / 6) as f32 * 22.0 + lane0 as f32 * 3.0;
+        let points = (0..400)
+            .map(|k| {
+                let t = k as f64 * 0.1;
+                let v = 20.0 + 3.0 * ((t as f32) * 0.3 + id as f32).sin();
+                let change = id % 5 == 0 && t > 15.0;
+                let lane = if change && t > 17.0 { (lane0 + 1).min(5) } else { lane0 };
+                let d = lane0 as f32 * 3.66 + if change { ((t as f32 - 15.0) / 4.0).min(1.0) * 3.66 } else { 0.0 };
+                TrackPoint { t, s: s0 + 20.0 * t as f32 + 5.0 * ((t as f32) * 0.2).sin(), d, v_s: v, v_d: if change { 0.9 } else { 0.0 }, a_s: 0.9 * ((t as f32) * 0.3).cos(), a_d: 0.0, lane }
+            })
+            .collect();
+        tracks.push(Track { id: id + 100, kind: cogtraj_proto::AgentKind::Human, profile: None, length: 4.5, width: 1.8, points });
+    }
+    Recording { name: "synthetic".into(), source: Source::Sumo, sample_rate_hz: 10.0, tracks }
+}
+
+fn shared_commonroad() -> Option<PathBuf> {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/ngsim-us101-commonroad");
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        eprintln!("skipped: {} is not here", dir.display());
+        None
+    }
+}
+
+const TOLERANCE: f32 = 1e-5;
+
+#[test]
+fn online_equals_offline_on_synthetic_traffic() {
+    let dataset = Dataset::build(&[synthetic()], DatasetSpec { window_stride: 1, ..DatasetSpec::default() });
+    let c = support::replay(&dataset, None);
+    assert_eq!(c.windows, dataset.windows.len(), "every window compared");
+    assert!(c.max_abs_diff <= TOLERANCE, "max difference {}", c.max_abs_diff);
+}
+
+#[test]
+fn filled_gaps_equal_the_drop_test_sets_on_synthetic_traffic() {
+    let dataset = Dataset::build(&[synthetic()], DatasetSpec { window_stride: 1, ..DatasetSpec::default() });
+    for steps in [3, 5, 8] {
+        let c = support::replay(&dataset, Some((Drop { steps }, 30)));
+        assert!(c.windows > 50, "drop-{steps}: {} windows", c.windows);
+        assert!(c.max_abs_diff <= TOLERANCE, "drop-{steps}: max difference {}", c.max_abs_diff);
+    }
+}
+
+#[test]
+fn online_equals_offline_on_the_commonroad_files() {
+    let Some(dir) = shared_commonroad() else { return };
+    let dataset = Dataset::build(&read_path(&dir).unwrap(), DatasetSpec::default());
+    let c = support::replay(&dataset, None);
+    assert_eq!(c.windows, dataset.windows.len());
+    assert!(c.max_abs_diff <= TOLERANCE, "max difference {}", c.max_abs_diff);
+    let c = support::replay(&dataset, Some((Drop { steps: 5 }, 10)));
+    assert!(c.windows > 100 && c.max_abs_diff <= TOLERANCE, "drop-5: {c:?}");
+}
+
+#[test]
+fn a_window_of_a_busy_scene_has_neighbours_and_risk() {
+    let dataset = Dataset::build(&[synthetic()], DatasetSpec::default());
+    let offline = cogtraj_models::features::offline::OfflineFeatures::new(&dataset);
+    let w = dataset.windows.iter().max_by_key(|w| w.neighbours().count()).unwrap();
+    let f = offline.window(w, None).unwrap();
+    assert!(f.vehicles.iter().skip(1).filter(|v| v.is_some()).count() >= 3);
+    assert!(f.behaviour.iter().any(|&x| x > 0.0) && f.safety.iter().all(|x| x.is_finite()));
+}

@@ -1,0 +1,77 @@
+//! The offline/online equality check shared by the tests that run it on different data.
+#![allow(dead_code)] // each test file uses part of it
+
+use std::collections::HashMap;
+
+use cogtraj_models::data::windows::{Dataset, Drop, HISTORY, State, Window};
+use cogtraj_models::features::offline::OfflineFeatures;
+use cogtraj_models::features::online::OnlineFeatures;
+
+/// What a replay compared.
+#[derive(Debug, Default)]
+pub struct Comparison {
+    /// Windows compared.
+    pub windows: usize,
+    /// Largest absolute difference seen.
+    pub max_abs_diff: f32,
+}
+
+/// Replays every recording of `dataset` step by step through [`OnlineFeatures`] and compares
+/// each window's online features with the offline ones. With `drop`, the frames of the drop
+/// steps of every `gap_every`-th window's history are withheld from the online path (perception
+/// missed them), and those windows are compared with the offline drop-k features; windows whose
+/// history a withheld frame touches otherwise are skipped.
+pub fn replay(dataset: &Dataset, drop: Option<(Drop, usize)>) -> Comparison {
+    let offline = OfflineFeatures::new(dataset);
+    let mut out = Comparison::default();
+    for (r, scenes) in dataset.scenes.iter().enumerate() {
+        let windows: Vec<&Window> = dataset.windows.iter().filter(|w| w.recording as usize == r).collect();
+        // Windows with gaps, and the frames withheld for them.
+        let mut gapped: HashMap<i64, Drop> = HashMap::new();
+        let mut withheld: Vec<i64> = Vec::new();
+        if let Some((d, every)) = drop {
+            let mut steps: Vec<i64> = windows.iter().map(|w| w.step).collect();
+            steps.sort_unstable();
+            steps.dedup();
+            let mut last_end = i64::MIN;
+            for &step in steps.iter().step_by(every.max(1)) {
+                let start = step - (HISTORY as i64 - 1) + *d.range().start() as i64;
+                if start - 2 <= last_end {
+                    continue;
+                }
+                gapped.insert(step, d);
+                withheld.extend(start..=step - (HISTORY as i64 - 1) + *d.range().end() as i64);
+                last_end = step;
+            }
+        }
+        let touched = |w: &Window| withheld.iter().any(|&s| s > w.step - 18 && s <= w.step);
+        let mut by_step: HashMap<i64, Vec<&Window>> = HashMap::new();
+        for w in &windows {
+            by_step.entry(w.step).or_default().push(w);
+        }
+        let (first, last) = scenes.agents.iter().fold((i64::MAX, i64::MIN), |(f, l), a| {
+            (f.min(a.first_step), l.max(a.first_step + a.states.len() as i64 - 1))
+        });
+        let mut online = OnlineFeatures::new();
+        for step in first..=last {
+            if withheld.contains(&step) {
+                continue;
+            }
+            let frame: Vec<(u32, State)> =
+                scenes.agents.iter().filter_map(|a| a.at(step).map(|s| (a.vehicle, *s))).collect();
+            online.observe(step, &frame).expect("online observe");
+            for w in by_step.get(&step).into_iter().flatten() {
+                let d = gapped.get(&w.step).copied();
+                if d.is_none() && touched(w) {
+                    continue;
+                }
+                let vehicle = scenes.agents[w.agent as usize].vehicle;
+                let on = online.window(vehicle).expect("online window");
+                let off = offline.window(w, d).expect("offline window");
+                out.max_abs_diff = out.max_abs_diff.max(on.max_abs_diff(&off));
+                out.windows += 1;
+            }
+        }
+    }
+    out
+}
