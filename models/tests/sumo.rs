@@ -3,11 +3,23 @@
 //! the dataset is the same both times, holds windows in every split, and keeps each vehicle in
 //! one split.
 
+mod support;
+
 use std::path::PathBuf;
 use std::process::Command;
+use std::sync::Mutex;
 
 use cogtraj_models::data::cache;
 use cogtraj_models::data::stats::Stats;
+use cogtraj_models::data::sumo::{self, SumoSpec};
+use cogtraj_models::data::windows::{Dataset, DatasetSpec, Drop};
+
+/// The tests of this file share one SUMO installation: the first installs it, the others wait.
+static SUMO: Mutex<()> = Mutex::new(());
+
+fn venv() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.venv/sumo")
+}
 
 fn cogtraj(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_cogtraj")).args(args).output().expect("cogtraj runs")
@@ -15,7 +27,8 @@ fn cogtraj(args: &[&str]) -> std::process::Output {
 
 #[test]
 fn a_minute_of_sumo_traffic_becomes_a_deterministic_dataset() {
-    let venv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.venv/sumo");
+    let _installing = SUMO.lock().unwrap_or_else(|e| e.into_inner());
+    let venv = venv();
     let dir = tempfile::tempdir().unwrap();
     let mut caches = Vec::new();
     for run in ["a", "b"] {
@@ -47,4 +60,20 @@ fn stats_on_a_missing_file_is_a_clear_error() {
     let out = cogtraj(&["data", "stats", "/nonexistent/dataset.cgds"]);
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/dataset.cgds"));
+}
+
+#[test]
+fn online_features_equal_offline_features_on_sumo_traffic() {
+    let recordings = {
+        let _installing = SUMO.lock().unwrap_or_else(|e| e.into_inner());
+        let dir = tempfile::tempdir().unwrap();
+        let spec = SumoSpec { runs: 1, first_seed: 5, seconds: 45.0, warmup_s: 30.0, ..SumoSpec::default() };
+        sumo::generate(&spec, dir.path(), &venv(), |_| {}).expect("SUMO runs")
+    };
+    let dataset = Dataset::build(&recordings, DatasetSpec { window_stride: 3, ..DatasetSpec::default() });
+    let c = support::replay(&dataset, None);
+    assert!(c.windows == dataset.windows.len() && c.windows > 500, "{c:?}");
+    assert!(c.max_abs_diff <= 1e-5, "max difference {}", c.max_abs_diff);
+    let c = support::replay(&dataset, Some((Drop { steps: 8 }, 12)));
+    assert!(c.windows > 100 && c.max_abs_diff <= 1e-5, "drop-8: {c:?}");
 }

@@ -32,6 +32,39 @@ pub enum CentralityError {
     },
 }
 
+/// The graph's adjacency in compressed rows, for the inner loops (petgraph's edge lists are
+/// linked lists; walking arrays is several times faster).
+struct Csr {
+    start: Vec<usize>,
+    target: Vec<usize>,
+    length: Vec<f64>,
+    weight: Vec<f64>,
+}
+
+impl Csr {
+    fn new(g: &SceneGraph) -> Self {
+        let n = g.node_count();
+        let mut csr = Csr { start: Vec::with_capacity(n + 1), target: Vec::new(), length: Vec::new(), weight: Vec::new() };
+        for v in 0..n {
+            csr.start.push(csr.target.len());
+            let mut edges: Vec<(usize, Link)> = g.edges(NodeIndex::new(v)).map(|e| (e.target().index(), *e.weight())).collect();
+            // A fixed neighbour order keeps every sum in the same order on every path.
+            edges.sort_by_key(|(u, _)| *u);
+            for (u, link) in edges {
+                csr.target.push(u);
+                csr.length.push(link.length);
+                csr.weight.push(link.weight);
+            }
+        }
+        csr.start.push(csr.target.len());
+        csr
+    }
+
+    fn edges(&self, v: usize) -> std::ops::Range<usize> {
+        self.start[v]..self.start[v + 1]
+    }
+}
+
 /// Connected components as lists of node indices, in order of their smallest node.
 pub fn components(g: &SceneGraph) -> Vec<Vec<usize>> {
     let n = g.node_count();
@@ -86,6 +119,8 @@ pub fn closeness_betweenness(g: &SceneGraph) -> (Vec<f64>, Vec<f64>) {
     let mut preds: Vec<Vec<usize>> = vec![Vec::new(); n];
     let mut order: Vec<usize> = Vec::with_capacity(n);
     let mut heap = std::collections::BinaryHeap::new();
+    let mut settled = vec![false; n];
+    let csr = Csr::new(g);
     const TIE: f64 = 1e-9;
     for s in 0..n {
         if component_size[s] < 2 {
@@ -94,21 +129,21 @@ pub fn closeness_betweenness(g: &SceneGraph) -> (Vec<f64>, Vec<f64>) {
         dist.fill(f64::INFINITY);
         sigma.fill(0.0);
         delta.fill(0.0);
+        settled.fill(false);
         preds.iter_mut().for_each(Vec::clear);
         order.clear();
         dist[s] = 0.0;
         sigma[s] = 1.0;
         heap.push(std::cmp::Reverse((Ordered(0.0), s)));
-        let mut settled = vec![false; n];
         while let Some(std::cmp::Reverse((Ordered(d), v))) = heap.pop() {
             if settled[v] || d > dist[v] {
                 continue;
             }
             settled[v] = true;
             order.push(v);
-            for e in g.edges(NodeIndex::new(v)) {
-                let u = e.target().index();
-                let nd = d + e.weight().length;
+            for e in csr.edges(v) {
+                let u = csr.target[e];
+                let nd = d + csr.length[e];
                 if nd < dist[u] - TIE {
                     dist[u] = nd;
                     sigma[u] = sigma[v];
@@ -151,24 +186,29 @@ impl Ord for Ordered {
     }
 }
 
-/// Iterations of the power methods at most, and their tolerance on the max-norm change.
-const MAX_ITERATIONS: usize = 500;
-const TOLERANCE: f64 = 1e-10;
+/// Iterations of the power methods at most, and their tolerance on the max-norm change of the
+/// normalised vector (results are stored as f32, whose resolution is about 1e-7).
+const MAX_ITERATIONS: usize = 300;
+const TOLERANCE: f64 = 1e-8;
 
 /// Eigenvector centrality per component: the principal eigenvector of the tie strengths `W`
 /// (power iteration on `W + I`, which has the same eigenvectors and converges on bipartite
 /// graphs too), scaled so the component's most central node is 1; 0 for an isolated node.
 pub fn eigenvector(g: &SceneGraph) -> Vec<f64> {
     let n = g.node_count();
+    let csr = Csr::new(g);
     let mut out = vec![0.0; n];
+    let mut x: Vec<f64> = vec![1.0; n];
+    let mut y = vec![0.0; n];
     for c in components(g).into_iter().filter(|c| c.len() > 1) {
-        let mut x: Vec<f64> = vec![1.0; n];
+        for &v in &c {
+            x[v] = 1.0;
+        }
         for _ in 0..MAX_ITERATIONS {
-            let mut y = vec![0.0; n];
             for &v in &c {
                 y[v] = x[v];
-                for e in g.edges(NodeIndex::new(v)) {
-                    y[v] += e.weight().weight * x[e.target().index()];
+                for e in csr.edges(v) {
+                    y[v] += csr.weight[e] * x[csr.target[e]];
                 }
             }
             let max = c.iter().map(|&v| y[v]).fold(0.0, f64::max);
@@ -179,8 +219,8 @@ pub fn eigenvector(g: &SceneGraph) -> Vec<f64> {
             for &v in &c {
                 y[v] /= max;
                 change = change.max((y[v] - x[v]).abs());
+                x[v] = y[v];
             }
-            x = y;
             if change < TOLERANCE {
                 break;
             }
@@ -250,6 +290,17 @@ pub fn katz(g: &SceneGraph, alpha: f64) -> Result<Vec<f64>, CentralityError> {
     if lambda > 0.0 && alpha * lambda >= 1.0 - 1e-12 {
         return Err(CentralityError::KatzDiverges { alpha, limit: 1.0 / lambda });
     }
+    Ok(katz_below_one(g, alpha))
+}
+
+/// Katz centrality for an `alpha` in [0, 1): the normalised adjacency's lambda_max is at most 1,
+/// so such an alpha always converges and needs no eigenvalue estimate (which costs more than the
+/// centrality itself).
+///
+/// # Panics
+/// In debug builds, when `alpha` is outside [0, 1).
+pub fn katz_below_one(g: &SceneGraph, alpha: f64) -> Vec<f64> {
+    debug_assert!((0.0..1.0).contains(&alpha), "alpha {alpha} must be in [0, 1)");
     let degree = weighted_degree(g);
     let n = g.node_count();
     let mut x = vec![0.0; n];
@@ -262,7 +313,7 @@ pub fn katz(g: &SceneGraph, alpha: f64) -> Result<Vec<f64>, CentralityError> {
             break;
         }
     }
-    Ok(x)
+    x
 }
 
 /// Power centrality: `sum_{k=1}^{4} (A^k)_ii / k!` on the normalised adjacency `A`, the diagonal

@@ -30,6 +30,8 @@ struct Ring {
 pub struct OnlineFeatures {
     agents: HashMap<u32, Ring>,
     last_step: Option<i64>,
+    /// The last scene, sorted by id: where the grids of the windows are looked up.
+    current: Vec<(u32, State)>,
 }
 
 impl OnlineFeatures {
@@ -90,6 +92,7 @@ impl OnlineFeatures {
             }
         }
         self.push(step, &now)?;
+        self.current = now;
         // Agents unseen for longer than the kept steps can no longer be in any window.
         self.agents.retain(|_, ring| ring.steps.back().is_some_and(|(s, _, _)| step - s < STEPS_KEPT as i64));
         Ok(())
@@ -130,15 +133,10 @@ impl OnlineFeatures {
     /// [`FeatureError::UnknownTarget`] when the target is not in the last scene.
     pub fn window(&self, target: u32) -> Result<WindowFeatures, FeatureError> {
         let step = self.last_step.ok_or(FeatureError::UnknownTarget { target, step: 0 })?;
-        let current = |id: &u32| -> Option<State> {
-            let &(s, state, _) = self.agents.get(id)?.steps.back()?;
-            (s == step).then_some(state)
-        };
-        let me = current(&target).ok_or(FeatureError::UnknownTarget { target, step })?;
-        let mut present: Vec<(u32, State)> =
-            self.agents.keys().filter(|&&id| id != target).filter_map(|id| current(id).map(|s| (*id, s))).collect();
-        present.sort_by_key(|(id, _)| *id);
-        let grid = neighbour_grid(&me, present.iter().map(|(id, s)| (*id, s)));
+        let at = self.current.binary_search_by_key(&target, |(id, _)| *id);
+        let me = at.map(|i| self.current[i].1).map_err(|_| FeatureError::UnknownTarget { target, step })?;
+        let others = self.current.iter().filter(|(id, _)| *id != target).map(|(id, s)| (*id, s));
+        let grid = neighbour_grid(&me, others);
         let mut slots: [Option<AgentSteps>; SLOTS] = std::array::from_fn(|_| None);
         slots[0] = self.steps_of(target, step);
         for (row, cells) in grid.iter().enumerate() {
