@@ -24,6 +24,7 @@
 mod baseline;
 pub mod data;
 pub mod features;
+pub mod plot;
 mod predictor;
 mod scene;
 

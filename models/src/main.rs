@@ -22,6 +22,25 @@ enum Command {
     /// Datasets: generate, build, inspect.
     #[command(subcommand)]
     Data(DataCommand),
+    /// Pictures.
+    #[command(subcommand)]
+    Plot(PlotCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum PlotCommand {
+    /// One recorded moment as a PNG: vehicles on the lanes, the target marked, neighbours shaded
+    /// by perceived risk and aggressiveness.
+    Scene {
+        /// A `.cgds` dataset cache.
+        dataset: PathBuf,
+        /// Index of the window to draw; by default the test window with the most neighbours.
+        #[arg(long)]
+        window: Option<usize>,
+        /// The PNG to write.
+        #[arg(long, default_value = "scene.png")]
+        out: PathBuf,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -109,6 +128,20 @@ fn main() -> anyhow::Result<()> {
             let dataset = Dataset::build(&recordings, args.windows.spec());
             cache::save(&dataset, &args.out)?;
             println!("{} windows from {} recordings written to {}", dataset.windows.len(), recordings.len(), args.out.display());
+            Ok(())
+        }
+        Command::Plot(PlotCommand::Scene { dataset, window, out }) => {
+            let dataset = cache::load(&dataset)?;
+            let index = match window {
+                Some(i) if i < dataset.windows.len() => i,
+                Some(i) => bail!("window {i} does not exist: the dataset has {} windows", dataset.windows.len()),
+                None => (0..dataset.windows.len())
+                    .filter(|&i| dataset.windows[i].split == cogtraj_models::data::split::Split::Test)
+                    .max_by_key(|&i| dataset.windows[i].neighbours().count())
+                    .ok_or_else(|| anyhow::anyhow!("the dataset has no test windows"))?,
+            };
+            cogtraj_models::plot::scene(&dataset, &dataset.windows[index], &out)?;
+            println!("window {index} drawn to {}", out.display());
             Ok(())
         }
         Command::Data(DataCommand::Stats { dataset }) => {
