@@ -16,13 +16,21 @@ async fn main() -> anyhow::Result<()> {
     let remote = RemoteSubscriber::new(&namespace, &ZenohEndpoints::connect_to(endpoint))?;
     for n in 1u64.. {
         match remote.recv_async().await {
-            Ok(set) => println!("frame {}: {} targets from {}", set.header.sequence, set.targets.len(), set.header.model.as_str()),
+            Ok(set) => println!(
+                "frame {}: {} targets from {}",
+                set.header.sequence,
+                set.targets.len(),
+                set.header.model.as_str()
+            ),
             Err(error) => println!("refused: {error}"),
         }
         if n % 50 == 0 {
             let report = remote.metrics(Duration::from_secs(1))?;
             if let Some(e2e) = report.stage("end_to_end") {
-                println!("server end to end: p50 {:.0} us, p99 {:.0} us over {} frames", e2e.p50_us, e2e.p99_us, e2e.count);
+                println!(
+                    "server end to end: p50 {:.0} us, p99 {:.0} us over {} frames",
+                    e2e.p50_us, e2e.p99_us, e2e.count
+                );
             }
         }
     }

@@ -60,10 +60,7 @@ pub enum ClientError {
 impl ClientError {
     /// A mapper from an iceoryx2 error to [`ClientError::Ipc`] for `op` on `service`, for
     /// `map_err`.
-    pub fn ipc<E: Error + Send + Sync + 'static>(
-        op: &'static str,
-        service: &str,
-    ) -> impl FnOnce(E) -> Self {
+    pub fn ipc<E: Error + Send + Sync + 'static>(op: &'static str, service: &str) -> impl FnOnce(E) -> Self {
         move |e| Self::Ipc { op, service: service.to_owned(), source: Box::new(e) }
     }
 

@@ -55,10 +55,7 @@ impl PerceptionPublisher {
     /// # Errors
     /// [`ClientError::Ipc`] when no sample can be loaned (too many loans outstanding).
     pub fn loan(&mut self) -> Result<FrameLoan<'_>, ClientError> {
-        let mut sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(ClientError::ipc("loan a frame", &self.service))?;
+        let mut sample = self.publisher.loan_uninit().map_err(ClientError::ipc("loan a frame", &self.service))?;
         // SAFETY: placement_default initialises every field of the AgentFrame in place, so the
         // sample is fully initialised before `assume_init`.
         let mut sample = unsafe {
@@ -90,10 +87,7 @@ impl FrameLoan<'_> {
         let sequence = self.sample.payload().sequence;
         self.sample.send().map_err(ClientError::ipc("send a frame", &publisher.service))?;
         publisher.next_sequence = sequence.wrapping_add(1);
-        publisher
-            .notifier
-            .notify()
-            .map_err(ClientError::ipc("notify the frame", &publisher.service))?;
+        publisher.notifier.notify().map_err(ClientError::ipc("notify the frame", &publisher.service))?;
         Ok(sequence)
     }
 }

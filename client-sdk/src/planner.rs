@@ -77,9 +77,7 @@ impl PlannerSubscriber {
             if left.is_zero() {
                 return Ok(None);
             }
-            self.listener
-                .timed_wait(|_| {}, left)
-                .map_err(ClientError::ipc("wait for predictions", &self.service))?;
+            self.listener.timed_wait(|_| {}, left).map_err(ClientError::ipc("wait for predictions", &self.service))?;
         }
     }
 }

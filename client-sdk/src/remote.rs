@@ -33,10 +33,8 @@ impl RemoteSubscriber {
         let namespace = checked_namespace(namespace)?;
         let key = names::predictions_service(namespace);
         let session = endpoints.open()?;
-        let subscriber = session
-            .declare_subscriber(&key)
-            .wait()
-            .map_err(ClientError::zenoh("declare a subscriber", &key))?;
+        let subscriber =
+            session.declare_subscriber(&key).wait().map_err(ClientError::zenoh("declare a subscriber", &key))?;
         Ok(Self { metrics_key: names::metrics_key(namespace), key, subscriber, session })
     }
 
@@ -72,8 +70,7 @@ impl RemoteSubscriber {
     /// # Errors
     /// [`ClientError::Decode`] for a refused payload, [`ClientError::Zenoh`] when the session closed.
     pub async fn recv_async(&self) -> Result<PredictionSet, ClientError> {
-        let sample =
-            self.subscriber.recv_async().await.map_err(ClientError::zenoh("receive", &self.key))?;
+        let sample = self.subscriber.recv_async().await.map_err(ClientError::zenoh("receive", &self.key))?;
         self.decode(sample)
     }
 

@@ -99,10 +99,8 @@ impl HighwayScene {
         for (i, acceleration) in accelerations.iter_mut().enumerate() {
             *acceleration = self.idm_acceleration(i);
         }
-        for i in 0..n {
-            let a = accelerations[i];
-            let lane_width = self.config.lane_width;
-            let v = &mut self.vehicles[i];
+        let lane_width = self.config.lane_width;
+        for (v, &a) in self.vehicles.iter_mut().zip(&accelerations) {
             let st = &mut v.state;
             let v_new = (st.v_s + a * dt).max(0.0);
             st.s += 0.5 * (st.v_s + v_new) * dt;

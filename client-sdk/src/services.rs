@@ -15,8 +15,7 @@ use crate::ClientError;
 pub type AgentsService = publish_subscribe::PortFactory<ipc::Service, AgentFrame, ()>;
 
 /// The publish-subscribe service of prediction sets: header as user header, targets as slice.
-pub type PredictionsService =
-    publish_subscribe::PortFactory<ipc::Service, [TargetPrediction], PredictionHeader>;
+pub type PredictionsService = publish_subscribe::PortFactory<ipc::Service, [TargetPrediction], PredictionHeader>;
 
 /// Frames a subscriber of either service buffers before the oldest is overwritten.
 pub const SUBSCRIBER_BUFFER: usize = 4;
@@ -61,10 +60,7 @@ pub fn agents(node: &Node<ipc::Service>, namespace: &str) -> Result<AgentsServic
 ///
 /// # Errors
 /// [`ClientError::Ipc`] when the service exists with an incompatible payload type or settings.
-pub fn predictions(
-    node: &Node<ipc::Service>,
-    namespace: &str,
-) -> Result<PredictionsService, ClientError> {
+pub fn predictions(node: &Node<ipc::Service>, namespace: &str) -> Result<PredictionsService, ClientError> {
     let name = names::predictions_service(namespace);
     node.service_builder(&service_name(&name)?)
         .publish_subscribe::<[TargetPrediction]>()

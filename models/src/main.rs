@@ -127,7 +127,12 @@ fn main() -> anyhow::Result<()> {
             }
             let dataset = Dataset::build(&recordings, args.windows.spec());
             cache::save(&dataset, &args.out)?;
-            println!("{} windows from {} recordings written to {}", dataset.windows.len(), recordings.len(), args.out.display());
+            println!(
+                "{} windows from {} recordings written to {}",
+                dataset.windows.len(),
+                recordings.len(),
+                args.out.display()
+            );
             Ok(())
         }
         Command::Plot(PlotCommand::Scene { dataset, window, out }) => {
@@ -166,11 +171,14 @@ fn data_sumo(args: &SumoArgs) -> anyhow::Result<()> {
         ramp_veh_per_hour: args.ramp_veh_per_hour,
         ..SumoSpec::default()
     };
-    if spec.runs == 0 || !(spec.seconds > 0.0) || spec.warmup_s < 0.0 {
+    if spec.runs == 0 || spec.seconds.is_nan() || spec.seconds <= 0.0 || spec.warmup_s < 0.0 {
         bail!("--runs and --seconds must be positive and --warmup-s not negative");
     }
     let bar = ProgressBar::new(u64::from(spec.runs));
-    bar.set_style(ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} runs, {elapsed} elapsed, eta {eta}")?.progress_chars("=> "));
+    bar.set_style(
+        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} runs, {elapsed} elapsed, eta {eta}")?
+            .progress_chars("=> "),
+    );
     bar.set_message("simulating");
     let recordings = sumo::generate(&spec, &args.out, &args.venv, |done| bar.set_position(u64::from(done)))?;
     bar.finish_with_message("simulated");

@@ -4,8 +4,6 @@
 
 mod support;
 
-use std::path::PathBuf;
-
 use cogtraj_models::data::windows::{Dataset, DatasetSpec, Drop};
 use cogtraj_models::data::{Recording, Source, Track, TrackPoint, read_path};
 
@@ -22,22 +20,28 @@ fn synthetic() -> Recording {
                 let change = id % 5 == 0 && t > 15.0;
                 let lane = if change && t > 17.0 { (lane0 + 1).min(5) } else { lane0 };
                 let d = lane0 as f32 * 3.66 + if change { ((t as f32 - 15.0) / 4.0).min(1.0) * 3.66 } else { 0.0 };
-                TrackPoint { t, s: s0 + 20.0 * t as f32 + 5.0 * ((t as f32) * 0.2).sin(), d, v_s: v, v_d: if change { 0.9 } else { 0.0 }, a_s: 0.9 * ((t as f32) * 0.3).cos(), a_d: 0.0, lane }
+                TrackPoint {
+                    t,
+                    s: s0 + 20.0 * t as f32 + 5.0 * ((t as f32) * 0.2).sin(),
+                    d,
+                    v_s: v,
+                    v_d: if change { 0.9 } else { 0.0 },
+                    a_s: 0.9 * ((t as f32) * 0.3).cos(),
+                    a_d: 0.0,
+                    lane,
+                }
             })
             .collect();
-        tracks.push(Track { id: id + 100, kind: cogtraj_proto::AgentKind::Human, profile: None, length: 4.5, width: 1.8, points });
+        tracks.push(Track {
+            id: id + 100,
+            kind: cogtraj_proto::AgentKind::Human,
+            profile: None,
+            length: 4.5,
+            width: 1.8,
+            points,
+        });
     }
     Recording { name: "synthetic".into(), source: Source::Sumo, sample_rate_hz: 10.0, tracks }
-}
-
-fn shared_commonroad() -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/ngsim-us101-commonroad");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!("skipped: {} is not here", dir.display());
-        None
-    }
 }
 
 const TOLERANCE: f32 = 1e-5;
@@ -62,7 +66,7 @@ fn filled_gaps_equal_the_drop_test_sets_on_synthetic_traffic() {
 
 #[test]
 fn online_equals_offline_on_the_commonroad_files() {
-    let Some(dir) = shared_commonroad() else { return };
+    let Some(dir) = support::shared_commonroad() else { return };
     let dataset = Dataset::build(&read_path(&dir).unwrap(), DatasetSpec::default());
     let c = support::replay(&dataset, None);
     assert_eq!(c.windows, dataset.windows.len());

@@ -1,26 +1,17 @@
 //! The loaders on the real NGSIM US-101 CommonRoad files in `../shared/data`, when they are
 //! there (a user's fresh clone has no `../shared`: the tests then say so and pass).
 
+mod support;
+
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::PathBuf;
 
 use cogtraj_models::data::stats::Stats;
 use cogtraj_models::data::windows::{Dataset, DatasetSpec};
 use cogtraj_models::data::{commonroad, read_path};
 
-fn shared_commonroad() -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/ngsim-us101-commonroad");
-    if dir.is_dir() {
-        Some(dir)
-    } else {
-        eprintln!("skipped: {} is not here (it exists only beside the project's own checkout)", dir.display());
-        None
-    }
-}
-
 #[test]
 fn every_commonroad_file_projects_onto_a_straight_multi_lane_road() {
-    let Some(dir) = shared_commonroad() else { return };
+    let Some(dir) = support::shared_commonroad() else { return };
     let recordings = read_path(&dir).expect("all files load");
     assert_eq!(recordings.len(), 19);
     for rec in &recordings {
@@ -41,7 +32,7 @@ fn every_commonroad_file_projects_onto_a_straight_multi_lane_road() {
 
 #[test]
 fn commonroad_windows_keep_each_vehicle_in_one_split() {
-    let Some(dir) = shared_commonroad() else { return };
+    let Some(dir) = support::shared_commonroad() else { return };
     let dataset = Dataset::build(&read_path(&dir).unwrap(), DatasetSpec::default());
     let mut splits: BTreeMap<(u32, u32), BTreeSet<_>> = BTreeMap::new();
     for w in &dataset.windows {
@@ -55,7 +46,7 @@ fn commonroad_windows_keep_each_vehicle_in_one_split() {
 
 #[test]
 fn one_commonroad_file_reads_the_same_twice() {
-    let Some(dir) = shared_commonroad() else { return };
+    let Some(dir) = support::shared_commonroad() else { return };
     let path = dir.join("USA_US101-1_1_T-1.xml");
     assert_eq!(commonroad::load(&path).unwrap(), commonroad::load(&path).unwrap());
 }

@@ -34,8 +34,20 @@ fn a_minute_of_sumo_traffic_becomes_a_deterministic_dataset() {
     for run in ["a", "b"] {
         let out = dir.path().join(run);
         let result = cogtraj(&[
-            "data", "sumo", "--runs", "1", "--seed", "11", "--seconds", "60", "--warmup-s", "30",
-            "--out", out.to_str().unwrap(), "--venv", venv.to_str().unwrap(),
+            "data",
+            "sumo",
+            "--runs",
+            "1",
+            "--seed",
+            "11",
+            "--seconds",
+            "60",
+            "--warmup-s",
+            "30",
+            "--out",
+            out.to_str().unwrap(),
+            "--venv",
+            venv.to_str().unwrap(),
         ]);
         assert!(result.status.success(), "{}", String::from_utf8_lossy(&result.stderr));
         caches.push(out.join("dataset.cgds"));

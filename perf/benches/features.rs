@@ -31,7 +31,12 @@ fn main() {
     println!("feature engine per frame, microseconds (median of 40 frames)");
     println!("{:>7} {:>10} {:>10} {:>8} {:>10}", "agents", "update", "rebuild", "ratio", "windows");
     for agents in [50u32, 100, 200] {
-        let mut scene = HighwayScene::new(HighwayConfig { vehicles: agents, lanes: 5, road_length: agents as f32 * 8.0, ..HighwayConfig::default() });
+        let mut scene = HighwayScene::new(HighwayConfig {
+            vehicles: agents,
+            lanes: 5,
+            road_length: agents as f32 * 8.0,
+            ..HighwayConfig::default()
+        });
         let mut online = OnlineFeatures::new();
         let mut recent: VecDeque<(i64, Vec<(u32, State)>)> = VecDeque::new();
         let (mut update, mut windows, mut scratch) = (Vec::new(), Vec::new(), Vec::new());

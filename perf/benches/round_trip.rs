@@ -11,7 +11,9 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use cogtraj_client::{HighwayConfig, HighwayScene, PerceptionPublisher, PlannerSubscriber, RemoteSubscriber, ZenohEndpoints};
+use cogtraj_client::{
+    HighwayConfig, HighwayScene, PerceptionPublisher, PlannerSubscriber, RemoteSubscriber, ZenohEndpoints,
+};
 use cogtraj_proto::now_ns;
 use cogtraj_server::Server;
 use cogtraj_server::config::{RawConfig, RawZenoh, WaitMode};
@@ -41,7 +43,12 @@ fn bench(wait: WaitMode, with_zenoh: bool) -> anyhow::Result<()> {
         namespace: Some(namespace.clone()),
         wait: Some(wait),
         log_interval_s: Some(0.0),
-        zenoh: Some(RawZenoh { enabled: Some(with_zenoh), listen: Some(vec![endpoint.clone()]), connect: None, multicast_scouting: None }),
+        zenoh: Some(RawZenoh {
+            enabled: Some(with_zenoh),
+            listen: Some(vec![endpoint.clone()]),
+            connect: None,
+            multicast_scouting: None,
+        }),
         ..RawConfig::default()
     }
     .validate()?;
@@ -106,11 +113,16 @@ fn bench(wait: WaitMode, with_zenoh: bool) -> anyhow::Result<()> {
         let s = summarize(path, histogram);
         println!(
             "{:<10} {:<14} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
-            format!("{wait:?}").to_lowercase(), s.stage, s.count, s.p50_us, s.p99_us, s.p999_us, s.max_us
+            format!("{wait:?}").to_lowercase(),
+            s.stage,
+            s.count,
+            s.p50_us,
+            s.p99_us,
+            s.p999_us,
+            s.max_us
         );
     }
-    let stage_p50s: Vec<String> =
-        report.stages.iter().map(|s| format!("{} {:.1}", s.stage, s.p50_us)).collect();
+    let stage_p50s: Vec<String> = report.stages.iter().map(|s| format!("{} {:.1}", s.stage, s.p50_us)).collect();
     println!("{:<10} server stage p50s: {}", "", stage_p50s.join(", "));
     Ok(())
 }

@@ -24,10 +24,24 @@ fn recording(seed: u64) -> Recording {
                 width: a.width,
                 points: Vec::new(),
             });
-            track.points.push(TrackPoint { t: k as f64 * 0.1, s: a.s, d: a.d, v_s: a.v_s, v_d: a.v_d, a_s: a.a_s, a_d: a.a_d, lane: a.lane });
+            track.points.push(TrackPoint {
+                t: k as f64 * 0.1,
+                s: a.s,
+                d: a.d,
+                v_s: a.v_s,
+                v_d: a.v_d,
+                a_s: a.a_s,
+                a_d: a.a_d,
+                lane: a.lane,
+            });
         }
     }
-    Recording { name: format!("synthetic-{seed}"), source: Source::Sumo, sample_rate_hz: 10.0, tracks: tracks.into_values().collect() }
+    Recording {
+        name: format!("synthetic-{seed}"),
+        source: Source::Sumo,
+        sample_rate_hz: 10.0,
+        tracks: tracks.into_values().collect(),
+    }
 }
 
 fn best_of(runs: usize, f: impl Fn() -> usize) -> (usize, f64) {
@@ -50,5 +64,11 @@ fn main() {
     let (_, all) = best_of(5, build);
     println!("windows built per second, {windows} windows from 4 synthetic recordings (best of 5):");
     println!("  1 thread:  {:>10.0} windows/s ({:.1} ms)", windows as f64 / single, single * 1e3);
-    println!("  {} threads: {:>10.0} windows/s ({:.1} ms), {:.2}x the single thread", rayon::current_num_threads(), windows as f64 / all, all * 1e3, single / all);
+    println!(
+        "  {} threads: {:>10.0} windows/s ({:.1} ms), {:.2}x the single thread",
+        rayon::current_num_threads(),
+        windows as f64 / all,
+        all * 1e3,
+        single / all
+    );
 }

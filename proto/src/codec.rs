@@ -66,7 +66,11 @@ pub enum EncodeError {
 ///
 /// # Errors
 /// [`EncodeError`] when the value exceeds [`MAX_FILE_BYTES`] or the writer fails.
-pub fn encode_file_value<T: serde::Serialize>(kind: MessageKind, value: &T, out: &mut impl std::io::Write) -> Result<(), EncodeError> {
+pub fn encode_file_value<T: serde::Serialize>(
+    kind: MessageKind,
+    value: &T,
+    out: &mut impl std::io::Write,
+) -> Result<(), EncodeError> {
     out.write_all(&envelope(kind))?;
     bincode::serde::encode_into_std_write(value, out, file_config())?;
     Ok(())
@@ -138,10 +142,7 @@ pub enum DecodeError {
 }
 
 fn config() -> impl bincode::config::Config {
-    bincode::config::standard()
-        .with_little_endian()
-        .with_fixed_int_encoding()
-        .with_limit::<MAX_MESSAGE_BYTES>()
+    bincode::config::standard().with_little_endian().with_fixed_int_encoding().with_limit::<MAX_MESSAGE_BYTES>()
 }
 
 fn envelope(kind: MessageKind) -> [u8; ENVELOPE_BYTES] {
@@ -191,9 +192,7 @@ pub fn encode_prediction_set_into(set: PredictionSetView<'_>, out: &mut Vec<u8>)
 
 /// Encodes a prediction set into a new buffer, envelope included.
 pub fn encode_prediction_set(set: PredictionSetView<'_>) -> Vec<u8> {
-    let mut out = Vec::with_capacity(
-        ENVELOPE_BYTES + 64 + set.targets.len() * std::mem::size_of::<TargetPrediction>(),
-    );
+    let mut out = Vec::with_capacity(ENVELOPE_BYTES + 64 + std::mem::size_of_val(set.targets));
     encode_prediction_set_into(set, &mut out);
     out
 }

@@ -112,9 +112,7 @@ impl AgentFrame {
     pub fn targets(&self) -> Option<TargetSelection<'_>> {
         match self.target_mode {
             Self::TARGETS_ALL => Some(TargetSelection::All),
-            Self::TARGETS_LISTED => {
-                self.targets.get(..self.target_count as usize).map(TargetSelection::Ids)
-            }
+            Self::TARGETS_LISTED => self.targets.get(..self.target_count as usize).map(TargetSelection::Ids),
             _ => None,
         }
     }

@@ -30,15 +30,12 @@ mod prediction;
 pub use agent::{AgentKind, AgentState, UnknownAgentKind};
 pub use frame::{AGENT_CAPACITY, AgentFrame, CapacityExceeded, TargetSelection};
 pub use prediction::{
-    BehaviourScores, FUTURE_STEPS, GaussianStep, MAX_MODES, ModelId, PredictionHeader,
-    PredictionSet, PredictionSetView, STEP_SECONDS, SafetyScores, StageTimings, TargetPrediction,
+    BehaviourScores, FUTURE_STEPS, GaussianStep, MAX_MODES, ModelId, PredictionHeader, PredictionSet,
+    PredictionSetView, STEP_SECONDS, SafetyScores, StageTimings, TargetPrediction,
 };
 
 /// Nanoseconds since the UNIX epoch on the system clock: the time base of every timestamp on the
 /// wire, shared by all processes of one machine (and across machines whose clocks are synchronised).
 pub fn now_ns() -> u64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as u64)
-        .unwrap_or(0)
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
 }

@@ -181,11 +181,7 @@ impl TargetPrediction {
 
     /// The valid modes, each with its probability; empty when `mode_count` is out of range.
     pub fn modes(&self) -> impl Iterator<Item = (f32, &[GaussianStep; FUTURE_STEPS])> {
-        let count = if (1..=MAX_MODES as u32).contains(&self.mode_count) {
-            self.mode_count as usize
-        } else {
-            0
-        };
+        let count = if (1..=MAX_MODES as u32).contains(&self.mode_count) { self.mode_count as usize } else { 0 };
         self.probabilities[..count].iter().copied().zip(&self.modes[..count])
     }
 

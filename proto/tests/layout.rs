@@ -4,8 +4,7 @@
 use std::mem::{align_of, size_of};
 
 use cogtraj_proto::{
-    AGENT_CAPACITY, AgentFrame, AgentKind, AgentState, GaussianStep, PredictionHeader,
-    TargetPrediction,
+    AGENT_CAPACITY, AgentFrame, AgentKind, AgentState, GaussianStep, PredictionHeader, TargetPrediction,
 };
 
 #[test]
@@ -43,8 +42,7 @@ fn pushing_past_capacity_is_refused_and_keeps_the_frame() {
 
 #[test]
 fn a_count_over_capacity_gives_no_agent_view() {
-    let mut frame = AgentFrame::default();
-    frame.agent_count = AGENT_CAPACITY as u32 + 1;
+    let mut frame = AgentFrame { agent_count: AGENT_CAPACITY as u32 + 1, ..AgentFrame::default() };
     assert!(frame.agents().is_none());
     frame.target_mode = AgentFrame::TARGETS_LISTED;
     frame.target_count = u32::MAX;

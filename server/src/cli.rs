@@ -7,9 +7,9 @@ use anyhow::Context;
 use clap::{Args, Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
+use crate::Server;
 use crate::config::{DEFAULT_CONFIG_TOML, ModelChoice, RawConfig, RawZenoh, WaitMode};
 use crate::demo::{DemoArgs, run_demo};
-use crate::Server;
 
 /// cogtraj inference server: agent frames in over iceoryx2, multimodal trajectory predictions
 /// out over iceoryx2 and zenoh.
@@ -83,9 +83,8 @@ impl ServeArgs {
             Some(path) => RawConfig::from_file(path)?,
             None => RawConfig::default(),
         };
-        let list = |items: &[String]| {
-            (!items.is_empty()).then(|| items.iter().filter(|s| *s != "none").cloned().collect())
-        };
+        let list =
+            |items: &[String]| (!items.is_empty()).then(|| items.iter().filter(|s| *s != "none").cloned().collect());
         let zenoh = RawZenoh {
             enabled: self.no_zenoh.then_some(false),
             listen: list(&self.zenoh_listen),

@@ -109,10 +109,9 @@ impl RawConfig {
     /// [`ConfigError::Read`] when the file cannot be read, [`ConfigError::Parse`] when it is not
     /// valid (unknown keys included).
     pub fn from_file(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| ConfigError::Read { path: path.to_owned(), source })?;
-        toml::from_str(&text)
-            .map_err(|source| ConfigError::Parse { path: path.to_owned(), source: Box::new(source) })
+        let text =
+            std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_owned(), source })?;
+        toml::from_str(&text).map_err(|source| ConfigError::Parse { path: path.to_owned(), source: Box::new(source) })
     }
 
     /// This configuration with every key that `over` sets taken from `over`.
@@ -238,7 +237,8 @@ mod tests {
 
     #[test]
     fn flags_override_the_file_key_by_key() {
-        let file: RawConfig = toml::from_str("namespace = \"a\"\nmax_streams = 3\n[zenoh]\nconnect = [\"tcp/127.0.0.1:9\"]").unwrap();
+        let file: RawConfig =
+            toml::from_str("namespace = \"a\"\nmax_streams = 3\n[zenoh]\nconnect = [\"tcp/127.0.0.1:9\"]").unwrap();
         let flags = RawConfig {
             namespace: Some("b".into()),
             zenoh: Some(RawZenoh { enabled: None, listen: Some(vec![]), connect: None, multicast_scouting: None }),

@@ -14,7 +14,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use clap::Args;
-use cogtraj_client::{HighwayConfig, HighwayScene, PerceptionPublisher, PlannerSubscriber, RemoteSubscriber, ZenohEndpoints};
+use cogtraj_client::{
+    HighwayConfig, HighwayScene, PerceptionPublisher, PlannerSubscriber, RemoteSubscriber, ZenohEndpoints,
+};
 use cogtraj_proto::metrics::{MetricsReport, StageSummary};
 use cogtraj_proto::now_ns;
 use hdrhistogram::Histogram;
@@ -54,7 +56,7 @@ struct PathResult {
 /// # Errors
 /// When the server does not start, or a participant fails.
 pub fn run_demo(args: &DemoArgs) -> anyhow::Result<()> {
-    if !(args.seconds > 0.0 && args.rate_hz > 0.0) || !(1..=256).contains(&args.agents) {
+    if !(args.seconds > 0.0 && args.rate_hz > 0.0 && (1..=256).contains(&args.agents)) {
         bail!("--seconds and --rate-hz must be positive and --agents between 1 and 256");
     }
     let namespace = format!("demo-{}", std::process::id());
@@ -101,7 +103,10 @@ fn free_port() -> anyhow::Result<u16> {
     Ok(socket.local_addr()?.port())
 }
 
-fn spawn_planner(namespace: &str, stop: Arc<AtomicBool>) -> anyhow::Result<thread::JoinHandle<anyhow::Result<PathResult>>> {
+fn spawn_planner(
+    namespace: &str,
+    stop: Arc<AtomicBool>,
+) -> anyhow::Result<thread::JoinHandle<anyhow::Result<PathResult>>> {
     let namespace = namespace.to_owned();
     let (ready_tx, ready_rx) = std::sync::mpsc::channel();
     let handle = thread::spawn(move || -> anyhow::Result<PathResult> {
@@ -121,7 +126,10 @@ fn spawn_planner(namespace: &str, stop: Arc<AtomicBool>) -> anyhow::Result<threa
     Ok(handle)
 }
 
-fn spawn_listener(remote: Arc<RemoteSubscriber>, stop: Arc<AtomicBool>) -> thread::JoinHandle<anyhow::Result<PathResult>> {
+fn spawn_listener(
+    remote: Arc<RemoteSubscriber>,
+    stop: Arc<AtomicBool>,
+) -> thread::JoinHandle<anyhow::Result<PathResult>> {
     thread::spawn(move || {
         let mut result = PathResult { received: 0, latency: latency_histogram() };
         while !stop.load(Ordering::Relaxed) {
@@ -137,7 +145,8 @@ fn spawn_listener(remote: Arc<RemoteSubscriber>, stop: Arc<AtomicBool>) -> threa
 /// Sends the synthetic highway at the requested rate; returns frames sent and the time taken.
 fn replay(namespace: &str, args: &DemoArgs) -> anyhow::Result<(u64, Duration)> {
     let mut perception = PerceptionPublisher::new(namespace, 0)?;
-    let mut scene = HighwayScene::new(HighwayConfig { vehicles: args.agents, seed: args.seed, ..HighwayConfig::default() });
+    let mut scene =
+        HighwayScene::new(HighwayConfig { vehicles: args.agents, seed: args.seed, ..HighwayConfig::default() });
     let period = Duration::from_secs_f64(1.0 / args.rate_hz);
     let frames = (args.seconds * args.rate_hz).round() as u64;
     let start = Instant::now();

@@ -23,8 +23,7 @@ pub enum Stage {
 
 impl Stage {
     /// Every stage, in report order.
-    pub const ALL: [Stage; 5] =
-        [Stage::Receive, Stage::Features, Stage::Inference, Stage::Publish, Stage::EndToEnd];
+    pub const ALL: [Stage; 5] = [Stage::Receive, Stage::Features, Stage::Inference, Stage::Publish, Stage::EndToEnd];
 
     /// The stage's name in reports.
     pub fn name(self) -> &'static str {

@@ -85,17 +85,18 @@ impl Outputs {
         let remote = match &self.zenoh {
             Some(z) => {
                 let bytes = codec::encode_prediction_set(PredictionSetView { header, targets });
-                z.publisher
-                    .put(bytes)
-                    .wait()
-                    .map_err(|source| PublishError::Zenoh { key: z.key.clone(), source })
+                z.publisher.put(bytes).wait().map_err(|source| PublishError::Zenoh { key: z.key.clone(), source })
             }
             None => Ok(()),
         };
         shm.and(remote)
     }
 
-    fn publish_shared_memory(&self, header: &PredictionHeader, targets: &[TargetPrediction]) -> Result<(), PublishError> {
+    fn publish_shared_memory(
+        &self,
+        header: &PredictionHeader,
+        targets: &[TargetPrediction],
+    ) -> Result<(), PublishError> {
         let mut sample = self
             .publisher
             .loan_slice_uninit(targets.len())

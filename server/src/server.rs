@@ -15,11 +15,11 @@ use iceoryx2::waitset::WaitSetRunResult;
 use tracing::{debug, info, warn};
 use zenoh::Wait;
 
+use crate::ServerError;
 use crate::admission::{Admission, FrameRejection};
 use crate::config::{ModelChoice, ServerConfig, WaitMode};
 use crate::metrics::{Metrics, Stage};
 use crate::outputs::{Outputs, open_session};
-use crate::ServerError;
 
 /// How long the loop sleeps at most before looking at the shutdown flag and housekeeping.
 const TICK: Duration = Duration::from_millis(50);
@@ -193,7 +193,6 @@ impl Server {
             }
         }
     }
-
 }
 
 /// Serves every frame waiting in the subscriber; returns how many there were.
@@ -241,7 +240,8 @@ impl Engine {
         info!(
             received = c.frames_received,
             answered = c.frames_answered,
-            refused_frames = c.frames_over_capacity + c.frames_time_backwards + c.frames_bad_target_mode + c.frames_too_many_streams,
+            refused_frames =
+                c.frames_over_capacity + c.frames_time_backwards + c.frames_bad_target_mode + c.frames_too_many_streams,
             dropped_agents = c.agents_non_finite + c.agents_duplicate_id + c.agents_unknown_kind,
             e2e_p50_us = e2e.map(|s| s.p50_us),
             e2e_p99_us = e2e.map(|s| s.p99_us),

@@ -41,7 +41,10 @@ fn run_pipeline(label: &str, server_flags: &[&str], perception_flags: &[&str], g
     args.extend_from_slice(perception_flags);
     let mut perception = start_testbed("perception", &args, false).expect("perception starts");
     let sent = perception.collect_lines(Duration::from_secs(60));
-    assert!(perception.wait_timeout(Duration::from_secs(10)).is_some_and(|s| s.success()), "perception failed: {sent:?}");
+    assert!(
+        perception.wait_timeout(Duration::from_secs(10)).is_some_and(|s| s.success()),
+        "perception failed: {sent:?}"
+    );
     assert_eq!(sent.last().map(String::as_str), Some("done"), "perception stopped early: {sent:?}");
 
     let planner_lines = planner.collect_lines(Duration::from_secs(30));
@@ -103,8 +106,7 @@ fn bad_input_is_counted_and_good_frames_keep_being_answered() {
     let outcome = run_pipeline("faults", &[], &["--frames", "30", "--faults"], 2);
     assert_answered_on_both_paths(&outcome);
 
-    let refused: Vec<&str> =
-        outcome.expected.values().filter_map(|w| w.strip_prefix("refused ")).collect();
+    let refused: Vec<&str> = outcome.expected.values().filter_map(|w| w.strip_prefix("refused ")).collect();
     assert_eq!(refused, ["time-backwards", "over-capacity", "bad-target-mode"]);
     let c = outcome.metrics.counters;
     assert_eq!(c.frames_time_backwards, 1);
@@ -120,5 +122,9 @@ fn bad_input_is_counted_and_good_frames_keep_being_answered() {
     assert_eq!(c.targets_repeated, 1);
 
     let refused_payloads = outcome.listener.iter().filter(|l| l.starts_with("refused ")).count();
-    assert_eq!(refused_payloads, 2, "the zenoh subscriber refuses foreign and truncated payloads: {:?}", outcome.listener);
+    assert_eq!(
+        refused_payloads, 2,
+        "the zenoh subscriber refuses foreign and truncated payloads: {:?}",
+        outcome.listener
+    );
 }

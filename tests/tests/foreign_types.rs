@@ -4,8 +4,8 @@
 use cogtraj_client::services;
 mod support;
 
-use support::unique_namespace;
 use iceoryx2::prelude::*;
+use support::unique_namespace;
 
 #[test]
 fn a_foreign_payload_type_cannot_open_the_agents_service() {

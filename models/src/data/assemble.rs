@@ -40,12 +40,20 @@ impl TrackAssembler {
     pub fn push(&mut self, line: u64, id: u32, meta: TrackMeta, point: TrackPoint) -> Result<(), DataError> {
         let values = [point.s, point.d, point.v_s, point.v_d, point.a_s, point.a_d, meta.length, meta.width];
         if !point.t.is_finite() || values.iter().any(|v| !v.is_finite()) {
-            return Err(DataError::malformed(&self.path, line, format!("vehicle {id}: a value is not a finite number")));
+            return Err(DataError::malformed(
+                &self.path,
+                line,
+                format!("vehicle {id}: a value is not a finite number"),
+            ));
         }
         let (_, points) = self.tracks.entry(id).or_insert_with(|| (meta, Vec::new()));
         if let Some(last) = points.last() {
             if point.t == last.t {
-                return Err(DataError::malformed(&self.path, line, format!("vehicle {id}: duplicated frame at t = {} s", point.t)));
+                return Err(DataError::malformed(
+                    &self.path,
+                    line,
+                    format!("vehicle {id}: duplicated frame at t = {} s", point.t),
+                ));
             }
             if point.t < last.t {
                 return Err(DataError::malformed(
@@ -75,7 +83,14 @@ impl TrackAssembler {
         Ok(self
             .tracks
             .into_iter()
-            .map(|(id, (m, points))| Track { id, kind: m.kind, profile: m.profile, length: m.length, width: m.width, points })
+            .map(|(id, (m, points))| Track {
+                id,
+                kind: m.kind,
+                profile: m.profile,
+                length: m.length,
+                width: m.width,
+                points,
+            })
             .collect())
     }
 }
@@ -111,7 +126,11 @@ impl CsvTable {
         let mut out = [0; N];
         for (slot, name) in out.iter_mut().zip(names) {
             *slot = self.column(name).ok_or_else(|| {
-                DataError::malformed(&self.path, 1, format!("missing column `{name}` (found: {})", self.columns.join(", ")))
+                DataError::malformed(
+                    &self.path,
+                    1,
+                    format!("missing column `{name}` (found: {})", self.columns.join(", ")),
+                )
             })?;
         }
         Ok(out)
@@ -135,7 +154,9 @@ impl CsvTable {
             let line = self.reader.position().line() + 1;
             match self.reader.read_record(&mut record) {
                 Ok(false) => return Ok(()),
-                Ok(true) => row(record.position().map_or(line, |p| p.line()), &Row { path: &self.path, record: &record })?,
+                Ok(true) => {
+                    row(record.position().map_or(line, |p| p.line()), &Row { path: &self.path, record: &record })?
+                }
                 Err(e) => return Err(DataError::malformed(&self.path, line, e.to_string())),
             }
         }
@@ -151,12 +172,15 @@ pub struct Row<'a> {
 impl Row<'_> {
     /// The text of a column.
     pub fn text(&self, line: u64, column: usize) -> Result<&str, DataError> {
-        self.record.get(column).ok_or_else(|| DataError::malformed(self.path, line, format!("row has only {} fields", self.record.len())))
+        self.record
+            .get(column)
+            .ok_or_else(|| DataError::malformed(self.path, line, format!("row has only {} fields", self.record.len())))
     }
 
     /// A column parsed as a number.
     pub fn number<T: std::str::FromStr>(&self, line: u64, column: usize, name: &str) -> Result<T, DataError> {
         let text = self.text(line, column)?;
-        text.parse().map_err(|_| DataError::malformed(self.path, line, format!("column `{name}`: `{text}` is not a number")))
+        text.parse()
+            .map_err(|_| DataError::malformed(self.path, line, format!("column `{name}`: `{text}` is not a number")))
     }
 }

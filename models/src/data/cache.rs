@@ -37,7 +37,8 @@ pub fn save(dataset: &Dataset, path: &Path) -> Result<(), DataError> {
 /// cache of this version.
 pub fn load(path: &Path) -> Result<Dataset, DataError> {
     let bytes = std::fs::read(path).map_err(DataError::io(path))?;
-    codec::decode_file_value(MessageKind::Dataset, &bytes).map_err(|e| DataError::Cache { path: path.to_owned(), problem: e.to_string() })
+    codec::decode_file_value(MessageKind::Dataset, &bytes)
+        .map_err(|e| DataError::Cache { path: path.to_owned(), problem: e.to_string() })
 }
 
 #[cfg(test)]

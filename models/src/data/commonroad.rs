@@ -45,11 +45,8 @@ impl RoadFrame {
         if let Some((_, lane)) = self.lanelets.iter().find(|(poly, _)| contains(poly, sd)) {
             return *lane;
         }
-        let nearest = self
-            .lane_centres
-            .iter()
-            .enumerate()
-            .min_by(|a, b| (a.1 - sd[1]).abs().total_cmp(&(b.1 - sd[1]).abs()));
+        let nearest =
+            self.lane_centres.iter().enumerate().min_by(|a, b| (a.1 - sd[1]).abs().total_cmp(&(b.1 - sd[1]).abs()));
         nearest.map_or(0, |(i, _)| i as i32)
     }
 
@@ -57,7 +54,8 @@ impl RoadFrame {
         let mut sum = [0.0, 0.0];
         let mut origin = None;
         for l in lanelets {
-            let centre: Vec<[f64; 2]> = l.left.iter().zip(&l.right).map(|(a, b)| [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0]).collect();
+            let centre: Vec<[f64; 2]> =
+                l.left.iter().zip(&l.right).map(|(a, b)| [(a[0] + b[0]) / 2.0, (a[1] + b[1]) / 2.0]).collect();
             origin.get_or_insert(*centre.first()?);
             for w in centre.windows(2) {
                 sum[0] += w[1][0] - w[0][0];
@@ -68,7 +66,12 @@ impl RoadFrame {
         if norm == 0.0 {
             return None;
         }
-        let mut frame = RoadFrame { origin: origin?, along: [sum[0] / norm, sum[1] / norm], lane_centres: Vec::new(), lanelets: Vec::new() };
+        let mut frame = RoadFrame {
+            origin: origin?,
+            along: [sum[0] / norm, sum[1] / norm],
+            lane_centres: Vec::new(),
+            lanelets: Vec::new(),
+        };
         // Each lanelet's mean lateral centre and width.
         let mut stats: Vec<(f64, f64)> = lanelets
             .iter()
@@ -141,15 +144,25 @@ fn number(path: &Path, text: &Lines, node: roxmltree::Node<'_, '_>, tags: &[&str
     let mut cur = node;
     for tag in tags {
         cur = child(cur, tag).ok_or_else(|| {
-            DataError::malformed(path, text.of(node), format!("<{}> has no <{}>", node.tag_name().name(), tags.join("><")))
+            DataError::malformed(
+                path,
+                text.of(node),
+                format!("<{}> has no <{}>", node.tag_name().name(), tags.join("><")),
+            )
         })?;
     }
     let raw = cur.text().unwrap_or("").trim();
-    raw.parse().map_err(|_| DataError::malformed(path, text.of(cur), format!("<{}>: `{raw}` is not a number", tags.join("><"))))
+    raw.parse().map_err(|_| {
+        DataError::malformed(path, text.of(cur), format!("<{}>: `{raw}` is not a number", tags.join("><")))
+    })
 }
 
 fn points(path: &Path, text: &Lines, bound: roxmltree::Node<'_, '_>) -> Result<Vec<[f64; 2]>, DataError> {
-    bound.children().filter(|c| c.has_tag_name("point")).map(|p| Ok([number(path, text, p, &["x"])?, number(path, text, p, &["y"])?])).collect()
+    bound
+        .children()
+        .filter(|c| c.has_tag_name("point"))
+        .map(|p| Ok([number(path, text, p, &["x"])?, number(path, text, p, &["y"])?]))
+        .collect()
 }
 
 /// Reads one CommonRoad scenario into one recording named after its file.
@@ -160,10 +173,15 @@ fn points(path: &Path, text: &Lines, bound: roxmltree::Node<'_, '_>) -> Result<V
 pub fn load(path: &Path) -> Result<Recording, DataError> {
     let text = std::fs::read_to_string(path).map_err(DataError::io(path))?;
     let lines = Lines::new(&text);
-    let doc = roxmltree::Document::parse(&text).map_err(|e| DataError::malformed(path, e.pos().row as u64, e.to_string()))?;
+    let doc =
+        roxmltree::Document::parse(&text).map_err(|e| DataError::malformed(path, e.pos().row as u64, e.to_string()))?;
     let root = doc.root_element();
     if !root.has_tag_name("commonRoad") {
-        return Err(DataError::malformed(path, 1, format!("root element is <{}>, not <commonRoad>", root.tag_name().name())));
+        return Err(DataError::malformed(
+            path,
+            1,
+            format!("root element is <{}>, not <commonRoad>", root.tag_name().name()),
+        ));
     }
     let dt: f64 = root
         .attribute("timeStepSize")
@@ -172,10 +190,16 @@ pub fn load(path: &Path) -> Result<Recording, DataError> {
         .map_err(|_| DataError::malformed(path, 1, "timeStepSize is not a number"))?;
     let mut lanelets = Vec::new();
     for l in root.children().filter(|c| c.has_tag_name("lanelet")) {
-        let bound = |name| child(l, name).ok_or_else(|| DataError::malformed(path, lines.of(l), format!("lanelet without <{name}>")));
-        lanelets.push(Lanelet { left: points(path, &lines, bound("leftBound")?)?, right: points(path, &lines, bound("rightBound")?)? });
+        let bound = |name| {
+            child(l, name).ok_or_else(|| DataError::malformed(path, lines.of(l), format!("lanelet without <{name}>")))
+        };
+        lanelets.push(Lanelet {
+            left: points(path, &lines, bound("leftBound")?)?,
+            right: points(path, &lines, bound("rightBound")?)?,
+        });
     }
-    let frame = RoadFrame::from_lanelets(&lanelets).ok_or_else(|| DataError::malformed(path, 0, "no usable lanelets to define the road"))?;
+    let frame = RoadFrame::from_lanelets(&lanelets)
+        .ok_or_else(|| DataError::malformed(path, 0, "no usable lanelets to define the road"))?;
     let heading = frame.along[1].atan2(frame.along[0]);
 
     let mut tracks = TrackAssembler::new(path);
@@ -186,17 +210,23 @@ pub fn load(path: &Path) -> Result<Recording, DataError> {
             .and_then(|v| v.parse().ok())
             .ok_or_else(|| DataError::malformed(path, line, "dynamicObstacle without a numeric id"))?;
         let rect = child(obstacle, "shape").and_then(|s| child(s, "rectangle"));
-        let rect = rect.ok_or_else(|| DataError::malformed(path, line, format!("obstacle {id} has no rectangle shape")))?;
+        let rect =
+            rect.ok_or_else(|| DataError::malformed(path, line, format!("obstacle {id} has no rectangle shape")))?;
         let meta = TrackMeta {
             kind: AgentKind::Human,
             profile: None,
             length: number(path, &lines, rect, &["length"])? as f32,
             width: number(path, &lines, rect, &["width"])? as f32,
         };
-        let initial = child(obstacle, "initialState").ok_or_else(|| DataError::malformed(path, line, format!("obstacle {id} has no initialState")))?;
-        let trajectory = child(obstacle, "trajectory").into_iter().flat_map(|t| t.children().filter(|c| c.has_tag_name("state")));
+        let initial = child(obstacle, "initialState")
+            .ok_or_else(|| DataError::malformed(path, line, format!("obstacle {id} has no initialState")))?;
+        let trajectory =
+            child(obstacle, "trajectory").into_iter().flat_map(|t| t.children().filter(|c| c.has_tag_name("state")));
         for state in std::iter::once(initial).chain(trajectory) {
-            let xy = [number(path, &lines, state, &["position", "point", "x"])?, number(path, &lines, state, &["position", "point", "y"])?];
+            let xy = [
+                number(path, &lines, state, &["position", "point", "x"])?,
+                number(path, &lines, state, &["position", "point", "y"])?,
+            ];
             let step = number(path, &lines, state, &["time", "exact"])?;
             let theta = number(path, &lines, state, &["orientation", "exact"])? - heading;
             let speed = number(path, &lines, state, &["velocity", "exact"])?;
@@ -215,7 +245,12 @@ pub fn load(path: &Path) -> Result<Recording, DataError> {
             tracks.push(lines.of(state), id, meta, point)?;
         }
     }
-    Ok(Recording { name: super::ngsim::file_stem(path), source: Source::CommonRoad, sample_rate_hz: 1.0 / dt, tracks: tracks.finish()? })
+    Ok(Recording {
+        name: super::ngsim::file_stem(path),
+        source: Source::CommonRoad,
+        sample_rate_hz: 1.0 / dt,
+        tracks: tracks.finish()?,
+    })
 }
 
 #[cfg(test)]
@@ -232,11 +267,18 @@ mod tests {
             format!("<point><x>{}</x><y>{}</y></point><point><x>{}</x><y>{}</y></point>", a.0, a.1, b.0, b.1)
         };
         let lanelet = |id: u32, right: f64| {
-            format!("<lanelet id=\"{id}\"><leftBound>{}</leftBound><rightBound>{}</rightBound></lanelet>", bound(right + 3.6), bound(right))
+            format!(
+                "<lanelet id=\"{id}\"><leftBound>{}</leftBound><rightBound>{}</rightBound></lanelet>",
+                bound(right + 3.6),
+                bound(right)
+            )
         };
         let (x, y) = at(10.0, 1.8);
         let state = |t: u32, x: f64, y: f64| {
-            format!("<position><point><x>{x}</x><y>{y}</y></point></position><orientation><exact>{}</exact></orientation><time><exact>{t}</exact></time><velocity><exact>20</exact></velocity><acceleration><exact>1</exact></acceleration>", 30f64.to_radians())
+            format!(
+                "<position><point><x>{x}</x><y>{y}</y></point></position><orientation><exact>{}</exact></orientation><time><exact>{t}</exact></time><velocity><exact>20</exact></velocity><acceleration><exact>1</exact></acceleration>",
+                30f64.to_radians()
+            )
         };
         let (x2, y2) = at(12.0, 5.4);
         format!(
@@ -282,7 +324,11 @@ mod tests {
         let path = dir.path().join("broken.xml");
         std::fs::write(&path, "<commonRoad timeStepSize=\"0.1\"><lanelet>").unwrap();
         assert!(load(&path).unwrap_err().to_string().contains("broken.xml"));
-        std::fs::write(&path, scenario("").replace("<velocity><exact>20</exact></velocity>", "<velocity><exact>fast</exact></velocity>")).unwrap();
+        std::fs::write(
+            &path,
+            scenario("").replace("<velocity><exact>20</exact></velocity>", "<velocity><exact>fast</exact></velocity>"),
+        )
+        .unwrap();
         let err = load(&path).unwrap_err().to_string();
         assert!(err.contains("`fast` is not a number"), "{err}");
         std::fs::write(&path, "<other/>").unwrap();

@@ -39,7 +39,14 @@ pub struct FcdLayout {
 pub fn load(path: &Path, name: &str, layout: &FcdLayout) -> Result<Recording, DataError> {
     let table = CsvTable::open(path, b';')?;
     let [time, id, x, y, angle, vtype, speed, accel] = table.require([
-        "timestep_time", "vehicle_id", "vehicle_x", "vehicle_y", "vehicle_angle", "vehicle_type", "vehicle_speed", "vehicle_acceleration",
+        "timestep_time",
+        "vehicle_id",
+        "vehicle_x",
+        "vehicle_y",
+        "vehicle_angle",
+        "vehicle_type",
+        "vehicle_speed",
+        "vehicle_acceleration",
     ])?;
     let mut ids: HashMap<String, u32> = HashMap::new();
     let mut tracks = TrackAssembler::new(path);
@@ -61,7 +68,12 @@ pub fn load(path: &Path, name: &str, layout: &FcdLayout) -> Result<Recording, Da
         let xv: f32 = row.number(line, x, "vehicle_x")?;
         let dv = row.number::<f32>(line, y, "vehicle_y")? - layout.lane0_y;
         let lane = (dv / layout.lane_width).round() as i32;
-        if t < layout.warmup_s || xv < layout.x_range.0 || xv > layout.x_range.1 || lane < layout.lanes.0 || lane > layout.lanes.1 {
+        if t < layout.warmup_s
+            || xv < layout.x_range.0
+            || xv > layout.x_range.1
+            || lane < layout.lanes.0
+            || lane > layout.lanes.1
+        {
             return Ok(());
         }
         let type_name = row.text(line, vtype)?;
@@ -106,7 +118,14 @@ mod tests {
     const HEADER: &str = "timestep_time;vehicle_id;vehicle_x;vehicle_y;vehicle_angle;vehicle_type;vehicle_speed;vehicle_pos;vehicle_lane;vehicle_acceleration;vehicle_accelerationLat;vehicle_posLat";
 
     fn layout() -> FcdLayout {
-        FcdLayout { lane0_y: -16.47, lane_width: 3.66, x_range: (0.0, 640.0), lanes: (-1, 4), warmup_s: 0.0, size: (4.5, 1.8) }
+        FcdLayout {
+            lane0_y: -16.47,
+            lane_width: 3.66,
+            x_range: (0.0, 640.0),
+            lanes: (-1, 4),
+            warmup_s: 0.0,
+            size: (4.5, 1.8),
+        }
     }
 
     /// Heading 90 degrees is straight along +x: v_s = speed, v_d = 0; y = -12.81 is one lane

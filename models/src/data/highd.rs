@@ -31,7 +31,17 @@ pub fn load(dir: &Path, id: &str) -> Result<Vec<Recording>, DataError> {
     let path = part(dir, id, "tracks");
     let table = CsvTable::open(&path, b',')?;
     let [frame, vid, x, y, w, h, vx, vy, ax, ay, lane] = table.require([
-        "frame", "id", "x", "y", "width", "height", "xVelocity", "yVelocity", "xAcceleration", "yAcceleration", "laneId",
+        "frame",
+        "id",
+        "x",
+        "y",
+        "width",
+        "height",
+        "xVelocity",
+        "yVelocity",
+        "xAcceleration",
+        "yAcceleration",
+        "laneId",
     ])?;
     let mut by_direction = [TrackAssembler::new(&path), TrackAssembler::new(&path)];
     table.for_each_row(|line, row| {
@@ -122,7 +132,11 @@ mod tests {
 
     fn write_recording(dir: &Path, tracks_body: &str) {
         std::fs::write(part(dir, "01", "recordingMeta"), "id,frameRate,locationId\n1,25,2\n").unwrap();
-        std::fs::write(part(dir, "01", "tracksMeta"), "id,width,height,class,drivingDirection\n1,4.0,2.0,Car,2\n2,4.0,2.0,Car,1\n").unwrap();
+        std::fs::write(
+            part(dir, "01", "tracksMeta"),
+            "id,width,height,class,drivingDirection\n1,4.0,2.0,Car,2\n2,4.0,2.0,Car,1\n",
+        )
+        .unwrap();
         std::fs::write(part(dir, "01", "tracks"), format!("{TRACKS}\n{tracks_body}")).unwrap();
     }
 

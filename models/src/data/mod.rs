@@ -42,10 +42,8 @@ pub fn read_path(path: &Path) -> Result<Vec<Recording>, DataError> {
             _ => Err(DataError::malformed(path, 0, "expected a .xml (CommonRoad) or .csv (NGSIM) file")),
         };
     }
-    let mut entries: Vec<PathBuf> = std::fs::read_dir(path)
-        .map_err(DataError::io(path))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .collect();
+    let mut entries: Vec<PathBuf> =
+        std::fs::read_dir(path).map_err(DataError::io(path))?.filter_map(|e| e.ok().map(|e| e.path())).collect();
     entries.sort();
     let per_file: Vec<Result<Vec<Recording>, DataError>> = entries
         .par_iter()

@@ -28,7 +28,15 @@ pub const FRAME_S: f64 = 0.1;
 pub fn load(path: &Path) -> Result<Recording, DataError> {
     let table = CsvTable::open(path, b',')?;
     let [id, frame, x, y, length, width, vel, acc, lane] = table.require([
-        "Vehicle_ID", "Frame_ID", "Local_X", "Local_Y", "v_Length", "v_Width", "v_Vel", "v_Acc", "Lane_ID",
+        "Vehicle_ID",
+        "Frame_ID",
+        "Local_X",
+        "Local_Y",
+        "v_Length",
+        "v_Width",
+        "v_Vel",
+        "v_Acc",
+        "Lane_ID",
     ])?;
     let mut tracks = TrackAssembler::new(path);
     table.for_each_row(|line, row| {
@@ -60,7 +68,12 @@ pub fn load(path: &Path) -> Result<Recording, DataError> {
             (p.v_d, p.a_d) = (v, a);
         }
     }
-    Ok(Recording { name: file_stem(path), source: Source::Ngsim, sample_rate_hz: 1.0 / FRAME_S, tracks: tracks.finish()? })
+    Ok(Recording {
+        name: file_stem(path),
+        source: Source::Ngsim,
+        sample_rate_hz: 1.0 / FRAME_S,
+        tracks: tracks.finish()?,
+    })
 }
 
 pub(crate) fn file_stem(path: &Path) -> String {

@@ -57,7 +57,7 @@ pub fn split_of(recording: &str, vehicle: u32, seed: u64) -> Split {
 /// Whether a vehicle belongs to the limited-data training subset: a quarter of the vehicles,
 /// chosen independently of the split.
 pub fn in_quarter_subset(recording: &str, vehicle: u32, seed: u64) -> bool {
-    vehicle_hash(recording, vehicle, seed, 2) % 4 == 0
+    vehicle_hash(recording, vehicle, seed, 2).is_multiple_of(4)
 }
 
 #[cfg(test)]
@@ -71,7 +71,10 @@ mod tests {
             counts[split_of("rec", v, 7) as usize] += 1;
         }
         let share = |i: usize| counts[i] as f64 / 20_000.0;
-        assert!((share(0) - 0.7).abs() < 0.02 && (share(1) - 0.1).abs() < 0.02 && (share(2) - 0.2).abs() < 0.02, "{counts:?}");
+        assert!(
+            (share(0) - 0.7).abs() < 0.02 && (share(1) - 0.1).abs() < 0.02 && (share(2) - 0.2).abs() < 0.02,
+            "{counts:?}"
+        );
         let quarter = (0..20_000).filter(|&v| in_quarter_subset("rec", v, 7)).count() as f64 / 20_000.0;
         assert!((quarter - 0.25).abs() < 0.02, "{quarter}");
     }

@@ -39,9 +39,13 @@ impl Stats {
         for (r, scenes) in dataset.scenes.iter().enumerate() {
             for a in &scenes.agents {
                 let changes = a.states.windows(2).any(|w| w[0].lane != w[1].lane);
-                let entry = vehicles
-                    .entry((r as u32, a.vehicle))
-                    .or_insert_with(|| (format!("{:?}", a.kind).to_lowercase(), a.profile.map_or("unknown".into(), |p| format!("{p:?}").to_lowercase()), false));
+                let entry = vehicles.entry((r as u32, a.vehicle)).or_insert_with(|| {
+                    (
+                        format!("{:?}", a.kind).to_lowercase(),
+                        a.profile.map_or("unknown".into(), |p| format!("{p:?}").to_lowercase()),
+                        false,
+                    )
+                });
                 entry.2 |= changes;
                 speeds.extend(a.states.iter().map(|s| s.v_s));
             }
@@ -85,11 +89,23 @@ impl fmt::Display for Stats {
         let [train, val, test] = self.windows;
         writeln!(f, "recordings            {}", self.recordings)?;
         writeln!(f, "vehicles              {}", self.vehicles)?;
-        writeln!(f, "windows               {} (train {train}, validation {val}, test {test}; 25 % train subset {})", train + val + test, self.quarter_windows)?;
-        writeln!(f, "lane changes          {:.1} % of windows, {:.1} % of vehicles", 100.0 * self.lane_change_window_share, 100.0 * self.lane_change_vehicle_share)?;
+        writeln!(
+            f,
+            "windows               {} (train {train}, validation {val}, test {test}; 25 % train subset {})",
+            train + val + test,
+            self.quarter_windows
+        )?;
+        writeln!(
+            f,
+            "lane changes          {:.1} % of windows, {:.1} % of vehicles",
+            100.0 * self.lane_change_window_share,
+            100.0 * self.lane_change_vehicle_share
+        )?;
         let [p5, p50, p95] = self.speed_p5_p50_p95;
         writeln!(f, "speed (m/s)           p5 {p5:.1}, p50 {p50:.1}, p95 {p95:.1}")?;
-        let list = |m: &BTreeMap<String, f64>| m.iter().map(|(k, v)| format!("{k} {:.1} %", 100.0 * v)).collect::<Vec<_>>().join(", ");
+        let list = |m: &BTreeMap<String, f64>| {
+            m.iter().map(|(k, v)| format!("{k} {:.1} %", 100.0 * v)).collect::<Vec<_>>().join(", ")
+        };
         writeln!(f, "kinds                 {}", list(&self.kinds))?;
         writeln!(f, "driver profiles       {}", list(&self.profiles))?;
         write!(f, "vehicles in 2 splits  {}", self.vehicles_in_two_splits)

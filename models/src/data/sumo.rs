@@ -93,7 +93,12 @@ pub fn ensure_sumo(venv: &Path) -> Result<SumoTools, DataError> {
     run(Command::new("python3").arg("-m").arg("venv").arg(venv), "python3 -m venv")?;
     let pip = bin.join("pip");
     run(
-        Command::new(&pip).args(["install", "--quiet", "--disable-pip-version-check", &format!("eclipse-sumo=={SUMO_VERSION}")]),
+        Command::new(&pip).args([
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            &format!("eclipse-sumo=={SUMO_VERSION}"),
+        ]),
         "pip install eclipse-sumo",
     )?;
     if !tools.sumo.exists() {
@@ -106,7 +111,8 @@ fn run(command: &mut Command, what: &str) -> Result<std::process::Output, DataEr
     let out = command.output().map_err(|e| tool_error(what, e.to_string()))?;
     if !out.status.success() {
         let stderr = String::from_utf8_lossy(&out.stderr);
-        let tail: String = stderr.lines().rev().take(5).collect::<Vec<_>>().into_iter().rev().collect::<Vec<_>>().join("\n");
+        let tail: String =
+            stderr.lines().rev().take(5).collect::<Vec<_>>().into_iter().rev().collect::<Vec<_>>().join("\n");
         return Err(tool_error(what, format!("{}: {tail}", out.status)));
     }
     Ok(out)
@@ -166,8 +172,10 @@ pub fn build_network(tools: &SumoTools, dir: &Path) -> Result<PathBuf, DataError
     )?;
     let mut connections = String::from("<connections>\n");
     for lane in 0..LANES {
-        connections += &format!("  <connection from=\"approach\" to=\"weave\" fromLane=\"{lane}\" toLane=\"{}\"/>\n", lane + 1);
-        connections += &format!("  <connection from=\"weave\" to=\"downstream\" fromLane=\"{}\" toLane=\"{lane}\"/>\n", lane + 1);
+        connections +=
+            &format!("  <connection from=\"approach\" to=\"weave\" fromLane=\"{lane}\" toLane=\"{}\"/>\n", lane + 1);
+        connections +=
+            &format!("  <connection from=\"weave\" to=\"downstream\" fromLane=\"{}\" toLane=\"{lane}\"/>\n", lane + 1);
     }
     connections += "  <connection from=\"on_ramp\" to=\"weave\" fromLane=\"0\" toLane=\"0\"/>\n";
     connections += "  <connection from=\"weave\" to=\"off_ramp\" fromLane=\"0\" toLane=\"0\"/>\n</connections>\n";
@@ -193,14 +201,37 @@ fn vehicle_types(spec: &SumoSpec) -> String {
     let human = (1.0 - spec.automated_share).max(0.0);
     let auto = spec.automated_share.max(0.0) / 2.0;
     let ty = |p: DriverProfile, share: f64, attrs: &str| {
-        format!("    <vType id=\"{}\" probability=\"{share:.4}\" length=\"4.5\" width=\"1.8\" {attrs}/>\n", p.sumo_type())
+        format!(
+            "    <vType id=\"{}\" probability=\"{share:.4}\" length=\"4.5\" width=\"1.8\" {attrs}/>\n",
+            p.sumo_type()
+        )
     };
     let mut out = String::from("  <vTypeDistribution id=\"mix\">\n");
-    out += &ty(DriverProfile::Cautious, human * 0.3, r#"carFollowModel="Krauss" tau="1.6" accel="1.8" decel="3.5" minGap="3.0" sigma="0.5" speedFactor="0.92" lcAssertive="0.7""#);
-    out += &ty(DriverProfile::Normal, human * 0.45, r#"carFollowModel="Krauss" tau="1.2" accel="2.5" decel="4.5" minGap="2.5" sigma="0.4""#);
-    out += &ty(DriverProfile::Aggressive, human * 0.25, r#"carFollowModel="Krauss" tau="0.9" accel="3.2" decel="5.5" minGap="1.8" sigma="0.3" speedFactor="1.10" lcAssertive="2.0" lcSpeedGain="2.5""#);
-    out += &ty(DriverProfile::Acc, auto, r#"carFollowModel="ACC" tau="1.2" accel="2.0" decel="4.0" minGap="2.5" sigma="0""#);
-    out += &ty(DriverProfile::Cacc, auto, r#"carFollowModel="CACC" tau="0.6" accel="2.0" decel="4.0" minGap="2.0" sigma="0""#);
+    out += &ty(
+        DriverProfile::Cautious,
+        human * 0.3,
+        r#"carFollowModel="Krauss" tau="1.6" accel="1.8" decel="3.5" minGap="3.0" sigma="0.5" speedFactor="0.92" lcAssertive="0.7""#,
+    );
+    out += &ty(
+        DriverProfile::Normal,
+        human * 0.45,
+        r#"carFollowModel="Krauss" tau="1.2" accel="2.5" decel="4.5" minGap="2.5" sigma="0.4""#,
+    );
+    out += &ty(
+        DriverProfile::Aggressive,
+        human * 0.25,
+        r#"carFollowModel="Krauss" tau="0.9" accel="3.2" decel="5.5" minGap="1.8" sigma="0.3" speedFactor="1.10" lcAssertive="2.0" lcSpeedGain="2.5""#,
+    );
+    out += &ty(
+        DriverProfile::Acc,
+        auto,
+        r#"carFollowModel="ACC" tau="1.2" accel="2.0" decel="4.0" minGap="2.5" sigma="0""#,
+    );
+    out += &ty(
+        DriverProfile::Cacc,
+        auto,
+        r#"carFollowModel="CACC" tau="0.6" accel="2.0" decel="4.0" minGap="2.0" sigma="0""#,
+    );
     out + "  </vTypeDistribution>\n"
 }
 
@@ -222,8 +253,14 @@ fn write_routes(path: &Path, spec: &SumoSpec) -> Result<(), DataError> {
             per_second(through / f64::from(LANES))
         );
     }
-    text += &format!("  <flow id=\"exit\" type=\"mix\" route=\"exit\" begin=\"0\" end=\"{end}\" probability=\"{:.5}\" departLane=\"0\" departSpeed=\"desired\"/>\n", per_second(exiting));
-    text += &format!("  <flow id=\"merge\" type=\"mix\" route=\"merge\" begin=\"0\" end=\"{end}\" probability=\"{:.5}\" departLane=\"0\" departSpeed=\"desired\"/>\n", per_second(spec.ramp_veh_per_hour));
+    text += &format!(
+        "  <flow id=\"exit\" type=\"mix\" route=\"exit\" begin=\"0\" end=\"{end}\" probability=\"{:.5}\" departLane=\"0\" departSpeed=\"desired\"/>\n",
+        per_second(exiting)
+    );
+    text += &format!(
+        "  <flow id=\"merge\" type=\"mix\" route=\"merge\" begin=\"0\" end=\"{end}\" probability=\"{:.5}\" departLane=\"0\" departSpeed=\"desired\"/>\n",
+        per_second(spec.ramp_veh_per_hour)
+    );
     text += "</routes>\n";
     std::fs::write(path, text).map_err(DataError::io(path))
 }
@@ -235,7 +272,13 @@ const ATTEMPTS: u64 = 4;
 ///
 /// # Errors
 /// [`DataError::Tool`] when every attempt crashed.
-pub fn simulate(tools: &SumoTools, net: &Path, dir: &Path, seed: u64, spec: &SumoSpec) -> Result<(PathBuf, u64), DataError> {
+pub fn simulate(
+    tools: &SumoTools,
+    net: &Path,
+    dir: &Path,
+    seed: u64,
+    spec: &SumoSpec,
+) -> Result<(PathBuf, u64), DataError> {
     std::fs::create_dir_all(dir).map_err(DataError::io(dir))?;
     let routes = dir.join("demand.rou.xml");
     write_routes(&routes, spec)?;
@@ -253,7 +296,12 @@ pub fn simulate(tools: &SumoTools, net: &Path, dir: &Path, seed: u64, spec: &Sum
                 .args(["--begin", "0", "--end", &format!("{}", spec.warmup_s + spec.seconds)])
                 .arg("--fcd-output")
                 .arg(&fcd)
-                .args(["--fcd-output.acceleration", "true", "--fcd-output.attributes", "id,type,x,y,angle,speed,acceleration,lane,pos,posLat"])
+                .args([
+                    "--fcd-output.acceleration",
+                    "true",
+                    "--fcd-output.attributes",
+                    "id,type,x,y,angle,speed,acceleration,lane,pos,posLat",
+                ])
                 .args(["--no-step-log", "true", "--no-warnings", "true", "--duration-log.disable", "true"]),
             "sumo",
         );
@@ -273,7 +321,12 @@ pub fn simulate(tools: &SumoTools, net: &Path, dir: &Path, seed: u64, spec: &Sum
 ///
 /// # Errors
 /// [`DataError`] when SUMO cannot be installed or run, or its output is unreadable.
-pub fn generate(spec: &SumoSpec, out: &Path, venv: &Path, mut progress: impl FnMut(u32)) -> Result<Vec<Recording>, DataError> {
+pub fn generate(
+    spec: &SumoSpec,
+    out: &Path,
+    venv: &Path,
+    mut progress: impl FnMut(u32),
+) -> Result<Vec<Recording>, DataError> {
     let tools = ensure_sumo(venv)?;
     std::fs::create_dir_all(out).map_err(DataError::io(out))?;
     let net = build_network(&tools, out)?;

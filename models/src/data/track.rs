@@ -33,8 +33,7 @@ pub enum DriverProfile {
 
 impl DriverProfile {
     /// Every profile, in a fixed order.
-    pub const ALL: [DriverProfile; 5] =
-        [Self::Cautious, Self::Normal, Self::Aggressive, Self::Acc, Self::Cacc];
+    pub const ALL: [DriverProfile; 5] = [Self::Cautious, Self::Normal, Self::Aggressive, Self::Acc, Self::Cacc];
 
     /// The SUMO vehicle type id that carries this profile.
     pub fn sumo_type(self) -> &'static str {
@@ -121,7 +120,13 @@ pub fn finite_differences(t: &[f64], x: &[f32]) -> Vec<f32> {
     }
     (0..n)
         .map(|i| {
-            let (a, b) = if i == 0 { (0, 1) } else if i == n - 1 { (n - 2, n - 1) } else { (i - 1, i + 1) };
+            let (a, b) = if i == 0 {
+                (0, 1)
+            } else if i == n - 1 {
+                (n - 2, n - 1)
+            } else {
+                (i - 1, i + 1)
+            };
             ((x[b] - x[a]) as f64 / (t[b] - t[a])) as f32
         })
         .collect()

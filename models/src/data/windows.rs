@@ -380,7 +380,10 @@ fn grid_of(scenes: &Scenes, present: &[u32], i: usize, step: i64, me: &State) ->
 /// nearest along the road among `others` that fall in it. Rows are the lane to the left, the
 /// own lane and the lane to the right; columns are 4.572 m long, centred on `me`. Used by the
 /// offline windows and by the online feature cache alike.
-pub fn neighbour_grid<'a, K: Copy>(me: &State, others: impl Iterator<Item = (K, &'a State)>) -> [[Option<K>; GRID_COLUMNS]; GRID_ROWS] {
+pub fn neighbour_grid<'a, K: Copy>(
+    me: &State,
+    others: impl Iterator<Item = (K, &'a State)>,
+) -> [[Option<K>; GRID_COLUMNS]; GRID_ROWS] {
     let mut grid = [[None; GRID_COLUMNS]; GRID_ROWS];
     let mut nearest = [[f32::INFINITY; GRID_COLUMNS]; GRID_ROWS];
     for (key, other) in others {
@@ -452,7 +455,8 @@ mod tests {
     /// the samples at 0.15 s and 0.25 s, so s = 20 * 0.2 = 4 m by interpolation.
     #[test]
     fn resampling_interpolates_onto_the_shared_grid() {
-        let pts: Vec<TrackPoint> = (0..30).map(|k| point(0.05 + k as f64 * 0.1, 20.0 * (0.05 + k as f32 * 0.1), 0)).collect();
+        let pts: Vec<TrackPoint> =
+            (0..30).map(|k| point(0.05 + k as f64 * 0.1, 20.0 * (0.05 + k as f32 * 0.1), 0)).collect();
         let scenes = resample(&recording(vec![track(1, pts)]));
         let a = &scenes.agents[0];
         assert_eq!(a.first_step, 1);
@@ -474,8 +478,12 @@ mod tests {
     /// floor(-10 / 4.572 + 6.5) = 4, cell 2 * 13 + 4 = 30.
     #[test]
     fn neighbours_land_in_their_grid_cells() {
-        let t = |id, s0: f32, lane| track(id, (0..60).map(|k| point(k as f64 * 0.1, s0 + 2.0 * k as f32, lane)).collect());
-        let ds = Dataset::build(&[recording(vec![t(1, 0.0, 0), t(2, 10.0, 1)])], DatasetSpec { window_stride: 1, ..DatasetSpec::default() });
+        let t =
+            |id, s0: f32, lane| track(id, (0..60).map(|k| point(k as f64 * 0.1, s0 + 2.0 * k as f32, lane)).collect());
+        let ds = Dataset::build(
+            &[recording(vec![t(1, 0.0, 0), t(2, 10.0, 1)])],
+            DatasetSpec { window_stride: 1, ..DatasetSpec::default() },
+        );
         let w1 = ds.windows.iter().find(|w| ds.target(w).vehicle == 1).unwrap();
         assert_eq!(w1.neighbours().map(|(cell, _)| cell).collect::<Vec<_>>(), [8]);
         let w2 = ds.windows.iter().find(|w| ds.target(w).vehicle == 2).unwrap();
@@ -489,8 +497,12 @@ mod tests {
     #[test]
     fn a_lane_change_to_the_left_is_labelled_left() {
         // Lane 0 until t = 5 s (step 25), lane 1 after.
-        let pts: Vec<TrackPoint> = (0..200).map(|k| point(k as f64 * 0.1, 2.0 * k as f32, i32::from(k >= 50))).collect();
-        let ds = Dataset::build(&[recording(vec![track(1, pts)])], DatasetSpec { window_stride: 1, ..DatasetSpec::default() });
+        let pts: Vec<TrackPoint> =
+            (0..200).map(|k| point(k as f64 * 0.1, 2.0 * k as f32, i32::from(k >= 50))).collect();
+        let ds = Dataset::build(
+            &[recording(vec![track(1, pts)])],
+            DatasetSpec { window_stride: 1, ..DatasetSpec::default() },
+        );
         let at = |step| ds.windows.iter().find(|w| w.step == step).unwrap().lateral;
         assert_eq!(at(15), Lateral::Left, "change 10 steps ahead");
         assert_eq!(at(44), Lateral::Left, "change 19 steps behind");
@@ -521,7 +533,9 @@ mod tests {
             length: 4.5,
             width: 1.8,
             first_step: 0,
-            states: (0..16).map(|k| State { s: k as f32, lane: if k == 5 { 9 } else { 0 }, ..State::default() }).collect(),
+            states: (0..16)
+                .map(|k| State { s: k as f32, lane: if k == 5 { 9 } else { 0 }, ..State::default() })
+                .collect(),
         };
         let h = history_of(&agent, 15, Some(Drop { steps: 5 }));
         for (i, state) in h.iter().enumerate() {

@@ -74,7 +74,16 @@ pub fn step_centralities(agents: &[(u32, State)]) -> Result<Vec<Centralities>, F
     // alpha 0.5 on the normalised adjacency (lambda_max <= 1) always converges.
     let katz = centrality::katz_below_one(&g, KATZ_ALPHA);
     Ok((0..agents.len())
-        .map(|k| [degree[k] as f32, closeness[k] as f32, eigen[k] as f32, betweenness[k] as f32, power[k] as f32, katz[k] as f32])
+        .map(|k| {
+            [
+                degree[k] as f32,
+                closeness[k] as f32,
+                eigen[k] as f32,
+                betweenness[k] as f32,
+                power[k] as f32,
+                katz[k] as f32,
+            ]
+        })
         .collect())
 }
 

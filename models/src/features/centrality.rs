@@ -44,10 +44,12 @@ struct Csr {
 impl Csr {
     fn new(g: &SceneGraph) -> Self {
         let n = g.node_count();
-        let mut csr = Csr { start: Vec::with_capacity(n + 1), target: Vec::new(), length: Vec::new(), weight: Vec::new() };
+        let mut csr =
+            Csr { start: Vec::with_capacity(n + 1), target: Vec::new(), length: Vec::new(), weight: Vec::new() };
         for v in 0..n {
             csr.start.push(csr.target.len());
-            let mut edges: Vec<(usize, Link)> = g.edges(NodeIndex::new(v)).map(|e| (e.target().index(), *e.weight())).collect();
+            let mut edges: Vec<(usize, Link)> =
+                g.edges(NodeIndex::new(v)).map(|e| (e.target().index(), *e.weight())).collect();
             // A fixed neighbour order keeps every sum in the same order on every path.
             edges.sort_by_key(|(u, _)| *u);
             for (u, link) in edges {
@@ -177,9 +179,14 @@ pub fn closeness_betweenness(g: &SceneGraph) -> (Vec<f64>, Vec<f64>) {
 }
 
 /// A total order on finite f64 for the heap.
-#[derive(Debug, Clone, Copy, PartialEq, PartialOrd)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct Ordered(f64);
 impl Eq for Ordered {}
+impl PartialOrd for Ordered {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
 impl Ord for Ordered {
     fn cmp(&self, other: &Self) -> std::cmp::Ordering {
         self.0.total_cmp(&other.0)
@@ -347,10 +354,13 @@ pub fn power(g: &SceneGraph) -> Vec<f64> {
         }
         let a2 = row2[i];
         // (A^3)_ii = sum_j (A^2)_ij A_ji; (A^4)_ii = sum_j (A^2)_ij^2 (A symmetric).
-        let a3: f64 = g.edges(NodeIndex::new(i)).map(|e| {
-            let (j, aij) = a(i, &e);
-            row2[j] * aij
-        }).sum();
+        let a3: f64 = g
+            .edges(NodeIndex::new(i))
+            .map(|e| {
+                let (j, aij) = a(i, &e);
+                row2[j] * aij
+            })
+            .sum();
         let a4: f64 = touched.iter().map(|&j| row2[j] * row2[j]).sum();
         *out_i = a2 / 2.0 + a3 / 6.0 + a4 / 24.0;
         for &j in &touched {

@@ -109,7 +109,13 @@ fn with_centralities(here: Vec<(u32, u32, State)>) -> Result<Vec<(u32, u32, Stat
 
 /// The scene at a dropped step: every agent present at both kept steps around the drop,
 /// interpolated.
-fn interpolated_scene(present: &HashMap<i64, Vec<u32>>, scenes: &Scenes, step: i64, current: i64, drop: Drop) -> Vec<(u32, u32, State)> {
+fn interpolated_scene(
+    present: &HashMap<i64, Vec<u32>>,
+    scenes: &Scenes,
+    step: i64,
+    current: i64,
+    drop: Drop,
+) -> Vec<(u32, u32, State)> {
     let window_start = current - (HISTORY as i64 - 1);
     let before = window_start + *drop.range().start() as i64 - 1;
     let after = window_start + *drop.range().end() as i64 + 1;

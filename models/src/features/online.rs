@@ -116,11 +116,11 @@ impl OnlineFeatures {
         let first = step - (STEPS_KEPT as i64 - 1);
         let mut steps = AgentSteps { vehicle: id, states: [None; STEPS_KEPT], centralities: [None; STEPS_KEPT] };
         for &(s, state, c) in &ring.steps {
-            if let Ok(k) = usize::try_from(s - first) {
-                if k < STEPS_KEPT {
-                    steps.states[k] = Some(state);
-                    steps.centralities[k] = Some(c);
-                }
+            if let Ok(k) = usize::try_from(s - first)
+                && k < STEPS_KEPT
+            {
+                steps.states[k] = Some(state);
+                steps.centralities[k] = Some(c);
             }
         }
         Some(steps)

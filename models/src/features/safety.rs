@@ -91,8 +91,8 @@ pub fn pair_window(target: &[Option<State>], neighbour: &[Option<State>]) -> Vec
         .map(|(i, j)| match (i, j) {
             (Some(i), Some(j)) => {
                 let inv = inverse_ttc(i, j);
-                // 0 <= TTC <= TTC*  <=>  1/TTC >= 1/TTC* (closing only).
-                if inv > 0.0 && inv >= 1.0 / TTC_CRITICAL_S {
+                // 0 <= TTC <= TTC*  <=>  1/TTC >= 1/TTC* (which is only reached when closing).
+                if inv >= 1.0 / TTC_CRITICAL_S {
                     tet += STEP_S as f32;
                     tit += (TTC_CRITICAL_S - 1.0 / inv) * STEP_S as f32;
                 }

@@ -2,6 +2,7 @@
 #![allow(dead_code)] // each test file uses part of it
 
 use std::collections::HashMap;
+use std::path::PathBuf;
 
 use cogtraj_models::data::windows::{Dataset, Drop, HISTORY, State, Window};
 use cogtraj_models::features::offline::OfflineFeatures;
@@ -74,4 +75,16 @@ pub fn replay(dataset: &Dataset, drop: Option<(Drop, usize)>) -> Comparison {
         }
     }
     out
+}
+
+/// The real NGSIM US-101 CommonRoad files beside the project's checkout, if they are there (a
+/// user's fresh clone has none: the caller then skips, saying so).
+pub fn shared_commonroad() -> Option<PathBuf> {
+    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/ngsim-us101-commonroad");
+    if dir.is_dir() {
+        Some(dir)
+    } else {
+        eprintln!("skipped: {} is not here (it exists only beside the project's own checkout)", dir.display());
+        None
+    }
 }

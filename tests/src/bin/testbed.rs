@@ -66,7 +66,7 @@ const AGENTS: u32 = 6;
 
 fn agent(id: u32, seq: u64) -> AgentState {
     let lane = (id % 2) as i32;
-    AgentState::new(id, if id % 3 == 0 { AgentKind::Automated } else { AgentKind::Human })
+    AgentState::new(id, if id.is_multiple_of(3) { AgentKind::Automated } else { AgentKind::Human })
         .with_position(id as f32 * 20.0 + seq as f32 * 0.5, lane as f32 * 3.66)
         .with_velocity(25.0, 0.0)
         .with_lane(lane)
@@ -215,7 +215,8 @@ fn inject(remote: &RemoteSubscriber, namespace: &str, count: u32) -> anyhow::Res
     let key = cogtraj_proto::names::predictions_service(namespace);
     let genuine = cogtraj_proto::codec::encode_prediction_set(cogtraj_proto::PredictionSet::default().view());
     for k in 0..count {
-        let payload: Vec<u8> = if k % 2 == 0 { b"not a cogtraj message".to_vec() } else { genuine[..genuine.len() - 3].to_vec() };
+        let payload: Vec<u8> =
+            if k % 2 == 0 { b"not a cogtraj message".to_vec() } else { genuine[..genuine.len() - 3].to_vec() };
         remote.session().put(&key, payload).wait().map_err(|e| anyhow::anyhow!("zenoh put failed: {e}"))?;
     }
     Ok(())
