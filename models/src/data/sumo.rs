@@ -340,3 +340,35 @@ pub fn generate(
     }
     Ok(recordings)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::os::unix::fs::PermissionsExt;
+
+    /// A stand-in for `sumo` that crashes on seed 7 (like SUMO 1.28.0 on some seeds) and
+    /// otherwise writes an FCD file with one vehicle.
+    fn fake_sumo(dir: &Path) -> SumoTools {
+        let script = dir.join("sumo");
+        std::fs::write(
+            &script,
+            "#!/bin/sh\nout=''\nwhile [ $# -gt 0 ]; do\n  case \"$1\" in\n    --seed) [ \"$2\" = 7 ] && kill -SEGV $$ ;;\n    --fcd-output) out=\"$2\" ;;\n  esac\n  shift\ndone\nprintf 'timestep_time;vehicle_id;vehicle_x;vehicle_y;vehicle_angle;vehicle_type;vehicle_speed;vehicle_acceleration\\n70.0;a;10;-16.47;90;normal;20;0\\n' > \"$out\"\n",
+        )
+        .unwrap();
+        std::fs::set_permissions(&script, std::fs::Permissions::from_mode(0o755)).unwrap();
+        SumoTools { sumo: script, netconvert: dir.join("netconvert") }
+    }
+
+    #[test]
+    fn a_crashing_seed_is_retried_with_another() {
+        let dir = tempfile::tempdir().unwrap();
+        let tools = fake_sumo(dir.path());
+        let spec = SumoSpec { runs: 1, ..SumoSpec::default() };
+        let (fcd, used) = simulate(&tools, &dir.path().join("net.net.xml"), &dir.path().join("run"), 7, &spec).unwrap();
+        assert_eq!(used, 7 + 10_007, "the seed after the crash");
+        let rec = fcd::load(&fcd, "x", &layout(&spec)).unwrap();
+        assert_eq!(rec.tracks.len(), 1);
+        let (_, used) = simulate(&tools, &dir.path().join("net.net.xml"), &dir.path().join("run2"), 8, &spec).unwrap();
+        assert_eq!(used, 8, "a good seed runs as asked");
+    }
+}
