@@ -10,7 +10,8 @@ use zenoh::Wait;
 async fn recv_async_decodes_sets_and_survives_foreign_payloads() {
     let namespace = format!("async-{}", std::process::id());
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let remote = RemoteSubscriber::new(&namespace, &ZenohEndpoints::listen_on(format!("tcp/127.0.0.1:{port}"))).unwrap();
+    let remote =
+        RemoteSubscriber::new(&namespace, &ZenohEndpoints::listen_on(format!("tcp/127.0.0.1:{port}"))).unwrap();
     let key = names::predictions_service(&namespace);
     let set = PredictionSet {
         header: PredictionHeader { sequence: 9, model: ModelId::new("test"), ..PredictionHeader::default() },

@@ -175,7 +175,7 @@ pub fn scene(dataset: &Dataset, window: &Window, path: &Path) -> Result<(), Plot
 mod tests {
     use super::*;
     use crate::data::windows::DatasetSpec;
-    use crate::data::{Recording, Source, Track, TrackPoint};
+    use crate::data::{Recording, Source, State, Track, TrackPoint};
 
     #[test]
     fn a_scene_is_drawn_to_a_png() {
@@ -192,13 +192,15 @@ mod tests {
             points: (0..60)
                 .map(|k| TrackPoint {
                     t: k as f64 * 0.1,
-                    s: s0 + 2.0 * k as f32,
-                    d: lane as f32 * 3.66,
-                    v_s: 20.0 + id as f32,
-                    v_d: 0.0,
-                    a_s: 0.0,
-                    a_d: 0.0,
-                    lane,
+                    state: State {
+                        s: s0 + 2.0 * k as f32,
+                        d: lane as f32 * 3.66,
+                        v_s: 20.0 + id as f32,
+                        v_d: 0.0,
+                        a_s: 0.0,
+                        a_d: 0.0,
+                        lane,
+                    },
                 })
                 .collect(),
         };

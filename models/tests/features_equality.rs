@@ -5,7 +5,7 @@
 mod support;
 
 use cogtraj_models::data::windows::{Dataset, DatasetSpec, Drop};
-use cogtraj_models::data::{Recording, Source, Track, TrackPoint, read_path};
+use cogtraj_models::data::{Recording, Source, State, Track, TrackPoint, read_path};
 
 /// Six lanes of traffic at 10 Hz for 40 s with lane changes and speed waves.
 fn synthetic() -> Recording {
@@ -22,13 +22,15 @@ fn synthetic() -> Recording {
                 let d = lane0 as f32 * 3.66 + if change { ((t as f32 - 15.0) / 4.0).min(1.0) * 3.66 } else { 0.0 };
                 TrackPoint {
                     t,
-                    s: s0 + 20.0 * t as f32 + 5.0 * ((t as f32) * 0.2).sin(),
-                    d,
-                    v_s: v,
-                    v_d: if change { 0.9 } else { 0.0 },
-                    a_s: 0.9 * ((t as f32) * 0.3).cos(),
-                    a_d: 0.0,
-                    lane,
+                    state: State {
+                        s: s0 + 20.0 * t as f32 + 5.0 * ((t as f32) * 0.2).sin(),
+                        d,
+                        v_s: v,
+                        v_d: if change { 0.9 } else { 0.0 },
+                        a_s: 0.9 * ((t as f32) * 0.3).cos(),
+                        a_d: 0.0,
+                        lane,
+                    },
                 }
             })
             .collect();

@@ -17,10 +17,10 @@ fn every_commonroad_file_projects_onto_a_straight_multi_lane_road() {
     for rec in &recordings {
         // Map 1 holds 2 vehicles; the others 20 to 57.
         assert!((2..=60).contains(&rec.tracks.len()), "{}: {} vehicles", rec.name, rec.tracks.len());
-        let lanes: BTreeSet<i32> = rec.tracks.iter().flat_map(|t| t.points.iter().map(|p| p.lane)).collect();
+        let lanes: BTreeSet<i32> = rec.tracks.iter().flat_map(|t| t.points.iter().map(|p| p.state.lane)).collect();
         assert!(rec.tracks.len() < 20 || (4..=8).contains(&lanes.len()), "{}: lanes {lanes:?}", rec.name);
         for t in &rec.tracks {
-            for p in &t.points {
+            for p in t.points.iter().map(|p| &p.state) {
                 // Everyone drives forward along the road, within it, at highway-plausible speeds.
                 assert!(p.v_s > -1.0 && p.v_s < 40.0, "{} vehicle {}: v_s {}", rec.name, t.id, p.v_s);
                 assert!(p.v_d.abs() < 5.0, "{} vehicle {}: v_d {}", rec.name, t.id, p.v_d);

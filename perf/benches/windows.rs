@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use cogtraj_client::{HighwayConfig, HighwayScene};
 use cogtraj_models::data::windows::{Dataset, DatasetSpec};
-use cogtraj_models::data::{Recording, Source, Track, TrackPoint};
+use cogtraj_models::data::{Recording, Source, State, Track, TrackPoint};
 
 fn recording(seed: u64) -> Recording {
     let mut scene = HighwayScene::new(HighwayConfig { seed, ..HighwayConfig::default() });
@@ -26,13 +26,7 @@ fn recording(seed: u64) -> Recording {
             });
             track.points.push(TrackPoint {
                 t: k as f64 * 0.1,
-                s: a.s,
-                d: a.d,
-                v_s: a.v_s,
-                v_d: a.v_d,
-                a_s: a.a_s,
-                a_d: a.a_d,
-                lane: a.lane,
+                state: State { s: a.s, d: a.d, v_s: a.v_s, v_d: a.v_d, a_s: a.a_s, a_d: a.a_d, lane: a.lane },
             });
         }
     }

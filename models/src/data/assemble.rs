@@ -38,7 +38,8 @@ impl TrackAssembler {
     /// [`DataError::Malformed`] when the vehicle already has a point at this time (a duplicated
     /// frame) or a later one (frames out of order), or a value is not finite.
     pub fn push(&mut self, line: u64, id: u32, meta: TrackMeta, point: TrackPoint) -> Result<(), DataError> {
-        let values = [point.s, point.d, point.v_s, point.v_d, point.a_s, point.a_d, meta.length, meta.width];
+        let st = &point.state;
+        let values = [st.s, st.d, st.v_s, st.v_d, st.a_s, st.a_d, meta.length, meta.width];
         if !point.t.is_finite() || values.iter().any(|v| !v.is_finite()) {
             return Err(DataError::malformed(
                 &self.path,

@@ -14,7 +14,7 @@ use std::path::Path;
 use cogtraj_proto::AgentKind;
 
 use super::assemble::{TrackAssembler, TrackMeta};
-use super::{DataError, Recording, Source, TrackPoint};
+use super::{DataError, Recording, Source, State, TrackPoint};
 
 /// A lanelet as read: left and right bound polylines, metres.
 #[derive(Debug, Clone)]
@@ -234,13 +234,15 @@ pub fn load(path: &Path) -> Result<Recording, DataError> {
             let sd = frame.project(xy);
             let point = TrackPoint {
                 t: step * dt,
-                s: sd[0] as f32,
-                d: sd[1] as f32,
-                v_s: (speed * theta.cos()) as f32,
-                v_d: (speed * theta.sin()) as f32,
-                a_s: (accel * theta.cos()) as f32,
-                a_d: (accel * theta.sin()) as f32,
-                lane: frame.lane_of(sd),
+                state: State {
+                    s: sd[0] as f32,
+                    d: sd[1] as f32,
+                    v_s: (speed * theta.cos()) as f32,
+                    v_d: (speed * theta.sin()) as f32,
+                    a_s: (accel * theta.cos()) as f32,
+                    a_d: (accel * theta.sin()) as f32,
+                    lane: frame.lane_of(sd),
+                },
             };
             tracks.push(lines.of(state), id, meta, point)?;
         }
@@ -299,13 +301,13 @@ mod tests {
         assert_eq!(rec.name, "USA_test-1_1_T-1");
         let t = &rec.tracks[0];
         assert_eq!(t.id, 5);
-        let (p0, p1) = (t.points[0], t.points[1]);
+        let (p0, p1) = (t.points[0].state, t.points[1].state);
         // The origin is the first lanelet's first centre point: (0, 1.8) in road coordinates.
         assert!((p0.s - 10.0).abs() < 1e-4 && p0.d.abs() < 1e-4, "{p0:?}");
         assert!((p1.s - 12.0).abs() < 1e-4 && (p1.d - 3.6).abs() < 1e-4, "{p1:?}");
         assert_eq!((p0.lane, p1.lane), (0, 1));
         assert!((p0.v_s - 20.0).abs() < 1e-4 && p0.v_d.abs() < 1e-4);
-        assert!((p1.t - 0.1).abs() < 1e-12);
+        assert!((t.points[1].t - 0.1).abs() < 1e-12);
     }
 
     #[test]

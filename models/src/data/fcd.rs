@@ -13,7 +13,7 @@ use std::path::Path;
 use cogtraj_proto::AgentKind;
 
 use super::assemble::{CsvTable, TrackAssembler, TrackMeta};
-use super::{DataError, DriverProfile, Recording, Source, TrackPoint, finite_differences};
+use super::{DataError, DriverProfile, Recording, Source, State, TrackPoint, finite_differences};
 
 /// Where the road is in SUMO's coordinates, and which part of it is recorded.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -90,21 +90,23 @@ pub fn load(path: &Path, name: &str, layout: &FcdLayout) -> Result<Recording, Da
         };
         let point = TrackPoint {
             t,
-            s: xv,
-            d: dv,
-            v_s: v * heading.sin(),
-            v_d: v * heading.cos(),
-            a_s: row.number(line, accel, "vehicle_acceleration")?,
-            a_d: 0.0,
-            lane,
+            state: State {
+                s: xv,
+                d: dv,
+                v_s: v * heading.sin(),
+                v_d: v * heading.cos(),
+                a_s: row.number(line, accel, "vehicle_acceleration")?,
+                a_d: 0.0,
+                lane,
+            },
         };
         tracks.push(line, vid, meta, point)
     })?;
     for points in tracks.points_mut() {
         let t: Vec<f64> = points.iter().map(|p| p.t).collect();
-        let v_d: Vec<f32> = points.iter().map(|p| p.v_d).collect();
+        let v_d: Vec<f32> = points.iter().map(|p| p.state.v_d).collect();
         for (p, a) in points.iter_mut().zip(finite_differences(&t, &v_d)) {
-            p.a_d = a;
+            p.state.a_d = a;
         }
     }
     let rate = step_s.filter(|s| *s > 0.0).map_or(10.0, |s| 1.0 / s);
@@ -141,7 +143,7 @@ mod tests {
         let t = &rec.tracks[0];
         assert_eq!(t.profile, Some(DriverProfile::Aggressive));
         assert_eq!(t.kind, AgentKind::Human);
-        let p = t.points[1];
+        let p = t.points[1].state;
         assert!((p.v_s - 25.0).abs() < 1e-4 && p.v_d.abs() < 1e-4);
         assert!((p.d - 3.66).abs() < 1e-4 && p.lane == 1);
         assert!((rec.sample_rate_hz - 10.0).abs() < 1e-9);

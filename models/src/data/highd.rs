@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use cogtraj_proto::AgentKind;
 
 use super::assemble::{CsvTable, TrackAssembler, TrackMeta};
-use super::{DataError, Recording, Source, TrackPoint};
+use super::{DataError, Recording, Source, State, TrackPoint};
 
 fn part(dir: &Path, id: &str, name: &str) -> PathBuf {
     dir.join(format!("{id}_{name}.csv"))
@@ -58,14 +58,16 @@ pub fn load(dir: &Path, id: &str) -> Result<Vec<Recording>, DataError> {
         let centre_y = row.number::<f32>(line, y, "y")? + width / 2.0;
         let point = TrackPoint {
             t: row.number::<u64>(line, frame, "frame")? as f64 / frame_rate,
-            s: sign * centre_x,
-            d: -sign * centre_y,
-            v_s: sign * row.number::<f32>(line, vx, "xVelocity")?,
-            v_d: -sign * row.number::<f32>(line, vy, "yVelocity")?,
-            a_s: sign * row.number::<f32>(line, ax, "xAcceleration")?,
-            a_d: -sign * row.number::<f32>(line, ay, "yAcceleration")?,
-            // Lane ids grow downwards: to the left for direction 1, to the right for direction 2.
-            lane: if direction == 1 { 1 } else { -1 } * row.number::<i32>(line, lane, "laneId")?,
+            state: State {
+                s: sign * centre_x,
+                d: -sign * centre_y,
+                v_s: sign * row.number::<f32>(line, vx, "xVelocity")?,
+                v_d: -sign * row.number::<f32>(line, vy, "yVelocity")?,
+                a_s: sign * row.number::<f32>(line, ax, "xAcceleration")?,
+                a_d: -sign * row.number::<f32>(line, ay, "yAcceleration")?,
+                // Lane ids grow downwards: to the left for direction 1, to the right for direction 2.
+                lane: if direction == 1 { 1 } else { -1 } * row.number::<i32>(line, lane, "laneId")?,
+            },
         };
         let meta = TrackMeta { kind: AgentKind::Unknown, profile: None, length, width };
         by_direction[usize::from(direction == 2)].push(line, id, meta, point)
@@ -154,10 +156,10 @@ mod tests {
         assert_eq!(recs.len(), 2);
         let dir1 = recs.iter().find(|r| r.name == "highd-01-dir1").unwrap();
         let dir2 = recs.iter().find(|r| r.name == "highd-01-dir2").unwrap();
-        let p2 = dir2.tracks[0].points[0];
+        let p2 = dir2.tracks[0].points[0].state;
         assert_eq!((p2.s, p2.d, p2.v_s, p2.v_d, p2.lane), (102.0, -11.0, 30.0, -0.5, -5));
-        assert!((p2.t - 2.0).abs() < 1e-12);
-        let p1 = dir1.tracks[0].points[0];
+        assert!((dir2.tracks[0].points[0].t - 2.0).abs() < 1e-12);
+        let p1 = dir1.tracks[0].points[0].state;
         assert_eq!((p1.s, p1.d, p1.v_s, p1.v_d, p1.lane), (-202.0, 3.0, 30.0, 0.5, 2));
         assert_eq!(dir1.tracks[0].kind, AgentKind::Unknown);
     }

@@ -67,4 +67,4 @@ pub fn read_path(path: &Path) -> Result<Vec<Recording>, DataError> {
     }
     Ok(recordings)
 }
-pub use track::{DriverProfile, Recording, Source, Track, TrackPoint, finite_differences};
+pub use track::{DriverProfile, Recording, Source, State, Track, TrackPoint, finite_differences};

@@ -12,7 +12,7 @@ use std::path::Path;
 use cogtraj_proto::AgentKind;
 
 use super::assemble::{CsvTable, TrackAssembler, TrackMeta};
-use super::{DataError, Recording, Source, TrackPoint, finite_differences};
+use super::{DataError, Recording, Source, State, TrackPoint, finite_differences};
 
 /// Metres per foot.
 pub const FOOT_M: f32 = 0.3048;
@@ -49,23 +49,25 @@ pub fn load(path: &Path) -> Result<Recording, DataError> {
         };
         let point = TrackPoint {
             t: row.number::<u64>(line, frame, "Frame_ID")? as f64 * FRAME_S,
-            s: row.number::<f32>(line, y, "Local_Y")? * FOOT_M - length_m / 2.0,
-            d: -row.number::<f32>(line, x, "Local_X")? * FOOT_M,
-            v_s: row.number::<f32>(line, vel, "v_Vel")? * FOOT_M,
-            v_d: 0.0,
-            a_s: row.number::<f32>(line, acc, "v_Acc")? * FOOT_M,
-            a_d: 0.0,
-            lane: -row.number::<i32>(line, lane, "Lane_ID")?,
+            state: State {
+                s: row.number::<f32>(line, y, "Local_Y")? * FOOT_M - length_m / 2.0,
+                d: -row.number::<f32>(line, x, "Local_X")? * FOOT_M,
+                v_s: row.number::<f32>(line, vel, "v_Vel")? * FOOT_M,
+                v_d: 0.0,
+                a_s: row.number::<f32>(line, acc, "v_Acc")? * FOOT_M,
+                a_d: 0.0,
+                lane: -row.number::<i32>(line, lane, "Lane_ID")?,
+            },
         };
         tracks.push(line, row.number(line, id, "Vehicle_ID")?, meta, point)
     })?;
     for points in tracks.points_mut() {
         let t: Vec<f64> = points.iter().map(|p| p.t).collect();
-        let d: Vec<f32> = points.iter().map(|p| p.d).collect();
+        let d: Vec<f32> = points.iter().map(|p| p.state.d).collect();
         let v_d = finite_differences(&t, &d);
         let a_d = finite_differences(&t, &v_d);
         for ((p, v), a) in points.iter_mut().zip(v_d).zip(a_d) {
-            (p.v_d, p.a_d) = (v, a);
+            (p.state.v_d, p.state.a_d) = (v, a);
         }
     }
     Ok(Recording {
@@ -103,8 +105,8 @@ mod tests {
         assert_eq!(rec.name, "trajectories");
         let t = &rec.tracks[0];
         assert_eq!((t.id, t.points.len()), (7, 2));
-        let p = t.points[0];
-        assert!((p.t - 1.0).abs() < 1e-9);
+        assert!((t.points[0].t - 1.0).abs() < 1e-9);
+        let p = t.points[0].state;
         assert!((p.s - 28.194).abs() < 1e-4, "{}", p.s);
         assert!((p.d + 1.8288).abs() < 1e-5);
         assert!((p.v_s - 15.24).abs() < 1e-4);

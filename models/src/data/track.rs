@@ -60,11 +60,9 @@ impl DriverProfile {
     }
 }
 
-/// One timed state of a vehicle, road-aligned, its reference point the centre of its box.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct TrackPoint {
-    /// Time since the recording's start, seconds.
-    pub t: f64,
+/// A vehicle's road-aligned state, its reference point the centre of its box.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct State {
     /// Longitudinal position, metres, growing in the driving direction.
     pub s: f32,
     /// Lateral position, metres, positive to the left.
@@ -79,6 +77,31 @@ pub struct TrackPoint {
     pub a_d: f32,
     /// Lane index, growing to the left (the source's numbering, reoriented where needed).
     pub lane: i32,
+}
+
+impl State {
+    /// `self + (other - self) * w` for the continuous fields; the lane of the nearer state.
+    pub fn lerp(&self, other: &State, w: f32) -> State {
+        let l = |a: f32, b: f32| a + (b - a) * w;
+        State {
+            s: l(self.s, other.s),
+            d: l(self.d, other.d),
+            v_s: l(self.v_s, other.v_s),
+            v_d: l(self.v_d, other.v_d),
+            a_s: l(self.a_s, other.a_s),
+            a_d: l(self.a_d, other.a_d),
+            lane: if w < 0.5 { self.lane } else { other.lane },
+        }
+    }
+}
+
+/// One timed state of a vehicle as its source recorded it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TrackPoint {
+    /// Time since the recording's start, seconds.
+    pub t: f64,
+    /// The state at that time.
+    pub state: State,
 }
 
 /// One vehicle's trajectory: points strictly increasing in time.

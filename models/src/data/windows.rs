@@ -23,8 +23,9 @@ use cogtraj_proto::AgentKind;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+pub use super::State;
 use super::split::{Split, in_quarter_subset, split_of};
-use super::{DriverProfile, Recording, Source, TrackPoint};
+use super::{DriverProfile, Recording, Source};
 
 /// Seconds between two steps (5 Hz).
 pub const STEP_S: f64 = 0.2;
@@ -42,45 +43,6 @@ pub const GRID_CELLS: usize = GRID_COLUMNS * GRID_ROWS;
 pub const CELL_M: f32 = 4.572;
 /// Steps looked ahead and back for a lane change (4 s).
 const LANE_CHANGE_STEPS: usize = 20;
-
-/// A state on the 5 Hz grid.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
-pub struct State {
-    /// Longitudinal position, m.
-    pub s: f32,
-    /// Lateral position, m, positive to the left.
-    pub d: f32,
-    /// Longitudinal velocity, m/s.
-    pub v_s: f32,
-    /// Lateral velocity, m/s.
-    pub v_d: f32,
-    /// Longitudinal acceleration, m/s^2.
-    pub a_s: f32,
-    /// Lateral acceleration, m/s^2.
-    pub a_d: f32,
-    /// Lane index, growing to the left.
-    pub lane: i32,
-}
-
-impl State {
-    /// `self + (other - self) * w` for the continuous fields; the lane of the nearer state.
-    pub fn lerp(&self, other: &State, w: f32) -> State {
-        let l = |a: f32, b: f32| a + (b - a) * w;
-        State {
-            s: l(self.s, other.s),
-            d: l(self.d, other.d),
-            v_s: l(self.v_s, other.v_s),
-            v_d: l(self.v_d, other.v_d),
-            a_s: l(self.a_s, other.a_s),
-            a_d: l(self.a_d, other.a_d),
-            lane: if w < 0.5 { self.lane } else { other.lane },
-        }
-    }
-
-    fn from_point(p: &TrackPoint) -> State {
-        State { s: p.s, d: p.d, v_s: p.v_s, v_d: p.v_d, a_s: p.a_s, a_d: p.a_d, lane: p.lane }
-    }
-}
 
 /// One contiguous stretch of one vehicle on the 5 Hz grid.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -135,10 +97,10 @@ pub fn resample(recording: &Recording) -> Scenes {
                 i += 1;
             }
             let state = if (p[i].t - t).abs() <= 1e-9 || i + 1 == p.len() {
-                ((p[i].t - t).abs() <= 1e-6).then(|| State::from_point(&p[i]))
+                ((p[i].t - t).abs() <= 1e-6).then(|| p[i].state)
             } else if p[i + 1].t - p[i].t <= max_gap + 1e-9 {
                 let w = ((t - p[i].t) / (p[i + 1].t - p[i].t)) as f32;
-                Some(State::from_point(&p[i]).lerp(&State::from_point(&p[i + 1]), w))
+                Some(p[i].state.lerp(&p[i + 1].state, w))
             } else {
                 None
             };
@@ -437,10 +399,10 @@ fn longitudinal(states: &[State], c: usize, future_len: usize) -> Longitudinal {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::data::Track;
+    use crate::data::{Track, TrackPoint};
 
     fn point(t: f64, s: f32, lane: i32) -> TrackPoint {
-        TrackPoint { t, s, d: lane as f32 * 3.66, v_s: 20.0, v_d: 0.0, a_s: 0.0, a_d: 0.0, lane }
+        TrackPoint { t, state: State { s, d: lane as f32 * 3.66, v_s: 20.0, lane, ..State::default() } }
     }
 
     fn track(id: u32, points: Vec<TrackPoint>) -> Track {
