@@ -77,6 +77,52 @@ fn online_equals_offline_on_the_commonroad_files() {
     assert!(c.windows > 100 && c.max_abs_diff <= TOLERANCE, "drop-5: {c:?}");
 }
 
+/// Raw 10 Hz frames (not the 5 Hz grid) through `StreamFeatures`, the way the server sees
+/// perception, against the offline windows of the same recording. One frame in ten, between two
+/// grid times, is lost: the grid is still filled from the frames at its times, so nothing
+/// changes. (Losing a frame at a grid time leaves that step to the gap filling, which the
+/// drop-k equality tests cover.)
+#[test]
+fn raw_frames_through_the_stream_cache_equal_offline_windows() {
+    use cogtraj_models::features::offline::OfflineFeatures;
+    use cogtraj_models::features::stream::StreamFeatures;
+    let recording = synthetic();
+    let dataset =
+        Dataset::build(std::slice::from_ref(&recording), DatasetSpec { window_stride: 1, ..DatasetSpec::default() });
+    let offline = OfflineFeatures::new(&dataset);
+    let mut stream = StreamFeatures::new(0.1);
+    let frames = recording.tracks[0].points.len();
+    let (mut compared, mut max_diff) = (0, 0.0f32);
+    for k in 0..frames {
+        if k % 10 == 3 {
+            continue;
+        }
+        let t = recording.tracks[0].points[k].t;
+        let agents: Vec<(u32, State)> = recording.tracks.iter().map(|tr| (tr.id, tr.points[k].state)).collect();
+        if stream.observe(t, &agents).unwrap() == 0 {
+            continue;
+        }
+        let step = stream.features().last_step().unwrap();
+        for w in dataset.windows.iter().filter(|w| w.step == step) {
+            let on = stream.features().window(dataset.target(w).vehicle).unwrap();
+            max_diff = max_diff.max(on.max_abs_diff(&offline.window(w, None).unwrap()));
+            compared += 1;
+        }
+    }
+    assert_eq!(compared, dataset.windows.len());
+    assert!(max_diff <= TOLERANCE, "max difference {max_diff}");
+}
+
+#[test]
+fn frames_going_back_in_time_are_refused_by_the_stream_cache() {
+    use cogtraj_models::features::stream::StreamFeatures;
+    let mut stream = StreamFeatures::new(0.1);
+    stream.observe(1.0, &[(1, State::default())]).unwrap();
+    assert!(stream.observe(0.9, &[(1, State::default())]).is_err());
+    assert!(stream.observe(1.1, &[(1, State { s: f32::NAN, ..State::default() })]).is_err());
+    assert_eq!(stream.features().last_step(), Some(5), "nothing changed");
+}
+
 #[test]
 fn a_window_of_a_busy_scene_has_neighbours_and_risk() {
     let dataset = Dataset::build(&[synthetic()], DatasetSpec::default());
