@@ -146,7 +146,7 @@ impl HighwayScene {
     }
 
     fn maybe_start_lane_change(&mut self, dt: f32) {
-        let lanes = self.config.lanes as i32;
+        let lanes = self.config.lanes.max(1) as i32;
         let lane_width = self.config.lane_width;
         // About one lane change per vehicle per 40 s.
         let rate = dt / 40.0;
@@ -173,7 +173,7 @@ impl HighwayScene {
             if self.vehicles[i].state.s <= self.config.road_length {
                 continue;
             }
-            let lane = self.vehicles[i].state.lane.clamp(0, self.config.lanes as i32 - 1) as u32;
+            let lane = self.vehicles[i].state.lane.clamp(0, self.config.lanes.max(1) as i32 - 1) as u32;
             // Enter behind the last vehicle of the lane so nobody spawns inside another car.
             let last = self
                 .vehicles

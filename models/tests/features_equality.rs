@@ -60,7 +60,7 @@ fn online_equals_offline_on_synthetic_traffic() {
 fn filled_gaps_equal_the_drop_test_sets_on_synthetic_traffic() {
     let dataset = Dataset::build(&[synthetic()], DatasetSpec { window_stride: 1, ..DatasetSpec::default() });
     for steps in [3, 5, 8] {
-        let c = support::replay(&dataset, Some((Drop { steps }, 30)));
+        let c = support::replay(&dataset, Some((Drop::new(steps).unwrap(), 30)));
         assert!(c.windows > 50, "drop-{steps}: {} windows", c.windows);
         assert!(c.max_abs_diff <= TOLERANCE, "drop-{steps}: max difference {}", c.max_abs_diff);
     }
@@ -73,7 +73,7 @@ fn online_equals_offline_on_the_commonroad_files() {
     let c = support::replay(&dataset, None);
     assert_eq!(c.windows, dataset.windows.len());
     assert!(c.max_abs_diff <= TOLERANCE, "max difference {}", c.max_abs_diff);
-    let c = support::replay(&dataset, Some((Drop { steps: 5 }, 10)));
+    let c = support::replay(&dataset, Some((Drop::new(5).unwrap(), 10)));
     assert!(c.windows > 100 && c.max_abs_diff <= TOLERANCE, "drop-5: {c:?}");
 }
 
@@ -90,14 +90,14 @@ fn raw_frames_through_the_stream_cache_equal_offline_windows() {
     let dataset =
         Dataset::build(std::slice::from_ref(&recording), DatasetSpec { window_stride: 1, ..DatasetSpec::default() });
     let offline = OfflineFeatures::new(&dataset);
-    let mut stream = StreamFeatures::new(0.1);
+    let mut stream = StreamFeatures::new(100_000_000);
     let frames = recording.tracks[0].points.len();
     let (mut compared, mut max_diff) = (0, 0.0f32);
     for k in 0..frames {
         if k % 10 == 3 {
             continue;
         }
-        let t = recording.tracks[0].points[k].t;
+        let t = (recording.tracks[0].points[k].t * 1e9).round() as u64;
         let agents: Vec<(u32, State)> = recording.tracks.iter().map(|tr| (tr.id, tr.points[k].state)).collect();
         if stream.observe(t, &agents).unwrap() == 0 {
             continue;
@@ -116,10 +116,10 @@ fn raw_frames_through_the_stream_cache_equal_offline_windows() {
 #[test]
 fn frames_going_back_in_time_are_refused_by_the_stream_cache() {
     use cogtraj_models::features::stream::StreamFeatures;
-    let mut stream = StreamFeatures::new(0.1);
-    stream.observe(1.0, &[(1, State::default())]).unwrap();
-    assert!(stream.observe(0.9, &[(1, State::default())]).is_err());
-    assert!(stream.observe(1.1, &[(1, State { s: f32::NAN, ..State::default() })]).is_err());
+    let mut stream = StreamFeatures::new(100_000_000);
+    stream.observe(1_000_000_000, &[(1, State::default())]).unwrap();
+    assert!(stream.observe(900_000_000, &[(1, State::default())]).is_err());
+    assert!(stream.observe(1_100_000_000, &[(1, State { s: f32::NAN, ..State::default() })]).is_err());
     assert_eq!(stream.features().last_step(), Some(5), "nothing changed");
 }
 

@@ -86,6 +86,6 @@ fn online_features_equal_offline_features_on_sumo_traffic() {
     let c = support::replay(&dataset, None);
     assert!(c.windows == dataset.windows.len() && c.windows > 500, "{c:?}");
     assert!(c.max_abs_diff <= 1e-5, "max difference {}", c.max_abs_diff);
-    let c = support::replay(&dataset, Some((Drop { steps: 8 }, 12)));
+    let c = support::replay(&dataset, Some((Drop::new(8).unwrap(), 12)));
     assert!(c.windows > 100 && c.max_abs_diff <= 1e-5, "drop-8: {c:?}");
 }

@@ -72,7 +72,8 @@ pub struct PredictionHeader {
     pub sequence: u64,
     /// Timestamp of the answered frame, nanoseconds since the UNIX epoch.
     pub frame_timestamp_ns: u64,
-    /// When the server handed the set to the transports, nanoseconds since the UNIX epoch.
+    /// When inference ended and publication began, nanoseconds since the UNIX epoch (the
+    /// set is stamped before it is copied to shared memory and encoded for zenoh).
     pub published_at_ns: u64,
     /// The predictor that produced the set.
     pub model: ModelId,

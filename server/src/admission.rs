@@ -143,13 +143,16 @@ impl Admission {
         match selection {
             TargetSelection::All => self.targets.extend(self.agents.iter().map(|a| a.id)),
             TargetSelection::Ids(ids) => {
+                // Whether each accepted agent (by its position in `by_id`) is already a target.
+                let mut taken = [false; AGENT_CAPACITY];
                 for &id in ids {
-                    if self.by_id.binary_search_by_key(&id, |&(i, _)| i).is_err() {
-                        dropped.unknown_targets += 1;
-                    } else if self.targets.contains(&id) {
-                        dropped.repeated_targets += 1;
-                    } else {
-                        self.targets.push(id);
+                    match self.by_id.binary_search_by_key(&id, |&(i, _)| i) {
+                        Err(_) => dropped.unknown_targets += 1,
+                        Ok(at) if taken[at] => dropped.repeated_targets += 1,
+                        Ok(at) => {
+                            taken[at] = true;
+                            self.targets.push(id);
+                        }
                     }
                 }
             }

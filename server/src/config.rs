@@ -163,8 +163,8 @@ impl RawConfig {
             return Err(invalid("max_streams", "must be between 1 and 1024"));
         }
         let log_interval_s = full.log_interval_s.unwrap_or_default();
-        if !(log_interval_s.is_finite() && log_interval_s >= 0.0) {
-            return Err(invalid("log_interval_s", "must be a non-negative number of seconds"));
+        if !(0.0..=86_400.0).contains(&log_interval_s) {
+            return Err(invalid("log_interval_s", "must be between 0 and 86400 seconds"));
         }
         let z = full.zenoh.unwrap_or(RawZenoh { enabled: None, listen: None, connect: None, multicast_scouting: None });
         let endpoints = ZenohEndpoints {
@@ -277,6 +277,7 @@ mod tests {
             ("evict_after_ms = 0", "evict_after_ms"),
             ("max_streams = 0", "max_streams"),
             ("log_interval_s = -1.0", "log_interval_s"),
+            ("log_interval_s = 1e20", "log_interval_s"),
             ("[zenoh]\nlisten = [\"nonsense\"]", "zenoh"),
         ] {
             let raw: RawConfig = toml::from_str(toml).unwrap();

@@ -56,8 +56,11 @@ struct PathResult {
 /// # Errors
 /// When the server does not start, or a participant fails.
 pub fn run_demo(args: &DemoArgs) -> anyhow::Result<()> {
-    if !(args.seconds > 0.0 && args.rate_hz > 0.0 && (1..=256).contains(&args.agents)) {
-        bail!("--seconds and --rate-hz must be positive and --agents between 1 and 256");
+    if !((0.1..=3600.0).contains(&args.seconds)
+        && (0.1..=10_000.0).contains(&args.rate_hz)
+        && (1..=256).contains(&args.agents))
+    {
+        bail!("--seconds must be within 0.1 to 3600, --rate-hz within 0.1 to 10000 and --agents within 1 to 256");
     }
     let namespace = format!("demo-{}", std::process::id());
     let port = free_port()?;

@@ -252,10 +252,6 @@ impl Engine {
 
     /// Admits one frame, updates its stream's scene, predicts and publishes.
     fn serve(&mut self, frame: &AgentFrame, received_at: Instant) {
-        let mut m = lock(&self.metrics);
-        m.counters.frames_received += 1;
-        drop(m);
-
         let stream_count = self.streams.len();
         let stream = match self.streams.get_mut(&frame.stream_id) {
             Some(stream) => Some(stream),
@@ -321,6 +317,7 @@ impl Engine {
 
         let agents = self.streams.values().map(|s| s.scene.len()).sum();
         let mut m = lock(&self.metrics);
+        m.counters.frames_received += 1;
         dropped.count(&mut m.counters);
         m.counters.agents_evicted += evicted as u64;
         if publish_failed {
@@ -339,7 +336,9 @@ impl Engine {
 
     fn refuse(&mut self, frame: &AgentFrame, rejection: FrameRejection) {
         warn!(stream = frame.stream_id, sequence = frame.sequence, %rejection, "frame refused");
-        rejection.count(&mut lock(&self.metrics).counters);
+        let mut m = lock(&self.metrics);
+        m.counters.frames_received += 1;
+        rejection.count(&mut m.counters);
     }
 }
 

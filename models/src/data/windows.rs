@@ -131,7 +131,7 @@ pub fn resample(recording: &Recording) -> Scenes {
 pub struct DatasetSpec {
     /// A window every this many steps of a target (the current step is a multiple of it).
     pub window_stride: u32,
-    /// Fewest future steps a window needs (the rest are masked).
+    /// Fewest future steps a window needs (the rest are masked); at least 1 is always required.
     pub min_future_steps: u32,
     /// Seed of the vehicle split.
     pub split_seed: u64,
@@ -214,17 +214,30 @@ pub struct Dataset {
 /// Which history steps a missing-data test set removes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Drop {
-    /// Consecutive steps removed.
-    pub steps: usize,
+    steps: usize,
 }
 
 impl Drop {
+    /// Most steps a drop may remove: more would reach the window's first step, leaving nothing
+    /// to interpolate from.
+    pub const MAX_STEPS: usize = 10;
+
+    /// A drop of `steps` consecutive history steps, 1 to [`Drop::MAX_STEPS`].
+    pub const fn new(steps: usize) -> Option<Drop> {
+        if steps >= 1 && steps <= Self::MAX_STEPS { Some(Drop { steps }) } else { None }
+    }
+
+    /// Consecutive steps removed.
+    pub const fn steps(&self) -> usize {
+        self.steps
+    }
+
     /// History indices removed (index 15 is the current step): `steps` consecutive steps around
     /// `t - 10` (index 5), starting at `5 - (steps - 1) / 2`. Drop 5 removes t-12 .. t-8 as in the
     /// paper; drop 3 removes t-11 .. t-9; drop 8 removes t-13 .. t-6.
     pub fn range(&self) -> std::ops::RangeInclusive<usize> {
-        let start = 5 - (self.steps.max(1) - 1) / 2;
-        start..=start + self.steps.max(1) - 1
+        let start = 5 - (self.steps - 1) / 2;
+        start..=start + self.steps - 1
     }
 }
 
@@ -310,7 +323,7 @@ fn windows_of(recording: u32, scenes: &Scenes, spec: &DatasetSpec) -> Vec<Window
             ((HISTORY - 1)..n).filter_map(move |c| {
                 let step = a.first_step + c as i64;
                 let future_len = (n - 1 - c).min(FUTURE);
-                if step.rem_euclid(stride) != 0 || future_len < spec.min_future_steps as usize {
+                if step.rem_euclid(stride) != 0 || future_len < (spec.min_future_steps as usize).max(1) {
                     return None;
                 }
                 Some(Window {
@@ -488,6 +501,8 @@ mod tests {
         assert_eq!(Drop { steps: 5 }.range(), 3..=7);
         assert_eq!(Drop { steps: 3 }.range(), 4..=6);
         assert_eq!(Drop { steps: 8 }.range(), 2..=9);
+        assert_eq!(Drop::new(10).map(|d| d.range()), Some(1..=10));
+        assert!(Drop::new(0).is_none() && Drop::new(11).is_none());
         let agent = Agent {
             vehicle: 1,
             kind: AgentKind::Human,

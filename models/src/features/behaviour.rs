@@ -114,8 +114,12 @@ pub fn behaviour_window(c: &[Option<Centralities>]) -> Vec<[f32; BEHAVIOUR_FEATU
             let mut out = [0.0f32; BEHAVIOUR_FEATURES];
             let Some(now) = seq[k] else { return out };
             for m in 0..CENTRALITIES {
+                // An unknown step differences against no change: it takes the value after it.
                 let prev = seq[k - 1].map_or(now[m], |p| p[m]);
-                let prev2 = seq[k - 2].map_or(prev, |p| p[m]);
+                let prev2 = match seq[k - 1] {
+                    Some(_) => seq[k - 2].map_or(prev, |p| p[m]),
+                    None => prev,
+                };
                 out[m] = now[m].abs();
                 out[CENTRALITIES + m] = (now[m] - prev).abs() / dt;
                 out[2 * CENTRALITIES + m] = (now[m] - 2.0 * prev + prev2).abs() / (dt * dt);
@@ -170,5 +174,8 @@ mod tests {
         assert!((w[2][13] - 25.0).abs() < 1e-4, "{}", w[2][13]);
         assert_eq!((w[0][0], w[1][0], w[2][0]), (1.0, 2.0, 3.0));
         assert_eq!(w[0][7], 0.0, "no predecessor: no change");
+        // A known step, an unknown one, then a known one: no rate and no curvature at the last.
+        let w = behaviour_window(&[None, None, step(1.0), None, step(4.0)]);
+        assert_eq!((w[2][7], w[2][13]), (0.0, 0.0));
     }
 }

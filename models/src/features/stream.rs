@@ -11,21 +11,23 @@
 use super::FeatureError;
 use super::online::OnlineFeatures;
 use crate::data::State;
-use crate::data::windows::STEP_S;
+
+/// Nanoseconds per 5 Hz step.
+pub const STEP_NS: u64 = 200_000_000;
 
 /// The 5 Hz feature cache of one perception stream fed with raw frames.
 #[derive(Debug, Clone)]
 pub struct StreamFeatures {
     features: OnlineFeatures,
-    previous: Option<(f64, Vec<(u32, State)>)>,
-    max_gap_s: f64,
+    previous: Option<(u64, Vec<(u32, State)>)>,
+    max_gap_ns: u64,
 }
 
 impl StreamFeatures {
-    /// A cache for frames nominally `frame_period_s` apart: two frames further apart than 1.5
+    /// A cache for frames nominally `frame_period_ns` apart: two frames further apart than 1.5
     /// periods are not interpolated between (the same rule as the offline resampling).
-    pub fn new(frame_period_s: f64) -> Self {
-        Self { features: OnlineFeatures::new(), previous: None, max_gap_s: 1.5 * frame_period_s }
+    pub fn new(frame_period_ns: u64) -> Self {
+        Self { features: OnlineFeatures::new(), previous: None, max_gap_ns: frame_period_ns.saturating_mul(3) / 2 }
     }
 
     /// The 5 Hz cache.
@@ -33,40 +35,42 @@ impl StreamFeatures {
         &self.features
     }
 
-    /// Adds the frame measured at `t_s` (seconds on any fixed time base); returns how many 5 Hz
-    /// steps it completed.
+    /// Adds the frame measured at `t_ns` (nanoseconds on any fixed time base, the frame
+    /// timestamps of the wire for example: integers, so grid times are exact at any epoch);
+    /// returns how many 5 Hz steps it completed. Step `k` is the time `k * 0.2 s`.
     ///
     /// # Errors
-    /// [`FeatureError::TimeBackwards`] when `t_s` is not after the previous frame's time (the
-    /// step of the error is in milliseconds), [`FeatureError::NonFinite`] for a NaN or infinite
+    /// [`FeatureError::TimeBackwards`] when `t_ns` is not after the previous frame's time (the
+    /// steps of the error are in milliseconds), [`FeatureError::NonFinite`] for a NaN or infinite
     /// state; the cache is unchanged then.
-    pub fn observe(&mut self, t_s: f64, agents: &[(u32, State)]) -> Result<usize, FeatureError> {
-        if let Some((t_prev, _)) = self.previous.as_ref().filter(|(p, _)| t_s <= *p) {
-            return Err(FeatureError::TimeBackwards { previous: (t_prev * 1e3) as i64, got: (t_s * 1e3) as i64 });
+    pub fn observe(&mut self, t_ns: u64, agents: &[(u32, State)]) -> Result<usize, FeatureError> {
+        if let Some((t_prev, _)) = self.previous.as_ref().filter(|(p, _)| t_ns <= *p) {
+            let ms = |ns: u64| (ns / 1_000_000) as i64;
+            return Err(FeatureError::TimeBackwards { previous: ms(*t_prev), got: ms(t_ns) });
         }
         for (id, s) in agents {
             super::safety::check_finite(*id, s)?;
         }
         let mut now = agents.to_vec();
         now.sort_by_key(|(id, _)| *id);
-        let last_k = (t_s / STEP_S + 1e-9).floor() as i64;
+        let last_k = t_ns / STEP_NS;
         let first_k = match &self.previous {
-            Some((t_prev, _)) => (t_prev / STEP_S + 1e-9).floor() as i64 + 1,
-            None => (t_s / STEP_S - 1e-9).ceil() as i64,
+            Some((t_prev, _)) => t_prev / STEP_NS + 1,
+            None => t_ns.div_ceil(STEP_NS),
         };
         let mut steps = 0;
         for k in first_k..=last_k {
-            let t = k as f64 * STEP_S;
-            if (t_s - t).abs() <= 1e-9 {
-                self.features.observe(k, &now)?;
+            let t = k * STEP_NS;
+            if t == t_ns {
+                self.features.observe(k as i64, &now)?;
                 steps += 1;
                 continue;
             }
             let Some((t_prev, before)) = &self.previous else { continue };
-            if t_s - t_prev > self.max_gap_s + 1e-9 {
+            if t_ns - t_prev > self.max_gap_ns {
                 continue;
             }
-            let w = ((t - t_prev) / (t_s - t_prev)) as f32;
+            let w = ((t - t_prev) as f64 / (t_ns - t_prev) as f64) as f32;
             let scene: Vec<(u32, State)> = before
                 .iter()
                 .filter_map(|(id, b)| {
@@ -74,10 +78,10 @@ impl StreamFeatures {
                     Some((*id, b.lerp(after, w)))
                 })
                 .collect();
-            self.features.observe(k, &scene)?;
+            self.features.observe(k as i64, &scene)?;
             steps += 1;
         }
-        self.previous = Some((t_s, now));
+        self.previous = Some((t_ns, now));
         Ok(steps)
     }
 }
