@@ -12,7 +12,7 @@
 //! Six centralities per agent and step, [`CENTRALITIES`] in this order:
 //! degree `|N_i|` (accumulated over the window by the assembly: `J_t = |N_t| + J_{t-1}`),
 //! closeness, eigenvector, betweenness, power and Katz (alpha 0.5 on the normalised adjacency,
-//! whose lambda_max is 1), all from [`super::centrality`].
+//! whose lambda_max is 1), all from [`super::centrality::Analysis`].
 //!
 //! From the window's sequence `C_t` of the six: BMI = `|C_t|`, BTI = `|C_t - C_{t-1}| / 0.2 s`,
 //! BCI = `|C_t - 2 C_{t-1} + C_{t-2}| / (0.2 s)^2` (first and second differences; a step whose
@@ -21,7 +21,7 @@
 use petgraph::graph::NodeIndex;
 
 use super::FeatureError;
-use super::centrality::{self, Link, SceneGraph};
+use super::centrality::{Analysis, Link, SceneGraph};
 use super::safety::check_finite;
 use crate::data::windows::{STEP_S, State};
 
@@ -68,11 +68,12 @@ pub fn step_centralities(agents: &[(u32, State)]) -> Result<Vec<Centralities>, F
             }
         }
     }
-    let (closeness, betweenness) = centrality::closeness_betweenness(&g);
-    let eigen = centrality::eigenvector(&g);
-    let power = centrality::power(&g);
+    let analysis = Analysis::new(&g);
+    let (closeness, betweenness) = analysis.closeness_betweenness();
+    let eigen = analysis.eigenvector();
+    let power = analysis.power();
     // alpha 0.5 on the normalised adjacency (lambda_max <= 1) always converges.
-    let katz = centrality::katz_below_one(&g, KATZ_ALPHA);
+    let katz = analysis.katz_below_one(KATZ_ALPHA);
     Ok((0..agents.len())
         .map(|k| {
             [
