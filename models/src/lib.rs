@@ -21,13 +21,16 @@
 //! ```
 #![deny(missing_docs)]
 
-mod baseline;
+pub mod baseline;
 pub mod data;
+pub mod eval;
 pub mod features;
 pub mod plot;
 mod predictor;
 mod scene;
 
-pub use baseline::constant_velocity::{ConstantVelocity, ConstantVelocityConfig};
+pub use baseline::UncertaintyGrowth;
+pub use baseline::constant_acceleration::ConstantAcceleration;
+pub use baseline::constant_velocity::ConstantVelocity;
 pub use predictor::{PredictError, Predictor};
 pub use scene::{AgentTrack, Scene, TimedState};

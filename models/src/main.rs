@@ -25,6 +25,20 @@ enum Command {
     /// Pictures.
     #[command(subcommand)]
     Plot(PlotCommand),
+    /// Evaluation on the test split, by the protocol of the project's MODEL.md.
+    #[command(subcommand)]
+    Eval(EvalCommand),
+}
+
+#[derive(Debug, Subcommand)]
+enum EvalCommand {
+    /// The constant-velocity and constant-acceleration baselines on the test windows of each
+    /// dataset: a markdown table of RMSE at 1..5 s, minADE, minFDE and NLL at 1..5 s.
+    Baselines {
+        /// `.cgds` dataset caches.
+        #[arg(required = true)]
+        datasets: Vec<PathBuf>,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -135,6 +149,13 @@ fn main() -> anyhow::Result<()> {
             );
             Ok(())
         }
+        Command::Eval(EvalCommand::Baselines { datasets }) => {
+            for path in &datasets {
+                let dataset = cache::load(path)?;
+                println!("{}", baseline_table(&path.display().to_string(), &dataset));
+            }
+            Ok(())
+        }
         Command::Plot(PlotCommand::Scene { dataset, window, out }) => {
             let dataset = cache::load(&dataset)?;
             let index = match window {
@@ -188,4 +209,45 @@ fn data_sumo(args: &SumoArgs) -> anyhow::Result<()> {
     println!("{} windows from {} runs written to {}", dataset.windows.len(), spec.runs, path.display());
     println!("{}", Stats::of(&dataset));
     Ok(())
+}
+
+/// The markdown table of both physics baselines on the test windows of `dataset`.
+fn baseline_table(name: &str, dataset: &Dataset) -> String {
+    use cogtraj_models::data::split::Split;
+    use cogtraj_models::eval::Accumulator;
+    use cogtraj_models::{ConstantAcceleration, ConstantVelocity};
+    use cogtraj_proto::{AgentKind, AgentState, TargetPrediction};
+    let (cv, ca) = (ConstantVelocity::default(), ConstantAcceleration::default());
+    let (mut acc_cv, mut acc_ca) = (Accumulator::default(), Accumulator::default());
+    let mut prediction = TargetPrediction::default();
+    for w in dataset.split(Split::Test) {
+        let target = dataset.target(w);
+        let Some(s) = target.at(w.step) else { continue };
+        let state = AgentState::new(target.vehicle, AgentKind::Unknown)
+            .with_position(s.s, s.d)
+            .with_velocity(s.v_s, s.v_d)
+            .with_acceleration(s.a_s, s.a_d);
+        let future = dataset.future(w);
+        cv.predict_state(target.vehicle, &state, &mut prediction);
+        acc_cv.add(&prediction, &future);
+        ca.predict_state(target.vehicle, &state, &mut prediction);
+        acc_ca.add(&prediction, &future);
+    }
+    let mut out = format!(
+        "{name}, test split\n\n| model | windows | RMSE 1 s | 2 s | 3 s | 4 s | 5 s | minADE | minFDE | NLL 1 s | 2 s | 3 s | 4 s | 5 s |\n|{}\n",
+        " --- |".repeat(14)
+    );
+    for (model, acc) in [("constant velocity", &acc_cv), ("constant acceleration", &acc_ca)] {
+        let r = acc.report();
+        let f = |v: &[f64]| v.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" | ");
+        out += &format!(
+            "| {model} | {} | {} | {:.2} | {:.2} | {} |\n",
+            r.windows,
+            f(&r.rmse),
+            r.min_ade,
+            r.min_fde,
+            f(&r.nll)
+        );
+    }
+    out
 }

@@ -65,6 +65,14 @@ fn a_minute_of_sumo_traffic_becomes_a_deterministic_dataset() {
     let printed = cogtraj(&["data", "stats", caches[0].to_str().unwrap()]);
     assert!(printed.status.success());
     assert!(String::from_utf8_lossy(&printed.stdout).contains("vehicles in 2 splits  0"));
+
+    // The baselines' errors grow with the horizon.
+    let eval = cogtraj(&["eval", "baselines", caches[0].to_str().unwrap()]);
+    assert!(eval.status.success(), "{}", String::from_utf8_lossy(&eval.stderr));
+    let table = String::from_utf8_lossy(&eval.stdout).into_owned();
+    let row = table.lines().find(|l| l.starts_with("| constant velocity")).expect("a constant-velocity row");
+    let rmse: Vec<f64> = row.split('|').skip(3).take(5).map(|x| x.trim().parse().unwrap()).collect();
+    assert!(rmse.windows(2).all(|w| w[0] < w[1]), "{row}");
 }
 
 #[test]

@@ -30,6 +30,8 @@ pub enum WaitMode {
 pub enum ModelChoice {
     /// [`cogtraj_models::ConstantVelocity`].
     ConstantVelocity,
+    /// [`cogtraj_models::ConstantAcceleration`].
+    ConstantAcceleration,
 }
 
 /// The `[zenoh]` table as written.

@@ -6,7 +6,7 @@ use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
 use cogtraj_client::{ClientError, services};
-use cogtraj_models::{ConstantVelocity, Predictor, Scene};
+use cogtraj_models::{ConstantAcceleration, ConstantVelocity, Predictor, Scene};
 use cogtraj_proto::{AgentFrame, ModelId, PredictionHeader, StageTimings, TargetPrediction, names, now_ns};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
@@ -67,6 +67,7 @@ fn lock(metrics: &Mutex<Metrics>) -> MutexGuard<'_, Metrics> {
 pub fn predictor_for(model: ModelChoice) -> Box<dyn Predictor> {
     match model {
         ModelChoice::ConstantVelocity => Box::new(ConstantVelocity::default()),
+        ModelChoice::ConstantAcceleration => Box::new(ConstantAcceleration::default()),
     }
 }
 

@@ -1,36 +1,19 @@
 //! The constant-velocity baseline: every target keeps its current velocity for 5 s.
 //!
-//! Mean: `mu(t) = p + v t` for `t = 0.2 s, 0.4 s, ... 5 s`. Uncertainty grows linearly,
-//! `sigma_s(t) = sigma0_s + growth_s t` (likewise across the road), with zero correlation. The
-//! growth rates are round defaults, not fitted to data: treat the baseline's NLL accordingly.
+//! Mean: `mu(t) = p + v t` for `t = 0.2 s, 0.4 s, ... 5 s` ([`super::extrapolate`] without the
+//! acceleration). Uncertainty grows linearly, `sigma_s(t) = sigma0_s + growth_s t` (likewise
+//! across the road), with zero correlation. The growth rates are round defaults, not fitted to
+//! data: treat the baseline's NLL accordingly.
 
-use cogtraj_proto::{FUTURE_STEPS, GaussianStep, ModelId, STEP_SECONDS, TargetPrediction};
+use cogtraj_proto::{ModelId, TargetPrediction};
 
+use super::{UncertaintyGrowth, extrapolate};
 use crate::{PredictError, Predictor, Scene};
-
-/// Settings of [`ConstantVelocity`].
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ConstantVelocityConfig {
-    /// Standard deviation along the road at t = 0, metres. Default 0.5.
-    pub sigma0_s: f32,
-    /// Growth of the standard deviation along the road, metres per second. Default 1.0.
-    pub growth_s: f32,
-    /// Standard deviation across the road at t = 0, metres. Default 0.2.
-    pub sigma0_d: f32,
-    /// Growth of the standard deviation across the road, metres per second. Default 0.3.
-    pub growth_d: f32,
-}
-
-impl Default for ConstantVelocityConfig {
-    fn default() -> Self {
-        Self { sigma0_s: 0.5, growth_s: 1.0, sigma0_d: 0.2, growth_d: 0.3 }
-    }
-}
 
 /// Predicts one mode (probability 1) by extrapolating each target's newest velocity.
 #[derive(Debug, Clone, Default)]
 pub struct ConstantVelocity {
-    config: ConstantVelocityConfig,
+    growth: UncertaintyGrowth,
 }
 
 impl ConstantVelocity {
@@ -38,8 +21,15 @@ impl ConstantVelocity {
     pub const MODEL_ID: &'static str = "constant-velocity";
 
     /// A baseline with the given uncertainty growth.
-    pub fn new(config: ConstantVelocityConfig) -> Self {
-        Self { config }
+    pub fn new(growth: UncertaintyGrowth) -> Self {
+        Self { growth }
+    }
+
+    /// The prediction for one state: `out` reset for `id` and filled.
+    pub fn predict_state(&self, id: u32, s: &cogtraj_proto::AgentState, out: &mut TargetPrediction) {
+        out.reset(id, 1);
+        out.probabilities[0] = 1.0;
+        out.modes[0] = extrapolate([s.s, s.d], [s.v_s, s.v_d], [0.0, 0.0], &self.growth);
     }
 }
 
@@ -58,22 +48,9 @@ impl Predictor for ConstantVelocity {
         if targets.len() != out.len() {
             return Err(PredictError::OutputLength { targets: targets.len(), out: out.len() });
         }
-        let c = self.config;
         for (&id, slot) in targets.iter().zip(out.iter_mut()) {
             let track = scene.track(id).ok_or(PredictError::UnknownTarget { stream_id, id })?;
-            let now = track.latest().state;
-            slot.reset(id, 1);
-            slot.probabilities[0] = 1.0;
-            for (k, step) in slot.modes[0].iter_mut().enumerate().take(FUTURE_STEPS) {
-                let t = (k + 1) as f32 * STEP_SECONDS;
-                *step = GaussianStep {
-                    mu_s: now.s + now.v_s * t,
-                    mu_d: now.d + now.v_d * t,
-                    sigma_s: c.sigma0_s + c.growth_s * t,
-                    sigma_d: c.sigma0_d + c.growth_d * t,
-                    rho: 0.0,
-                };
-            }
+            self.predict_state(id, &track.latest().state, slot);
         }
         Ok(())
     }
@@ -82,7 +59,7 @@ impl Predictor for ConstantVelocity {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use cogtraj_proto::{AgentKind, AgentState};
+    use cogtraj_proto::{AgentKind, AgentState, FUTURE_STEPS};
 
     /// A car at s = 10 m, d = 1 m moving at (25, -0.5) m/s: at t = 5 s (the last step) it is at
     /// s = 10 + 125 = 135 m, d = 1 - 2.5 = -1.5 m, with sigma_s = 0.5 + 5 = 5.5 m.
