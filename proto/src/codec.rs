@@ -18,7 +18,10 @@
 //! assert!(codec::decode_prediction_set(&bytes[..bytes.len() - 1]).is_err());
 //! ```
 
-use crate::{AGENT_CAPACITY, PredictionSet, PredictionSetView, TargetPrediction};
+use crate::{
+    AGENT_CAPACITY, BehaviourScores, FUTURE_STEPS, GaussianStep, MAX_MODES, PredictionHeader, PredictionSet,
+    PredictionSetView, SafetyScores, TargetPrediction,
+};
 
 /// First four bytes of every cogtraj message.
 pub const MAGIC: [u8; 4] = *b"CGTJ";
@@ -178,21 +181,63 @@ fn open_envelope(bytes: &[u8], expected: MessageKind) -> Result<&[u8], DecodeErr
     Ok(body)
 }
 
+/// Bytes of one [`TargetPrediction`] in the body: every field is a 4-byte number, so bincode's
+/// fixed-width encoding of it is its fields in declaration order, 4,572 bytes.
+pub const TARGET_BYTES: usize = 4 * (2 + MAX_MODES + MAX_MODES * FUTURE_STEPS * 5 + 4 + 3);
+
+/// Appends the bincode (fixed-width, little-endian) encoding of `t`, field by field.
+///
+/// bincode through serde spends about 4 ns per float on the 1,143 numbers of a target; this
+/// writes the same bytes (a test checks them against bincode) at memory speed.
+fn write_target(t: &TargetPrediction, out: &mut Vec<u8>) {
+    out.extend_from_slice(&t.agent_id.to_le_bytes());
+    out.extend_from_slice(&t.mode_count.to_le_bytes());
+    let mut put = |x: f32| out.extend_from_slice(&x.to_le_bytes());
+    t.probabilities.iter().for_each(|&p| put(p));
+    for step in t.modes.iter().flatten() {
+        [step.mu_s, step.mu_d, step.sigma_s, step.sigma_d, step.rho].into_iter().for_each(&mut put);
+    }
+    let (s, b) = (&t.safety, &t.behaviour);
+    [s.inverse_ttc, s.tet_s, s.tit_s2, s.rti, b.bmi, b.bti, b.bci].into_iter().for_each(put);
+}
+
+/// Reads what [`write_target`] wrote; `bytes` is exactly [`TARGET_BYTES`] long.
+fn read_target(bytes: &[u8]) -> TargetPrediction {
+    let mut words = bytes.chunks_exact(4).map(|w| [w[0], w[1], w[2], w[3]]);
+    let mut u = || u32::from_le_bytes(words.next().unwrap_or_default());
+    let agent_id = u();
+    let mode_count = u();
+    let mut f = || f32::from_bits(u());
+    let probabilities = std::array::from_fn(|_| f());
+    let modes = std::array::from_fn(|_| {
+        std::array::from_fn(|_| GaussianStep { mu_s: f(), mu_d: f(), sigma_s: f(), sigma_d: f(), rho: f() })
+    });
+    let safety = SafetyScores { inverse_ttc: f(), tet_s: f(), tit_s2: f(), rti: f() };
+    let behaviour = BehaviourScores { bmi: f(), bti: f(), bci: f() };
+    TargetPrediction { agent_id, mode_count, probabilities, modes, safety, behaviour }
+}
+
 /// Encodes a prediction set, envelope included, appending to `out` (cleared first), so a caller
-/// can reuse one buffer for every frame.
+/// can reuse one buffer for every frame. The body is bincode: the header through serde, then the
+/// target count (u64) and the targets field by field ([`TARGET_BYTES`] each).
 pub fn encode_prediction_set_into(set: PredictionSetView<'_>, out: &mut Vec<u8>) {
     out.clear();
+    out.reserve(ENVELOPE_BYTES + 96 + set.targets.len() * TARGET_BYTES);
     out.extend_from_slice(&envelope(MessageKind::PredictionSet));
-    // Writing into a Vec cannot fail, and the types have no fallible Serialize impl; the only
-    // error left is the size limit, which a set of at most AGENT_CAPACITY targets stays under.
-    if let Err(error) = bincode::serde::encode_into_std_write(set, out, config()) {
-        unreachable!("encoding a prediction set into memory failed: {error}");
+    // Writing into a Vec cannot fail and the header is a few fixed-size numbers, far below the
+    // size limit: the encoder has no error left to report.
+    if let Err(error) = bincode::serde::encode_into_std_write(set.header, out, config()) {
+        unreachable!("encoding a prediction header into memory failed: {error}");
+    }
+    out.extend_from_slice(&(set.targets.len() as u64).to_le_bytes());
+    for t in set.targets {
+        write_target(t, out);
     }
 }
 
 /// Encodes a prediction set into a new buffer, envelope included.
 pub fn encode_prediction_set(set: PredictionSetView<'_>) -> Vec<u8> {
-    let mut out = Vec::with_capacity(ENVELOPE_BYTES + 64 + std::mem::size_of_val(set.targets));
+    let mut out = Vec::new();
     encode_prediction_set_into(set, &mut out);
     out
 }
@@ -203,15 +248,25 @@ pub fn encode_prediction_set(set: PredictionSetView<'_>) -> Vec<u8> {
 /// A [`DecodeError`] naming what is wrong with the payload.
 pub fn decode_prediction_set(bytes: &[u8]) -> Result<PredictionSet, DecodeError> {
     let body = open_envelope(bytes, MessageKind::PredictionSet)?;
-    let (set, used): (PredictionSet, usize) = bincode::serde::decode_from_slice(body, config())?;
-    if used != body.len() {
-        return Err(DecodeError::TrailingBytes { extra: body.len() - used });
-    }
-    if set.targets.len() > AGENT_CAPACITY {
+    let (header, used): (PredictionHeader, usize) = bincode::serde::decode_from_slice(body, config())?;
+    let rest = &body[used..];
+    let Some((count, targets)) = rest.split_first_chunk::<8>() else {
+        return Err(DecodeError::Malformed(bincode::error::DecodeError::UnexpectedEnd { additional: 8 - rest.len() }));
+    };
+    let count = u64::from_le_bytes(*count);
+    if count > AGENT_CAPACITY as u64 {
         return Err(DecodeError::Inconsistent("more targets than an agent frame can hold"));
     }
-    if set.header.target_count as usize != set.targets.len() {
+    let expected = count as usize * TARGET_BYTES;
+    if targets.len() < expected {
+        let additional = expected - targets.len();
+        return Err(DecodeError::Malformed(bincode::error::DecodeError::UnexpectedEnd { additional }));
+    }
+    if targets.len() > expected {
+        return Err(DecodeError::TrailingBytes { extra: targets.len() - expected });
+    }
+    if u64::from(header.target_count) != count {
         return Err(DecodeError::Inconsistent("header target count differs from the targets sent"));
     }
-    Ok(set)
+    Ok(PredictionSet { header, targets: targets.chunks_exact(TARGET_BYTES).map(read_target).collect() })
 }

@@ -113,5 +113,29 @@ fn a_huge_declared_length_is_refused_not_allocated() {
     let len_at = bytes.len() - 8;
     bytes[len_at..].copy_from_slice(&u64::MAX.to_le_bytes());
     let err = codec::decode_prediction_set(&bytes).unwrap_err();
-    assert!(matches!(err, DecodeError::Malformed(_)), "{err}");
+    assert!(matches!(err, DecodeError::Inconsistent(_) | DecodeError::Malformed(_)), "{err}");
+}
+
+/// The field-by-field target encoding is byte for byte what bincode writes through serde, with
+/// every field holding a distinct value.
+#[test]
+fn the_body_is_exactly_bincode() {
+    let mut set = sample_set(3);
+    for (i, t) in set.targets.iter_mut().enumerate() {
+        t.mode_count = 9;
+        for (m, mode) in t.modes.iter_mut().enumerate() {
+            t.probabilities[m] = 0.1 * m as f32 + i as f32;
+            for (k, step) in mode.iter_mut().enumerate() {
+                let x = (i * 10_000 + m * 100 + k) as f32;
+                *step = GaussianStep { mu_s: x, mu_d: -x, sigma_s: x + 0.25, sigma_d: x + 0.5, rho: 1.0 / (x + 1.0) };
+            }
+        }
+        t.safety = cogtraj_proto::SafetyScores { inverse_ttc: 0.5, tet_s: 1.2, tit_s2: 0.7, rti: 0.3 };
+        t.behaviour = cogtraj_proto::BehaviourScores { bmi: 2.0, bti: 3.0, bci: 4.0 };
+    }
+    let ours = codec::encode_prediction_set(set.view());
+    let config = bincode::config::standard().with_little_endian().with_fixed_int_encoding();
+    let theirs = bincode::serde::encode_to_vec(set.view(), config).unwrap();
+    assert_eq!(&ours[ENVELOPE_BYTES..], &theirs[..]);
+    assert_eq!(codec::decode_prediction_set(&ours).unwrap(), set);
 }

@@ -16,19 +16,59 @@ pub enum PublishError {
     /// Shared memory refused the set.
     #[error(transparent)]
     SharedMemory(#[from] ClientError),
-    /// zenoh refused the set.
-    #[error("zenoh put on {key:?} failed: {source}")]
-    Zenoh {
+    /// The zenoh thread is more than a few sets behind: this set is dropped for zenoh.
+    #[error("zenoh publication on {key:?} is behind; the set was dropped for remote subscribers")]
+    ZenohBehind {
         /// The key.
         key: String,
-        /// zenoh's error.
-        source: zenoh::Error,
+    },
+    /// The zenoh thread has stopped.
+    #[error("the zenoh publishing thread for {key:?} has stopped")]
+    ZenohStopped {
+        /// The key.
+        key: String,
     },
 }
 
+/// Sets encoded on the frame loop wait here for the zenoh thread; when it lags this far behind,
+/// new sets are dropped (as zenoh's own congestion control would) rather than stalling the loop.
+const ZENOH_QUEUE: usize = 4;
+
+/// The zenoh side: the frame loop encodes each set and hands it to a thread that puts it, so a
+/// put (about 180 us for a 40-target set on loopback, most of it in zenoh's transmission path)
+/// never delays the next frame.
 struct ZenohOutput {
     key: String,
-    publisher: zenoh::pubsub::Publisher<'static>,
+    queue: Option<std::sync::mpsc::SyncSender<Vec<u8>>>,
+    worker: Option<std::thread::JoinHandle<()>>,
+}
+
+impl ZenohOutput {
+    fn spawn(key: String, publisher: zenoh::pubsub::Publisher<'static>) -> Result<Self, ServerError> {
+        let (queue, sets) = std::sync::mpsc::sync_channel::<Vec<u8>>(ZENOH_QUEUE);
+        let worker_key = key.clone();
+        let worker = std::thread::Builder::new()
+            .name("zenoh-publish".into())
+            .spawn(move || {
+                for bytes in sets {
+                    if let Err(error) = publisher.put(bytes).wait() {
+                        tracing::warn!(key = %worker_key, %error, "zenoh put failed");
+                    }
+                }
+            })
+            .map_err(|e| ServerError::Wait(format!("cannot start the zenoh publishing thread: {e}")))?;
+        Ok(Self { key, queue: Some(queue), worker: Some(worker) })
+    }
+}
+
+impl Drop for ZenohOutput {
+    fn drop(&mut self) {
+        // Closing the queue ends the thread once it has sent what is queued.
+        self.queue.take();
+        if let Some(worker) = self.worker.take() {
+            let _ = worker.join();
+        }
+    }
 }
 
 /// The server's publishers: iceoryx2 first (the local planner is the most latency-critical
@@ -69,14 +109,15 @@ impl Outputs {
                     .express(true)
                     .wait()
                     .map_err(|source| ServerError::Zenoh { op: "declare the publisher", key: key.clone(), source })?;
-                Some(ZenohOutput { key, publisher })
+                Some(ZenohOutput::spawn(key, publisher)?)
             }
             None => None,
         };
         Ok(Self { service, publisher, notifier, zenoh })
     }
 
-    /// Publishes one prediction set on every transport.
+    /// Publishes one prediction set: to shared memory now, to zenoh through the publishing
+    /// thread.
     ///
     /// # Errors
     /// The first [`PublishError`]; shared memory failing does not keep zenoh from sending.
@@ -85,7 +126,13 @@ impl Outputs {
         let remote = match &self.zenoh {
             Some(z) => {
                 let bytes = codec::encode_prediction_set(PredictionSetView { header, targets });
-                z.publisher.put(bytes).wait().map_err(|source| PublishError::Zenoh { key: z.key.clone(), source })
+                match z.queue.as_ref().map(|q| q.try_send(bytes)) {
+                    Some(Ok(())) => Ok(()),
+                    Some(Err(std::sync::mpsc::TrySendError::Full(_))) => {
+                        Err(PublishError::ZenohBehind { key: z.key.clone() })
+                    }
+                    _ => Err(PublishError::ZenohStopped { key: z.key.clone() }),
+                }
             }
             None => Ok(()),
         };
