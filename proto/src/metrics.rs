@@ -27,7 +27,7 @@ pub struct StageSummary {
 pub struct Counters {
     /// Frames taken from shared memory.
     pub frames_received: u64,
-    /// Prediction sets published.
+    /// Prediction sets published to shared memory.
     pub frames_answered: u64,
     /// Frames refused whole because their agent or target count exceeds the capacity.
     pub frames_over_capacity: u64,
@@ -49,7 +49,8 @@ pub struct Counters {
     pub targets_repeated: u64,
     /// Agents evicted after being unseen for longer than the eviction time.
     pub agents_evicted: u64,
-    /// Prediction sets that could not be sent (shared-memory loan or zenoh put failed).
+    /// Frames whose set could not be sent on some transport: prediction failed, shared memory
+    /// refused it, or the zenoh side was behind or stopped.
     pub publish_failures: u64,
 }
 

@@ -19,7 +19,7 @@ use crate::ServerError;
 use crate::admission::{Admission, FrameRejection};
 use crate::config::{ModelChoice, ServerConfig, WaitMode};
 use crate::metrics::{Metrics, Stage};
-use crate::outputs::{Outputs, open_session};
+use crate::outputs::{Outputs, PublishError, open_session};
 
 /// How long the loop sleeps at most before looking at the shutdown flag and housekeeping.
 const TICK: Duration = Duration::from_millis(50);
@@ -289,7 +289,8 @@ impl Engine {
         let inference = features.and_then(|()| self.predictor.predict(stream_id, scene, targets, predictions));
         let t_inference = Instant::now();
 
-        let mut publish_failed = false;
+        // (answered on shared memory, some transport failed)
+        let (mut answered, mut publish_failed) = (false, false);
         if let Err(error) = inference {
             // Admission only passes targets that are in the scene, so this is a predictor bug.
             warn!(stream = stream_id, sequence = frame.sequence, %error, "prediction failed; frame not answered");
@@ -308,9 +309,18 @@ impl Engine {
                     inference_ns: nanos(t_inference - t_features),
                 },
             };
-            if let Err(error) = self.outputs.publish(&header, &self.predictions[..targets.len()]) {
-                warn!(stream = stream_id, sequence = frame.sequence, %error, "publishing failed");
-                publish_failed = true;
+            match self.outputs.publish(&header, &self.predictions[..targets.len()]) {
+                Ok(()) => answered = true,
+                Err(error @ PublishError::ZenohBehind { .. }) => {
+                    // Counted; logged quietly, since a slow remote side can cause it every frame.
+                    debug!(stream = stream_id, sequence = frame.sequence, %error, "zenoh behind");
+                    (answered, publish_failed) = (true, true);
+                }
+                Err(error) => {
+                    warn!(stream = stream_id, sequence = frame.sequence, %error, "publishing failed");
+                    answered = !matches!(error, PublishError::SharedMemory(_));
+                    publish_failed = true;
+                }
             }
         }
         let t_published = Instant::now();
@@ -321,11 +331,8 @@ impl Engine {
         m.counters.frames_received += 1;
         dropped.count(&mut m.counters);
         m.counters.agents_evicted += evicted as u64;
-        if publish_failed {
-            m.counters.publish_failures += 1;
-        } else {
-            m.counters.frames_answered += 1;
-        }
+        m.counters.publish_failures += u64::from(publish_failed);
+        m.counters.frames_answered += u64::from(answered);
         m.streams = self.streams.len();
         m.agents = agents;
         m.record(Stage::Receive, t_received - received_at);
