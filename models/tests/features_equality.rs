@@ -131,4 +131,7 @@ fn a_window_of_a_busy_scene_has_neighbours_and_risk() {
     let f = offline.window(w, None).unwrap();
     assert!(f.vehicles.iter().skip(1).filter(|v| v.is_some()).count() >= 3);
     assert!(f.behaviour.iter().any(|&x| x > 0.0) && f.safety.iter().all(|x| x.is_finite()));
+    let (safety, behaviour) = cogtraj_models::features::scores::target_scores(&f);
+    assert!(safety.rti >= 0.0 && safety.rti <= 1.0 && safety.inverse_ttc >= 0.0);
+    assert!(behaviour.bmi > 0.0, "a target with neighbours has a behaviour magnitude");
 }

@@ -47,6 +47,12 @@ pub struct ServeArgs {
     /// Predictor to serve.
     #[arg(long, value_enum)]
     pub model: Option<ModelChoice>,
+    /// Compute the cognitive features and send each target's safety and behaviour scores.
+    #[arg(long)]
+    pub features: bool,
+    /// Nominal time between perception frames, milliseconds (for the 5 Hz feature resampling).
+    #[arg(long, value_name = "MS")]
+    pub frame_period_ms: Option<u64>,
     /// Raw frames of history kept per agent.
     #[arg(long, value_name = "FRAMES")]
     pub history_frames: Option<usize>,
@@ -95,6 +101,8 @@ impl ServeArgs {
             namespace: self.namespace.clone(),
             wait: self.wait,
             model: self.model,
+            features: self.features.then_some(true),
+            frame_period_ms: self.frame_period_ms,
             history_frames: self.history_frames,
             evict_after_ms: self.evict_after_ms,
             max_streams: self.max_streams,

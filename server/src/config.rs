@@ -58,6 +58,10 @@ pub struct RawConfig {
     pub wait: Option<WaitMode>,
     /// Predictor.
     pub model: Option<ModelChoice>,
+    /// Compute the cognitive features and scores.
+    pub features: Option<bool>,
+    /// Nominal perception frame period, milliseconds.
+    pub frame_period_ms: Option<u64>,
     /// Frames of history per agent.
     pub history_frames: Option<usize>,
     /// Eviction time, milliseconds.
@@ -131,6 +135,8 @@ impl RawConfig {
             namespace: over.namespace.or(self.namespace),
             wait: over.wait.or(self.wait),
             model: over.model.or(self.model),
+            features: over.features.or(self.features),
+            frame_period_ms: over.frame_period_ms.or(self.frame_period_ms),
             history_frames: over.history_frames.or(self.history_frames),
             evict_after_ms: over.evict_after_ms.or(self.evict_after_ms),
             max_streams: over.max_streams.or(self.max_streams),
@@ -160,6 +166,10 @@ impl RawConfig {
         if evict_after_ms == 0 {
             return Err(invalid("evict_after_ms", "must be positive"));
         }
+        let frame_period_ms = full.frame_period_ms.unwrap_or_default();
+        if !(1..=10_000).contains(&frame_period_ms) {
+            return Err(invalid("frame_period_ms", "must be between 1 and 10000"));
+        }
         let max_streams = full.max_streams.unwrap_or_default();
         if !(1..=1024).contains(&max_streams) {
             return Err(invalid("max_streams", "must be between 1 and 1024"));
@@ -182,6 +192,7 @@ impl RawConfig {
             namespace,
             wait: full.wait.unwrap_or(WaitMode::Waitset),
             model: full.model.unwrap_or(ModelChoice::ConstantVelocity),
+            features: full.features.unwrap_or(false).then(|| Duration::from_millis(frame_period_ms)),
             history_frames,
             evict_after: Duration::from_millis(evict_after_ms),
             max_streams,
@@ -200,6 +211,8 @@ pub struct ServerConfig {
     pub wait: WaitMode,
     /// The predictor.
     pub model: ModelChoice,
+    /// `Some(frame period)`: compute the cognitive features and send the targets' scores.
+    pub features: Option<Duration>,
     /// Raw frames of history per agent.
     pub history_frames: usize,
     /// Agents unseen (frame time) and streams silent (wall time) for longer are dropped.
@@ -228,6 +241,7 @@ mod tests {
         assert_eq!(c.namespace, "default");
         assert_eq!(c.wait, WaitMode::Waitset);
         assert_eq!(c.history_frames, 32);
+        assert_eq!(c.features, None);
         assert_eq!(c.evict_after, Duration::from_secs(1));
         assert_eq!(c.max_streams, 16);
         assert_eq!(c.log_interval, Some(Duration::from_secs(10)));
@@ -278,6 +292,7 @@ mod tests {
             ("history_frames = 1", "history_frames"),
             ("evict_after_ms = 0", "evict_after_ms"),
             ("max_streams = 0", "max_streams"),
+            ("frame_period_ms = 0", "frame_period_ms"),
             ("log_interval_s = -1.0", "log_interval_s"),
             ("log_interval_s = 1e20", "log_interval_s"),
             ("[zenoh]\nlisten = [\"nonsense\"]", "zenoh"),

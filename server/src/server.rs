@@ -6,8 +6,13 @@ use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
 use cogtraj_client::{ClientError, services};
+use cogtraj_models::data::State;
+use cogtraj_models::features::scores::target_scores;
+use cogtraj_models::features::stream::StreamFeatures;
 use cogtraj_models::{ConstantAcceleration, ConstantVelocity, Predictor, Scene};
-use cogtraj_proto::{AgentFrame, ModelId, PredictionHeader, StageTimings, TargetPrediction, names, now_ns};
+use cogtraj_proto::{
+    AgentFrame, BehaviourScores, ModelId, PredictionHeader, SafetyScores, StageTimings, TargetPrediction, names, now_ns,
+};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -29,6 +34,9 @@ struct Stream {
     scene: Scene,
     last_timestamp_ns: u64,
     last_frame_at: Instant,
+    /// The cognitive features, when configured, and each target's scores at the last 5 Hz step.
+    features: Option<StreamFeatures>,
+    scores: HashMap<u32, (SafetyScores, BehaviourScores)>,
 }
 
 /// Everything the loop needs per frame, apart from the input ports.
@@ -43,6 +51,10 @@ struct Engine {
     history_frames: usize,
     evict_after: Duration,
     max_streams: usize,
+    /// `Some(frame period)`: compute features and scores.
+    features: Option<Duration>,
+    /// Reused buffer of the admitted agents as feature states.
+    feature_states: Vec<(u32, State)>,
 }
 
 /// The cogtraj server: subscribes to agent frames, answers each with a prediction set.
@@ -106,6 +118,8 @@ impl Server {
             history_frames: config.history_frames,
             evict_after: config.evict_after,
             max_streams: config.max_streams,
+            features: config.features,
+            feature_states: Vec::with_capacity(services::MAX_TARGETS),
         };
         info!(namespace = %config.namespace, model = model.as_str(), wait = ?config.wait,
               zenoh = ?config.zenoh, "server ready");
@@ -265,10 +279,13 @@ impl Engine {
             Err(rejection) => return self.refuse(frame, rejection),
         };
         let history_frames = self.history_frames;
+        let features = self.features;
         let stream = self.streams.entry(frame.stream_id).or_insert_with(|| Stream {
             scene: Scene::new(history_frames),
             last_timestamp_ns: 0,
             last_frame_at: received_at,
+            features: features.map(|period| StreamFeatures::new(nanos(period))),
+            scores: HashMap::new(),
         });
         stream.last_timestamp_ns = frame.timestamp_ns;
         stream.last_frame_at = received_at;
@@ -280,6 +297,9 @@ impl Engine {
         let t_received = Instant::now();
 
         let stream_id = frame.stream_id;
+        if let Some(cache) = stream.features.as_mut() {
+            update_scores(cache, &mut stream.scores, frame, &self.admission, &mut self.feature_states);
+        }
         let scene = &stream.scene;
         let features = self.predictor.update_features(stream_id, scene);
         let t_features = Instant::now();
@@ -287,6 +307,12 @@ impl Engine {
         let targets = self.admission.targets();
         let predictions = &mut self.predictions[..targets.len()];
         let inference = features.and_then(|()| self.predictor.predict(stream_id, scene, targets, predictions));
+        if inference.is_ok() && stream.features.is_some() {
+            for (prediction, id) in predictions.iter_mut().zip(targets) {
+                let (safety, behaviour) = stream.scores.get(id).copied().unwrap_or_default();
+                (prediction.safety, prediction.behaviour) = (safety, behaviour);
+            }
+        }
         let t_inference = Instant::now();
 
         // (answered on shared memory, some transport failed)
@@ -347,6 +373,37 @@ impl Engine {
         let mut m = lock(&self.metrics);
         m.counters.frames_received += 1;
         rejection.count(&mut m.counters);
+    }
+}
+
+/// Feeds the admitted agents of `frame` to the stream's feature cache and, when that completes a
+/// 5 Hz step, recomputes every target's scores; between steps the scores of the last step stay.
+fn update_scores(
+    cache: &mut StreamFeatures,
+    scores: &mut HashMap<u32, (SafetyScores, BehaviourScores)>,
+    frame: &AgentFrame,
+    admission: &Admission,
+    states: &mut Vec<(u32, State)>,
+) {
+    states.clear();
+    states.extend(
+        admission
+            .agents()
+            .iter()
+            .map(|a| (a.id, State { s: a.s, d: a.d, v_s: a.v_s, v_d: a.v_d, a_s: a.a_s, a_d: a.a_d, lane: a.lane })),
+    );
+    match cache.observe(frame.timestamp_ns, states) {
+        Ok(0) => {}
+        Ok(_) => {
+            scores.clear();
+            for &id in admission.targets() {
+                if let Ok(window) = cache.features().window(id) {
+                    scores.insert(id, target_scores(&window));
+                }
+            }
+        }
+        // Admission passed only finite states and frames moving forward in time.
+        Err(error) => warn!(stream = frame.stream_id, sequence = frame.sequence, %error, "feature update failed"),
     }
 }
 

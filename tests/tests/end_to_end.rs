@@ -29,10 +29,22 @@ struct Outcome {
 }
 
 fn run_pipeline(label: &str, server_flags: &[&str], perception_flags: &[&str], garbage: u32) -> Outcome {
+    run_pipeline_with(label, server_flags, perception_flags, &[], garbage)
+}
+
+fn run_pipeline_with(
+    label: &str,
+    server_flags: &[&str],
+    perception_flags: &[&str],
+    planner_flags: &[&str],
+    garbage: u32,
+) -> Outcome {
     let namespace = unique_namespace(label);
     let endpoint = format!("tcp/127.0.0.1:{}", free_port().expect("free port"));
     let mut server = start_server(&namespace, &endpoint, server_flags).expect("server starts");
-    let mut planner = start_testbed("planner", &["--namespace", &namespace], true).expect("planner starts");
+    let planner_args: Vec<&str> =
+        ["--namespace", namespace.as_str()].into_iter().chain(planner_flags.iter().copied()).collect();
+    let mut planner = start_testbed("planner", &planner_args, true).expect("planner starts");
     let garbage = garbage.to_string();
     let listener_args = ["--namespace", &namespace, "--connect", &endpoint, "--inject-garbage", &garbage];
     let mut listener = start_testbed("listener", &listener_args, true).expect("listener starts");
@@ -127,4 +139,26 @@ fn bad_input_is_counted_and_good_frames_keep_being_answered() {
         "the zenoh subscriber refuses foreign and truncated payloads: {:?}",
         outcome.listener
     );
+}
+
+#[test]
+fn the_server_sends_behaviour_scores_when_features_are_on() {
+    // Frames every 20 ms: a 5 Hz feature step completes every tenth frame.
+    let outcome = run_pipeline_with(
+        "features",
+        &["--features", "--frame-period-ms", "20"],
+        &["--frames", "40"],
+        &["--print-scores"],
+        0,
+    );
+    assert_answered_on_both_paths(&outcome);
+    let bmi: Vec<f32> = outcome
+        .planner
+        .iter()
+        .filter_map(|l| l.strip_prefix("scores "))
+        .filter_map(|l| l.split_once(' ').and_then(|(_, v)| v.parse().ok()))
+        .collect();
+    assert_eq!(bmi.len(), 40);
+    assert!(bmi.iter().all(|b| b.is_finite()));
+    assert!(bmi.iter().skip(12).all(|&b| b > 0.0), "six agents within 30 m of each other have centralities: {bmi:?}");
 }

@@ -23,6 +23,7 @@ pub mod offline;
 pub mod online;
 pub mod priority;
 pub mod safety;
+pub mod scores;
 pub mod stream;
 
 use crate::data::windows::{GRID_CELLS, HISTORY, State};

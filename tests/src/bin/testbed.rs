@@ -41,6 +41,9 @@ enum Role {
     Planner {
         #[arg(long)]
         namespace: String,
+        /// Also print `scores <seq> <largest BMI among the targets>` per set.
+        #[arg(long)]
+        print_scores: bool,
         /// Exit after this long without a set, once the first arrived, milliseconds.
         #[arg(long, default_value_t = 1500)]
         idle_exit_ms: u64,
@@ -170,13 +173,17 @@ fn main() -> anyhow::Result<()> {
         Role::Perception { namespace, frames, period_ms, faults } => {
             perception(&namespace, frames, Duration::from_millis(period_ms), faults)
         }
-        Role::Planner { namespace, idle_exit_ms } => {
+        Role::Planner { namespace, print_scores, idle_exit_ms } => {
             let planner = PlannerSubscriber::new(&namespace)?;
             println!("ready");
             receive_until_idle(Duration::from_millis(idle_exit_ms), || {
                 Ok(match planner.receive_timeout(Duration::from_millis(100))? {
                     Some(set) => {
                         println!("set {} {}", set.header().sequence, ids(set.targets().iter().map(|t| t.agent_id)));
+                        if print_scores {
+                            let bmi = set.targets().iter().map(|t| t.behaviour.bmi).fold(0.0f32, f32::max);
+                            println!("scores {} {bmi}", set.header().sequence);
+                        }
                         true
                     }
                     None => false,
