@@ -3,7 +3,7 @@
 
 use cogtraj_proto::{ModelId, TargetPrediction};
 
-use super::{UncertaintyGrowth, extrapolate};
+use super::{UncertaintyGrowth, extrapolate, predict_each};
 use crate::{PredictError, Predictor, Scene};
 
 /// Predicts one mode by extrapolating each target's newest velocity and acceleration.
@@ -41,13 +41,6 @@ impl Predictor for ConstantAcceleration {
         targets: &[u32],
         out: &mut [TargetPrediction],
     ) -> Result<(), PredictError> {
-        if targets.len() != out.len() {
-            return Err(PredictError::OutputLength { targets: targets.len(), out: out.len() });
-        }
-        for (&id, slot) in targets.iter().zip(out.iter_mut()) {
-            let track = scene.track(id).ok_or(PredictError::UnknownTarget { stream_id, id })?;
-            self.predict_state(id, &track.latest().state, slot);
-        }
-        Ok(())
+        predict_each(stream_id, scene, targets, out, |id, state, slot| self.predict_state(id, state, slot))
     }
 }

@@ -6,7 +6,9 @@
 pub mod constant_acceleration;
 pub mod constant_velocity;
 
-use cogtraj_proto::{FUTURE_STEPS, GaussianStep, STEP_SECONDS};
+use cogtraj_proto::{AgentState, FUTURE_STEPS, GaussianStep, STEP_SECONDS, TargetPrediction};
+
+use crate::{PredictError, Scene};
 
 /// How the uncertainty of an extrapolation grows with the horizon.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -44,6 +46,27 @@ pub fn extrapolate(p: [f32; 2], v: [f32; 2], a: [f32; 2], growth: &UncertaintyGr
             rho: 0.0,
         }
     })
+}
+
+/// The batch loop both baselines share: `one` predicts each target from its newest state.
+///
+/// # Errors
+/// [`PredictError::OutputLength`] or [`PredictError::UnknownTarget`], as [`crate::Predictor::predict`].
+fn predict_each(
+    stream_id: u32,
+    scene: &Scene,
+    targets: &[u32],
+    out: &mut [TargetPrediction],
+    one: impl Fn(u32, &AgentState, &mut TargetPrediction),
+) -> Result<(), PredictError> {
+    if targets.len() != out.len() {
+        return Err(PredictError::OutputLength { targets: targets.len(), out: out.len() });
+    }
+    for (&id, slot) in targets.iter().zip(out.iter_mut()) {
+        let track = scene.track(id).ok_or(PredictError::UnknownTarget { stream_id, id })?;
+        one(id, &track.latest().state, slot);
+    }
+    Ok(())
 }
 
 #[cfg(test)]
