@@ -3,17 +3,17 @@
 //! The server feeds every accepted frame into a [`Scene`] (each agent's recent states), then asks
 //! a [`Predictor`] to update its features and to predict all targets of the frame in one batch.
 //! This crate holds the [`Predictor`] trait and its implementations; the first is the
-//! [`ConstantVelocity`] baseline, the cognitive model of the paper comes in later.
+//! physics baselines ([`Extrapolation`]); the cognitive model of the paper comes in later.
 //!
 //! ```
-//! use cogtraj_models::{ConstantVelocity, Predictor, Scene};
+//! use cogtraj_models::{Extrapolation, Predictor, Scene};
 //! use cogtraj_proto::{AgentKind, AgentState, TargetPrediction};
 //!
 //! let mut scene = Scene::new(16);
 //! let car = AgentState::new(1, AgentKind::Human).with_position(100.0, 0.0).with_velocity(20.0, 0.0);
 //! scene.observe(1_000_000_000, [&car]);
 //!
-//! let mut predictor = ConstantVelocity::default();
+//! let mut predictor = Extrapolation::constant_velocity();
 //! let mut out = [TargetPrediction::default()];
 //! predictor.predict(0, &scene, &[1], &mut out).unwrap();
 //! // One second ahead (step index 4 at 5 Hz) the car is 20 m further.
@@ -29,8 +29,6 @@ pub mod plot;
 mod predictor;
 mod scene;
 
-pub use baseline::UncertaintyGrowth;
-pub use baseline::constant_acceleration::ConstantAcceleration;
-pub use baseline::constant_velocity::ConstantVelocity;
+pub use baseline::{Extrapolation, Motion, UncertaintyGrowth};
 pub use predictor::{PredictError, Predictor};
 pub use scene::{AgentTrack, Scene, TimedState};

@@ -213,11 +213,11 @@ fn data_sumo(args: &SumoArgs) -> anyhow::Result<()> {
 
 /// The markdown table of both physics baselines on the test windows of `dataset`.
 fn baseline_table(name: &str, dataset: &Dataset) -> String {
+    use cogtraj_models::Extrapolation;
     use cogtraj_models::data::split::Split;
     use cogtraj_models::eval::Accumulator;
-    use cogtraj_models::{ConstantAcceleration, ConstantVelocity};
     use cogtraj_proto::{AgentKind, AgentState, TargetPrediction};
-    let (cv, ca) = (ConstantVelocity::default(), ConstantAcceleration::default());
+    let (cv, ca) = (Extrapolation::constant_velocity(), Extrapolation::constant_acceleration());
     let (mut acc_cv, mut acc_ca) = (Accumulator::default(), Accumulator::default());
     let mut prediction = TargetPrediction::default();
     for w in dataset.split(Split::Test) {

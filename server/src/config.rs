@@ -28,9 +28,9 @@ pub enum WaitMode {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum ModelChoice {
-    /// [`cogtraj_models::ConstantVelocity`].
+    /// [`cogtraj_models::Extrapolation::constant_velocity`].
     ConstantVelocity,
-    /// [`cogtraj_models::ConstantAcceleration`].
+    /// [`cogtraj_models::Extrapolation::constant_acceleration`].
     ConstantAcceleration,
 }
 

@@ -9,7 +9,7 @@ use cogtraj_client::{ClientError, services};
 use cogtraj_models::data::State;
 use cogtraj_models::features::scores::target_scores;
 use cogtraj_models::features::stream::StreamFeatures;
-use cogtraj_models::{ConstantAcceleration, ConstantVelocity, Predictor, Scene};
+use cogtraj_models::{Extrapolation, Predictor, Scene};
 use cogtraj_proto::{
     AgentFrame, BehaviourScores, ModelId, PredictionHeader, SafetyScores, StageTimings, TargetPrediction, names, now_ns,
 };
@@ -78,8 +78,8 @@ fn lock(metrics: &Mutex<Metrics>) -> MutexGuard<'_, Metrics> {
 /// The predictor a configuration names.
 pub fn predictor_for(model: ModelChoice) -> Box<dyn Predictor> {
     match model {
-        ModelChoice::ConstantVelocity => Box::new(ConstantVelocity::default()),
-        ModelChoice::ConstantAcceleration => Box::new(ConstantAcceleration::default()),
+        ModelChoice::ConstantVelocity => Box::new(Extrapolation::constant_velocity()),
+        ModelChoice::ConstantAcceleration => Box::new(Extrapolation::constant_acceleration()),
     }
 }
 
