@@ -43,6 +43,9 @@ pub struct DemoArgs {
     /// Seed of the synthetic traffic.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
+    /// Let the server compute the cognitive features and send the targets' scores.
+    #[arg(long)]
+    pub features: bool,
 }
 
 /// What one subscriber saw.
@@ -69,6 +72,10 @@ pub fn run_demo(args: &DemoArgs) -> anyhow::Result<()> {
     let mut command = Command::new(std::env::current_exe().context("locating this binary")?);
     command.args(["serve", "--namespace", &namespace, "--zenoh-listen", &endpoint, "--log-interval-s", "0"]);
     command.args(["--wait", if args.wait == WaitMode::BusyPoll { "busy-poll" } else { "waitset" }]);
+    if args.features {
+        let period_ms = (1000.0 / args.rate_hz).round().max(1.0).to_string();
+        command.args(["--features", "--frame-period-ms", &period_ms]);
+    }
     let mut server = ChildGuard::spawn("cogtraj-server", command).context("starting the server")?;
     server
         .wait_for_line(Duration::from_secs(20), |l| l.starts_with("ready"))
@@ -82,8 +89,12 @@ pub fn run_demo(args: &DemoArgs) -> anyhow::Result<()> {
     let listener = spawn_listener(Arc::clone(&remote), Arc::clone(&stop));
 
     println!(
-        "cogtraj demo: {} vehicles on a synthetic highway, {} frames/s for {} s, server wait mode {:?}",
-        args.agents, args.rate_hz, args.seconds, args.wait
+        "cogtraj demo: {} vehicles on a synthetic highway, {} frames/s for {} s, server wait mode {:?}, features {}",
+        args.agents,
+        args.rate_hz,
+        args.seconds,
+        args.wait,
+        if args.features { "on" } else { "off" }
     );
     let (sent, elapsed) = replay(&namespace, args)?;
     thread::sleep(Duration::from_millis(300));
