@@ -21,10 +21,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn frame(scene: &HighwayScene) -> Vec<(u32, State)> {
-    scene
-        .agents()
-        .map(|a| (a.id, State { s: a.s, d: a.d, v_s: a.v_s, v_d: a.v_d, a_s: a.a_s, a_d: a.a_d, lane: a.lane }))
-        .collect()
+    scene.agents().map(|a| (a.id, State::from(a))).collect()
 }
 
 fn main() {

@@ -24,10 +24,7 @@ fn recording(seed: u64) -> Recording {
                 width: a.width,
                 points: Vec::new(),
             });
-            track.points.push(TrackPoint {
-                t: k as f64 * 0.1,
-                state: State { s: a.s, d: a.d, v_s: a.v_s, v_d: a.v_d, a_s: a.a_s, a_d: a.a_d, lane: a.lane },
-            });
+            track.points.push(TrackPoint { t: k as f64 * 0.1, state: State::from(a) });
         }
     }
     Recording {

@@ -386,12 +386,7 @@ fn update_scores(
     states: &mut Vec<(u32, State)>,
 ) {
     states.clear();
-    states.extend(
-        admission
-            .agents()
-            .iter()
-            .map(|a| (a.id, State { s: a.s, d: a.d, v_s: a.v_s, v_d: a.v_d, a_s: a.a_s, a_d: a.a_d, lane: a.lane })),
-    );
+    states.extend(admission.agents().iter().map(|a| (a.id, State::from(a))));
     match cache.observe(frame.timestamp_ns, states) {
         Ok(0) => {}
         Ok(_) => {

@@ -95,6 +95,13 @@ impl State {
     }
 }
 
+impl From<&cogtraj_proto::AgentState> for State {
+    /// The road-aligned part of a wire state (perception frames use the same axes and units).
+    fn from(a: &cogtraj_proto::AgentState) -> Self {
+        State { s: a.s, d: a.d, v_s: a.v_s, v_d: a.v_d, a_s: a.a_s, a_d: a.a_d, lane: a.lane }
+    }
+}
+
 /// One timed state of a vehicle as its source recorded it.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TrackPoint {
