@@ -25,9 +25,12 @@ pub mod baseline;
 pub mod data;
 pub mod eval;
 pub mod features;
+pub mod net;
 pub mod plot;
 mod predictor;
 mod scene;
+pub mod train;
+pub mod weights;
 
 pub use baseline::{Extrapolation, Motion, UncertaintyGrowth};
 pub use predictor::{PredictError, Predictor};

@@ -1,4 +1,4 @@
-//! `cogtraj`: data generation and inspection (training and evaluation come in later releases).
+//! `cogtraj`: datasets, training, evaluation and pictures.
 
 use std::path::PathBuf;
 
@@ -9,7 +9,9 @@ use cogtraj_models::data::windows::{Dataset, DatasetSpec};
 use cogtraj_models::data::{cache, read_path, stats::Stats};
 use indicatif::{ProgressBar, ProgressStyle};
 
-/// cogtraj model tools: datasets now; training and evaluation in later releases.
+mod cli;
+
+/// cogtraj model tools: datasets, training, evaluation, pictures.
 #[derive(Debug, Parser)]
 #[command(name = "cogtraj", version, about)]
 struct Cli {
@@ -28,6 +30,8 @@ enum Command {
     /// Evaluation on the test split, by the protocol of the project's MODEL.md.
     #[command(subcommand)]
     Eval(EvalCommand),
+    /// Train the cognitive network (or an ablation, or the LSTM baseline) on a dataset cache.
+    Train(Box<cli::TrainArgs>),
 }
 
 #[derive(Debug, Subcommand)]
@@ -39,6 +43,12 @@ enum EvalCommand {
         #[arg(required = true)]
         datasets: Vec<PathBuf>,
     },
+    /// Trained networks and the physics baselines on the same test windows, for every test set:
+    /// one markdown table.
+    Models(cli::EvalArgs),
+    /// Forward latency of trained weights for 1, 16, 64 and 128 targets (f32, flex backend), and
+    /// the multiply-accumulate budget per target.
+    Latency(cli::LatencyArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -149,6 +159,9 @@ fn main() -> anyhow::Result<()> {
             );
             Ok(())
         }
+        Command::Train(args) => cli::train(&args),
+        Command::Eval(EvalCommand::Models(args)) => cli::eval_models(&args),
+        Command::Eval(EvalCommand::Latency(args)) => cli::latency(&args),
         Command::Eval(EvalCommand::Baselines { datasets }) => {
             for path in &datasets {
                 let dataset = cache::load(path)?;

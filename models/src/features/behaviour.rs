@@ -34,6 +34,12 @@ pub const CENTRALITIES: usize = 6;
 /// Behaviour numbers per agent and step: BMI, BTI and BCI of each centrality.
 pub const BEHAVIOUR_FEATURES: usize = 3 * CENTRALITIES;
 
+/// The strength of the tie between two agents `distance_m` metres apart: `1 - d / r` inside the
+/// radius [`RADIUS_M`], 0 outside. The network's QSA graph uses the same ties.
+pub fn tie_strength(distance_m: f32) -> f32 {
+    (1.0 - distance_m / RADIUS_M).max(0.0)
+}
+
 /// The six raw centralities of one agent at one step: degree count, closeness (1/m),
 /// eigenvector, betweenness, power, Katz.
 pub type Centralities = [f32; CENTRALITIES];
@@ -61,7 +67,7 @@ pub fn step_centralities(agents: &[(u32, State)]) -> Result<Vec<Centralities>, F
             }
             let d = (ds * ds + dd * dd).sqrt();
             if d < RADIUS_M {
-                let link = Link { length: f64::from(d), weight: f64::from(1.0 - d / RADIUS_M) };
+                let link = Link { length: f64::from(d), weight: f64::from(tie_strength(d)) };
                 g.add_edge(NodeIndex::new(a), NodeIndex::new(b), link);
                 degree[a] += 1;
                 degree[b] += 1;

@@ -7,6 +7,7 @@ use std::path::PathBuf;
 use cogtraj_models::data::windows::{Dataset, Drop, HISTORY, State, Window};
 use cogtraj_models::features::offline::OfflineFeatures;
 use cogtraj_models::features::online::OnlineFeatures;
+use cogtraj_models::data::{Recording, Source, Track, TrackPoint};
 
 /// What a replay compared.
 #[derive(Debug, Default)]
@@ -88,3 +89,43 @@ pub fn shared_commonroad() -> Option<PathBuf> {
         None
     }
 }
+
+/// Six lanes of traffic at 10 Hz for 40 s with lane changes and speed waves.
+pub fn synthetic() -> Recording {
+    let mut tracks = Vec::new();
+    for id in 0..36u32 {
+        let lane0 = (id % 6) as i32;
+        let s0 = (id / 6) as f32 * 22.0 + lane0 as f32 * 3.0;
+        let points = (0..400)
+            .map(|k| {
+                let t = k as f64 * 0.1;
+                let v = 20.0 + 3.0 * ((t as f32) * 0.3 + id as f32).sin();
+                let change = id % 5 == 0 && t > 15.0;
+                let lane = if change && t > 17.0 { (lane0 + 1).min(5) } else { lane0 };
+                let d = lane0 as f32 * 3.66 + if change { ((t as f32 - 15.0) / 4.0).min(1.0) * 3.66 } else { 0.0 };
+                TrackPoint {
+                    t,
+                    state: State {
+                        s: s0 + 20.0 * t as f32 + 5.0 * ((t as f32) * 0.2).sin(),
+                        d,
+                        v_s: v,
+                        v_d: if change { 0.9 } else { 0.0 },
+                        a_s: 0.9 * ((t as f32) * 0.3).cos(),
+                        a_d: 0.0,
+                        lane,
+                    },
+                }
+            })
+            .collect();
+        tracks.push(Track {
+            id: id + 100,
+            kind: cogtraj_proto::AgentKind::Human,
+            profile: None,
+            length: 4.5,
+            width: 1.8,
+            points,
+        });
+    }
+    Recording { name: "synthetic".into(), source: Source::Sumo, sample_rate_hz: 10.0, tracks }
+}
+

@@ -1,0 +1,347 @@
+//! The `train` and `eval models|latency` commands.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use burn::tensor::Device;
+use clap::Args;
+use cogtraj_models::data::cache;
+use cogtraj_models::data::split::Split;
+use cogtraj_models::data::windows::{Dataset, TEST_SETS, Window};
+use cogtraj_models::eval::{Accumulator, Report};
+use cogtraj_models::net::budget::Scene;
+use cogtraj_models::net::input::{Batch, Sample, samples};
+use cogtraj_models::net::lstm_baseline::LstmBaselineConfig;
+use cogtraj_models::net::{CognitiveConfig, NetworkConfig, Switches};
+use cogtraj_models::train::{EpochLog, Progress, Run, TrainConfig, choose_windows, evaluate};
+use cogtraj_models::weights::{self, ModelCard};
+use cogtraj_models::Extrapolation;
+use cogtraj_proto::{AgentKind, AgentState, TargetPrediction};
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+
+/// `cogtraj train`.
+#[derive(Debug, Args)]
+pub struct TrainArgs {
+    /// A `.cgds` dataset cache.
+    #[arg(long, default_value = "data/sumo/dataset.cgds")]
+    dataset: PathBuf,
+    /// Output directory: `model.bpk`, `model.safetensors`, `model.json`, `checkpoint/`.
+    #[arg(long)]
+    out: PathBuf,
+    /// Name recorded in the model card; by default the output directory's name.
+    #[arg(long)]
+    name: Option<String>,
+    /// Train ablation A-E of MODEL.md instead of the full model (F).
+    #[arg(long, value_parser = parse_ablation, conflicts_with = "lstm")]
+    ablation: Option<char>,
+    /// Train the plain LSTM encoder-decoder baseline.
+    #[arg(long)]
+    lstm: bool,
+    /// Token and context size of every block.
+    #[arg(long, default_value_t = CognitiveConfig::new().d_model)]
+    d_model: usize,
+    /// Priority LSTM hidden size.
+    #[arg(long, default_value_t = CognitiveConfig::new().d_priority)]
+    d_priority: usize,
+    /// Decoder LSTM hidden size.
+    #[arg(long, default_value_t = CognitiveConfig::new().d_decoder)]
+    d_decoder: usize,
+    /// Start from these weights (fine-tuning): their network and input scale are kept.
+    #[arg(long)]
+    init_from: Option<PathBuf>,
+    /// Passes over the training windows.
+    #[arg(long, default_value_t = TrainConfig::default().epochs)]
+    epochs: usize,
+    /// MSE-only epochs first.
+    #[arg(long, default_value_t = TrainConfig::default().warmup_epochs)]
+    warmup_epochs: usize,
+    /// Windows per batch.
+    #[arg(long, default_value_t = TrainConfig::default().batch_size)]
+    batch_size: usize,
+    /// Learning rate at each restart.
+    #[arg(long, default_value_t = TrainConfig::default().learning_rate)]
+    learning_rate: f64,
+    /// Epochs per cosine period.
+    #[arg(long, default_value_t = TrainConfig::default().restart_epochs)]
+    restart_epochs: usize,
+    /// Training windows drawn at random (0: all).
+    #[arg(long, default_value_t = TrainConfig::default().train_windows)]
+    train_windows: usize,
+    /// Validation windows drawn at random (0: all).
+    #[arg(long, default_value_t = TrainConfig::default().validation_windows)]
+    validation_windows: usize,
+    /// Train on the 25 % subset of the training vehicles.
+    #[arg(long)]
+    quarter: bool,
+    /// Seed of weights, windows and batch order.
+    #[arg(long, default_value_t = TrainConfig::default().seed)]
+    seed: u64,
+    /// Continue from `OUT/checkpoint` when it exists.
+    #[arg(long)]
+    resume: bool,
+}
+
+fn parse_ablation(s: &str) -> Result<char, String> {
+    match s.chars().next().filter(|_| s.len() == 1).map(|c| c.to_ascii_uppercase()) {
+        Some(c @ 'A'..='F') => Ok(c),
+        _ => Err(format!("'{s}' is not an ablation: use one letter of A to F")),
+    }
+}
+
+fn bar(multi: &MultiProgress, template: &str) -> ProgressBar {
+    let bar = multi.add(ProgressBar::new(0));
+    bar.set_style(ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar()).progress_chars("=> "));
+    bar
+}
+
+struct Bars {
+    features: ProgressBar,
+    steps: ProgressBar,
+}
+
+impl Progress for Bars {
+    fn features(&self, done: usize, total: usize) {
+        self.features.set_length(total as u64);
+        self.features.set_position(done as u64);
+        if done == total {
+            self.features.finish();
+        }
+    }
+
+    fn step(&self, epoch: usize, step: usize, steps: usize, loss: f64, ade: f64) {
+        self.steps.set_length(steps as u64);
+        self.steps.set_position(step as u64);
+        self.steps.set_message(format!("epoch {epoch}: loss {loss:.3}, ADE {ade:.2} m"));
+    }
+
+    fn epoch(&self, log: &EpochLog) {
+        let r = log.validation_rmse;
+        let line = format!(
+            "epoch {}: loss {:.3}, train ADE {:.2} m, validation RMSE {:.2} / {:.2} / {:.2} / {:.2} / {:.2} m, minADE {:.2} m, {:.0} s ({:.0} ms a step)",
+            log.epoch, log.loss, log.train_ade, r[0], r[1], r[2], r[3], r[4], log.validation_min_ade, log.seconds, log.step_seconds * 1e3
+        );
+        self.steps.suspend(|| tracing::info!("{line}"));
+    }
+}
+
+fn git_revision() -> String {
+    std::process::Command::new("git")
+        .args(["describe", "--always", "--dirty"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map_or_else(|| "unknown".into(), |o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+}
+
+/// Runs `cogtraj train`.
+pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
+    let dataset = cache::load(&args.dataset)?;
+    let train = TrainConfig {
+        epochs: args.epochs,
+        warmup_epochs: args.warmup_epochs,
+        batch_size: args.batch_size.max(1),
+        learning_rate: args.learning_rate,
+        restart_epochs: args.restart_epochs.max(1),
+        train_windows: args.train_windows,
+        validation_windows: args.validation_windows,
+        quarter: args.quarter,
+        seed: args.seed,
+        ..TrainConfig::default()
+    };
+    let start = match &args.init_from {
+        Some(dir) => Some(weights::load(dir, &Device::flex().autodiff()).with_context(|| format!("--init-from {}", dir.display()))?),
+        None => None,
+    };
+    let network = match (&start, args.lstm) {
+        (Some((_, card)), _) => card.network.clone(),
+        (None, true) => NetworkConfig::Lstm(LstmBaselineConfig::new()),
+        (None, false) => NetworkConfig::Cognitive(
+            CognitiveConfig::new()
+                .with_d_model(args.d_model)
+                .with_d_priority(args.d_priority)
+                .with_d_decoder(args.d_decoder)
+                .with_switches(Switches::ablation(args.ablation.unwrap_or('F')).unwrap_or_else(Switches::new)),
+        ),
+    };
+    let name = args.name.clone().unwrap_or_else(|| {
+        args.out.file_name().map_or_else(|| "model".into(), |n| n.to_string_lossy().into_owned())
+    });
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let card = ModelCard {
+        name,
+        network: network.clone(),
+        scale: cogtraj_models::net::input::InputScale::fit(&[], false),
+        train: train.clone(),
+        data: format!("{} ({:?})", args.dataset.display(), dataset.spec),
+        command,
+        git_revision: git_revision(),
+        best_epoch: None,
+        epochs: Vec::new(),
+        train_seconds: 0.0,
+        setup_seconds: 0.0,
+    };
+    let multi = MultiProgress::new();
+    let bars = Bars {
+        features: bar(&multi, "features [{bar:30}] {pos}/{len} windows, {elapsed}"),
+        steps: bar(&multi, "{msg} [{bar:30}] {pos}/{len} steps, eta {eta}"),
+    };
+    let run = Run { network, train, out: &args.out, resume: args.resume, card, start };
+    let card = cogtraj_models::train::train(&dataset, run, &bars)?;
+    bars.steps.finish_and_clear();
+    println!(
+        "best epoch {:?} of {}; {:.0} s of training, {:.0} s of features; weights in {}",
+        card.best_epoch,
+        card.epochs.len(),
+        card.train_seconds,
+        card.setup_seconds,
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// `cogtraj eval models`.
+#[derive(Debug, Args)]
+pub struct EvalArgs {
+    /// A `.cgds` dataset cache.
+    #[arg(long, default_value = "data/sumo/dataset.cgds")]
+    dataset: PathBuf,
+    /// Weight directories written by `cogtraj train`.
+    weights: Vec<PathBuf>,
+    /// Test windows drawn at random (0: all).
+    #[arg(long, default_value_t = 0)]
+    windows: usize,
+    /// Test sets to run (complete, drop-3, drop-5, drop-8).
+    #[arg(long, value_delimiter = ',', default_value = "complete,drop-3,drop-5,drop-8")]
+    sets: Vec<String>,
+    /// Evaluate every window of the dataset, whatever its split (for held-out maps).
+    #[arg(long)]
+    all_splits: bool,
+    /// Also evaluate the constant-velocity and constant-acceleration baselines.
+    #[arg(long)]
+    baselines: bool,
+    /// Seed of the window choice.
+    #[arg(long, default_value_t = 7)]
+    seed: u64,
+}
+
+fn row(model: &str, set: &str, r: &Report) -> String {
+    let f = |v: &[f64]| v.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" | ");
+    format!("| {model} | {set} | {} | {} | {:.2} | {:.2} | {} |\n", r.windows, f(&r.rmse), r.min_ade, r.min_fde, f(&r.nll))
+}
+
+fn physics(dataset: &Dataset, windows: &[&Window], model: &Extrapolation) -> Report {
+    let mut acc = Accumulator::default();
+    let mut prediction = TargetPrediction::default();
+    for w in windows {
+        let target = dataset.target(w);
+        let Some(s) = target.at(w.step) else { continue };
+        let state = AgentState::new(target.vehicle, AgentKind::Unknown)
+            .with_position(s.s, s.d)
+            .with_velocity(s.v_s, s.v_d)
+            .with_acceleration(s.a_s, s.a_d);
+        model.predict_state(target.vehicle, &state, &mut prediction);
+        acc.add(&prediction, &dataset.future(w));
+    }
+    acc.report()
+}
+
+/// Runs `cogtraj eval models`.
+pub fn eval_models(args: &EvalArgs) -> anyhow::Result<()> {
+    let dataset = cache::load(&args.dataset)?;
+    let windows: Vec<&Window> = if args.all_splits {
+        let mut all: Vec<&Window> = Vec::new();
+        for split in [Split::Train, Split::Validation, Split::Test] {
+            all.extend(choose_windows(&dataset, split, 0, args.seed, false));
+        }
+        all
+    } else {
+        choose_windows(&dataset, Split::Test, args.windows, args.seed, false)
+    };
+    if windows.is_empty() {
+        bail!("{} has no test windows", args.dataset.display());
+    }
+    let device = Device::flex();
+    let models: Vec<_> =
+        args.weights.iter().map(|d| weights::load(d, &device).with_context(|| d.display().to_string())).collect::<Result<_, _>>()?;
+    let mut out = format!(
+        "| model | test set | windows | RMSE 1 s | 2 s | 3 s | 4 s | 5 s | minADE | minFDE | NLL 1 s | 2 s | 3 s | 4 s | 5 s |\n|{}\n",
+        " --- |".repeat(15)
+    );
+    for set in &args.sets {
+        let Some((name, drop)) = TEST_SETS.iter().find(|(n, _)| n == set) else {
+            bail!("unknown test set '{set}': use complete, drop-3, drop-5 or drop-8");
+        };
+        let started = Instant::now();
+        let samples: Vec<Sample> = samples(&dataset, &windows, *drop, |_| {})?;
+        tracing::info!(set = name, windows = samples.len(), seconds = started.elapsed().as_secs_f64(), "features");
+        for (network, card) in &models {
+            out += &row(&card.name, name, &evaluate(network, &card.scale, &samples, 512, &device));
+        }
+        if args.baselines {
+            out += &row("constant velocity", name, &physics(&dataset, &windows, &Extrapolation::constant_velocity()));
+            out += &row("constant acceleration", name, &physics(&dataset, &windows, &Extrapolation::constant_acceleration()));
+        }
+    }
+    println!("{out}");
+    Ok(())
+}
+
+/// `cogtraj eval latency`.
+#[derive(Debug, Args)]
+pub struct LatencyArgs {
+    /// A `.cgds` dataset cache (test windows give the inputs).
+    #[arg(long, default_value = "data/sumo/dataset.cgds")]
+    dataset: PathBuf,
+    /// Weight directories.
+    #[arg(required = true)]
+    weights: Vec<PathBuf>,
+    /// Timed forward passes per batch size (after 3 untimed ones).
+    #[arg(long, default_value_t = 30)]
+    repeats: usize,
+}
+
+/// Runs `cogtraj eval latency`.
+pub fn latency(args: &LatencyArgs) -> anyhow::Result<()> {
+    let dataset = cache::load(&args.dataset)?;
+    let windows = choose_windows(&dataset, Split::Test, 128, 7, false);
+    if windows.len() < 128 {
+        bail!("{} needs at least 128 test windows", args.dataset.display());
+    }
+    let samples = samples(&dataset, &windows, None, |_| {})?;
+    let mean_agents = samples.iter().map(|s| s.agents).sum::<usize>() as f64 / samples.len() as f64;
+    let device = Device::flex();
+    println!("| model | MAC/target (serving) | MAC/target (direct) | 1 target | 16 | 64 | 128 |\n|{}", " --- |".repeat(7));
+    for dir in &args.weights {
+        let (network, card) = weights::load(dir, &device).with_context(|| dir.display().to_string())?;
+        let mut cells = Vec::new();
+        for n in [1usize, 16, 64, 128] {
+            let refs: Vec<&Sample> = samples[..n].iter().collect();
+            let mut times = Vec::with_capacity(args.repeats);
+            for k in 0..args.repeats + 3 {
+                let started = Instant::now();
+                let batch = Batch::new(&refs, &card.scale, &device);
+                let out = network.forward(&batch);
+                let _ = cogtraj_models::net::to_predictions(&out, &vec![[0.0, 0.0]; n], &[]);
+                if k >= 3 {
+                    times.push(started.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+            times.sort_by(f64::total_cmp);
+            cells.push(times[times.len() / 2]);
+        }
+        let (serving, direct) = match &card.network {
+            NetworkConfig::Cognitive(c) => {
+                let scene = Scene { agents: 100, targets: 64, window_agents: mean_agents.round() as usize };
+                (format!("{:.2} M", c.budget(scene, true).total() / 1e6), format!("{:.2} M", c.budget(scene, false).total() / 1e6))
+            }
+            NetworkConfig::Lstm(_) => ("-".into(), "-".into()),
+        };
+        println!(
+            "| {} | {serving} | {direct} | {:.2} ms | {:.2} ms | {:.2} ms | {:.2} ms |",
+            card.name, cells[0], cells[1], cells[2], cells[3]
+        );
+    }
+    println!("\nmean agents per window: {mean_agents:.1}; median of {} runs, input building and output conversion included", args.repeats);
+    Ok(())
+}

@@ -1,0 +1,338 @@
+//! What the network reads: a window's features in a compact host form ([`Sample`]), the
+//! standardisation of every input channel ([`InputScale`]), and batches of samples as tensors
+//! ([`Batch`]).
+//!
+//! A sample keeps the target (agent 0) and its [`MAX_NEIGHBOURS`] nearest grid neighbours at the
+//! current step; the empty grid cells are not stored. Per agent and history step it holds
+//! [`STEP_VALUES`] numbers: present, the five QSA pair values, the 18 behaviour indices, `S` and
+//! `P` (module docs of [`crate::features`]). The future is stored as offsets from the target's
+//! current position (metres), so the network works in a target-centred road frame.
+
+use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::data::windows::{Dataset, Drop, FUTURE, HISTORY, State, Window};
+use crate::features::behaviour::{BEHAVIOUR_FEATURES, tie_strength};
+use crate::features::offline::OfflineFeatures;
+use crate::features::priority::PRIORITY_FEATURES;
+use crate::features::safety::PAIR_FEATURES;
+use crate::features::{FeatureError, SLOTS, WindowFeatures};
+
+/// Neighbours kept per window: the nearest at the current step.
+pub const MAX_NEIGHBOURS: usize = 12;
+/// Agents per window: the target and its neighbours.
+pub const MAX_AGENTS: usize = 1 + MAX_NEIGHBOURS;
+/// Numbers per agent and step: present, safety, behaviour, `S`, `P`.
+pub const STEP_VALUES: usize = 1 + PAIR_FEATURES + BEHAVIOUR_FEATURES + 2 * PRIORITY_FEATURES;
+/// Numbers per agent and step fed to the Priority-Aware encoder: `S` then `P` (or the absolute
+/// state, ablation C).
+pub const PRIORITY_INPUTS: usize = 2 * PRIORITY_FEATURES;
+/// Road length that scales the absolute longitudinal position of ablation C, metres.
+pub const ABSOLUTE_S_SCALE_M: f32 = 100.0;
+
+const SAFETY_AT: usize = 1;
+const BEHAVIOUR_AT: usize = SAFETY_AT + PAIR_FEATURES;
+const DELTAS_AT: usize = BEHAVIOUR_AT + BEHAVIOUR_FEATURES;
+const RELATIVE_AT: usize = DELTAS_AT + PRIORITY_FEATURES;
+
+/// One window as the network reads it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// Agents stored: the target first, then neighbours by distance.
+    pub agents: usize,
+    /// `[agents, HISTORY, STEP_VALUES]`, flat.
+    pub steps: Vec<f32>,
+    /// The target's own states over the history (s, d, v_s, v_d, a_s, a_d; m, m/s, m/s^2).
+    pub target_history: [[f32; PRIORITY_FEATURES]; HISTORY],
+    /// True future minus the current position (metres); `None` past the recording's end.
+    pub future: [Option<[f32; 2]>; FUTURE],
+    /// The maneuver class, `lateral * 3 + longitudinal` (see [`Window::maneuver`]).
+    pub maneuver: usize,
+}
+
+impl Sample {
+    /// Compacts a window's features: the target and its nearest neighbours at the current step.
+    pub fn new(
+        features: &WindowFeatures,
+        target_history: &[Option<State>; HISTORY],
+        future: &[Option<State>; FUTURE],
+        maneuver: usize,
+    ) -> Sample {
+        let now = HISTORY - 1;
+        let distance = |slot: usize| {
+            let at = (slot * HISTORY + now) * PRIORITY_FEATURES;
+            features.relative[at].hypot(features.relative[at + 1])
+        };
+        let mut neighbours: Vec<usize> = (1..SLOTS).filter(|&k| features.vehicles[k].is_some()).collect();
+        neighbours.sort_by(|&a, &b| distance(a).total_cmp(&distance(b)));
+        neighbours.truncate(MAX_NEIGHBOURS);
+        let slots: Vec<usize> = std::iter::once(0).chain(neighbours).collect();
+        let mut steps = Vec::with_capacity(slots.len() * HISTORY * STEP_VALUES);
+        for &slot in &slots {
+            for k in 0..HISTORY {
+                let at = slot * HISTORY + k;
+                steps.push(features.present[at]);
+                steps.extend_from_slice(&features.safety[at * PAIR_FEATURES..(at + 1) * PAIR_FEATURES]);
+                steps.extend_from_slice(&features.behaviour[at * BEHAVIOUR_FEATURES..(at + 1) * BEHAVIOUR_FEATURES]);
+                steps.extend_from_slice(&features.deltas[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES]);
+                steps.extend_from_slice(&features.relative[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES]);
+            }
+        }
+        let fields = |s: &State| [s.s, s.d, s.v_s, s.v_d, s.a_s, s.a_d];
+        let target_history = std::array::from_fn(|k| target_history[k].as_ref().map_or([0.0; 6], fields));
+        let current: [f32; 6] = target_history[now];
+        let future = std::array::from_fn(|k| future[k].as_ref().map(|s| [s.s - current[0], s.d - current[1]]));
+        Sample { agents: slots.len(), steps, target_history, future, maneuver }
+    }
+
+    fn value(&self, agent: usize, step: usize, at: usize) -> f32 {
+        self.steps[(agent * HISTORY + step) * STEP_VALUES + at]
+    }
+
+    /// The target's current position (s, d), metres.
+    pub fn position(&self) -> [f32; 2] {
+        [self.target_history[HISTORY - 1][0], self.target_history[HISTORY - 1][1]]
+    }
+
+    /// The target's current velocity (v_s, v_d), m/s.
+    pub fn velocity(&self) -> [f32; 2] {
+        [self.target_history[HISTORY - 1][2], self.target_history[HISTORY - 1][3]]
+    }
+
+    /// The Priority-Aware inputs of one agent at one step, unscaled: `S` then `P`, or with
+    /// `absolute` the agent's own road state in place of `P` (ablation C; s scaled by
+    /// [`ABSOLUTE_S_SCALE_M`] / the position scale so it stays in range).
+    fn priority(&self, agent: usize, step: usize, absolute: bool) -> [f32; PRIORITY_INPUTS] {
+        let mut out = [0.0; PRIORITY_INPUTS];
+        for f in 0..PRIORITY_FEATURES {
+            out[f] = self.value(agent, step, DELTAS_AT + f);
+            out[PRIORITY_FEATURES + f] = self.value(agent, step, RELATIVE_AT + f);
+        }
+        if absolute && self.value(agent, step, 0) > 0.0 {
+            for f in 0..PRIORITY_FEATURES {
+                out[PRIORITY_FEATURES + f] += self.target_history[step][f];
+            }
+            out[PRIORITY_FEATURES] /= ABSOLUTE_S_SCALE_M;
+        }
+        out
+    }
+}
+
+/// The features of `windows` as samples, computed in parallel from the dataset's recordings,
+/// with `drop` applied to the history (missing-data test sets). `progress` is told how many
+/// windows are done, now and then.
+///
+/// # Errors
+/// A [`FeatureError`] for a NaN or infinite state in the recordings.
+pub fn samples(
+    dataset: &Dataset,
+    windows: &[&Window],
+    drop: Option<Drop>,
+    progress: impl Fn(usize) + Sync,
+) -> Result<Vec<Sample>, FeatureError> {
+    let features = OfflineFeatures::new(dataset);
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    windows
+        .par_iter()
+        .map(|w| {
+            let f = features.window(w, drop)?;
+            let history = dataset.history(w, w.agent, drop);
+            let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            if n % 1024 == 0 {
+                progress(n);
+            }
+            Ok(Sample::new(&f, &history, &dataset.future(w), w.maneuver()))
+        })
+        .collect()
+}
+
+/// Mean and standard deviation of every input channel over the present agent-steps of the
+/// training samples; the batch builder standardises with them. Saved with the weights, so
+/// training and serving scale alike.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InputScale {
+    /// QSA pair values (1/TTC, TET, TIT, SPR, DRV): mean, std.
+    pub safety: [(f32, f32); PAIR_FEATURES],
+    /// Behaviour indices: mean, std.
+    pub behaviour: [(f32, f32); BEHAVIOUR_FEATURES],
+    /// Priority inputs (`S`, then `P` or the absolute state): mean, std.
+    pub priority: [(f32, f32); PRIORITY_INPUTS],
+    /// Whether the priority inputs hold absolute states (ablation C).
+    pub absolute: bool,
+}
+
+fn moments<const N: usize>(rows: impl Iterator<Item = [f32; N]>) -> [(f32, f32); N] {
+    let (mut n, mut sum, mut sq) = (0f64, [0f64; N], [0f64; N]);
+    for row in rows {
+        n += 1.0;
+        for k in 0..N {
+            sum[k] += f64::from(row[k]);
+            sq[k] += f64::from(row[k]).powi(2);
+        }
+    }
+    std::array::from_fn(|k| {
+        let mean = if n > 0.0 { sum[k] / n } else { 0.0 };
+        let var = if n > 0.0 { sq[k] / n - mean * mean } else { 1.0 };
+        (mean as f32, var.max(1e-8).sqrt().max(1e-3) as f32)
+    })
+}
+
+impl InputScale {
+    /// The moments of `samples` (the target's own zero pair values are left out of the safety
+    /// channels).
+    pub fn fit(samples: &[Sample], absolute: bool) -> InputScale {
+        let steps = || {
+            samples.iter().flat_map(|s| {
+                (0..s.agents).flat_map(move |a| (0..HISTORY).map(move |k| (s, a, k))).filter(|(s, a, k)| s.value(*a, *k, 0) > 0.0)
+            })
+        };
+        let safety = moments(
+            steps().filter(|(_, a, _)| *a > 0).map(|(s, a, k)| std::array::from_fn(|f| s.value(a, k, SAFETY_AT + f))),
+        );
+        let behaviour = moments(steps().map(|(s, a, k)| std::array::from_fn(|f| s.value(a, k, BEHAVIOUR_AT + f))));
+        let priority = moments(steps().map(|(s, a, k)| s.priority(a, k, absolute)));
+        InputScale { safety, behaviour, priority, absolute }
+    }
+}
+
+/// A batch of samples as tensors. `B` samples, `A` agents (the most of any sample; the rest
+/// padded), `T` = 16 history steps.
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// Standardised QSA values per agent, time flattened: `[B, A, T * 5]` (zero for the target
+    /// and for absent steps).
+    pub safety: Tensor<3>,
+    /// Standardised behaviour indices: `[B * A, T, 18]`.
+    pub behaviour: Tensor<3>,
+    /// Standardised priority inputs: `[B * A, T, 12]`.
+    pub priority: Tensor<3>,
+    /// The target's own priority inputs (agent 0 of `priority`): `[B, T, 12]`.
+    pub target_priority: Tensor<3>,
+    /// Normalised adjacency with self loops at the current step, `D^-1/2 (W + I) D^-1/2` with
+    /// the tie strengths `W` of the behaviour graph: `[B, A, A]`.
+    pub adjacency: Tensor<3>,
+    /// True where an agent slot is padding: `[B, A]`.
+    pub padding: Tensor<2, Bool>,
+    /// The target's current velocity, m/s: `[B, 2]`.
+    pub velocity: Tensor<2>,
+    /// True future offsets from the current position, metres: `[B, 25, 2]` (0 where unknown).
+    pub future: Tensor<3>,
+    /// 1 where the future step is known: `[B, 25]`.
+    pub known: Tensor<2>,
+    /// Maneuver classes: `[B]`, lateral `[B]`, longitudinal `[B]`.
+    pub maneuver: Tensor<1, Int>,
+    /// Lateral class (keep, left, right): `[B]`.
+    pub lateral: Tensor<1, Int>,
+    /// Longitudinal class (normal, brake, accelerate): `[B]`.
+    pub longitudinal: Tensor<1, Int>,
+}
+
+fn standardise(x: f32, (mean, std): (f32, f32)) -> f32 {
+    (x - mean) / std
+}
+
+impl Batch {
+    /// Builds the tensors of `samples` on `device`.
+    ///
+    /// # Panics
+    /// If `samples` is empty.
+    pub fn new(samples: &[&Sample], scale: &InputScale, device: &Device) -> Batch {
+        assert!(!samples.is_empty(), "a batch needs at least one sample");
+        let (b, a, t) = (samples.len(), samples.iter().map(|s| s.agents).max().unwrap_or(1), HISTORY);
+        let mut safety = vec![0f32; b * a * t * PAIR_FEATURES];
+        let mut behaviour = vec![0f32; b * a * t * BEHAVIOUR_FEATURES];
+        let mut priority = vec![0f32; b * a * t * PRIORITY_INPUTS];
+        let mut adjacency = vec![0f32; b * a * a];
+        let mut padding = vec![true; b * a];
+        let (mut velocity, mut future, mut known) = (vec![0f32; b * 2], vec![0f32; b * FUTURE * 2], vec![0f32; b * FUTURE]);
+        let mut classes = vec![0i64; b * 3];
+        for (i, s) in samples.iter().enumerate() {
+            for agent in 0..s.agents {
+                let ia = i * a + agent;
+                padding[ia] = false;
+                for k in 0..t {
+                    if s.value(agent, k, 0) == 0.0 {
+                        continue;
+                    }
+                    let at = ia * t + k;
+                    if agent > 0 {
+                        for f in 0..PAIR_FEATURES {
+                            safety[at * PAIR_FEATURES + f] = standardise(s.value(agent, k, SAFETY_AT + f), scale.safety[f]);
+                        }
+                    }
+                    for f in 0..BEHAVIOUR_FEATURES {
+                        behaviour[at * BEHAVIOUR_FEATURES + f] =
+                            standardise(s.value(agent, k, BEHAVIOUR_AT + f), scale.behaviour[f]);
+                    }
+                    for (f, x) in s.priority(agent, k, scale.absolute).into_iter().enumerate() {
+                        priority[at * PRIORITY_INPUTS + f] = standardise(x, scale.priority[f]);
+                    }
+                }
+            }
+            write_adjacency(s, &mut adjacency[i * a * a..(i + 1) * a * a], a);
+            velocity[i * 2..i * 2 + 2].copy_from_slice(&s.velocity());
+            for (k, f) in s.future.iter().enumerate() {
+                if let Some(f) = f {
+                    future[(i * FUTURE + k) * 2..(i * FUTURE + k) * 2 + 2].copy_from_slice(f);
+                    known[i * FUTURE + k] = 1.0;
+                }
+            }
+            classes[i * 3..i * 3 + 3].copy_from_slice(&[s.maneuver as i64, (s.maneuver / 3) as i64, (s.maneuver % 3) as i64]);
+        }
+        let f3 = |v: Vec<f32>, shape: [usize; 3]| Tensor::<3>::from_data(TensorData::new(v, shape), device);
+        let priority = f3(priority, [b * a, t, PRIORITY_INPUTS]);
+        let target_priority = priority.clone().reshape([b, a, t, PRIORITY_INPUTS]).narrow(1, 0, 1).reshape([b, t, PRIORITY_INPUTS]);
+        let classes = Tensor::<2, Int>::from_data(TensorData::new(classes, [b, 3]), device);
+        let class = |k: usize| classes.clone().narrow(1, k, 1).reshape([b]);
+        Batch {
+            safety: f3(safety, [b, a, t * PAIR_FEATURES]),
+            behaviour: f3(behaviour, [b * a, t, BEHAVIOUR_FEATURES]),
+            priority,
+            target_priority,
+            adjacency: f3(adjacency, [b, a, a]),
+            padding: Tensor::<2, Bool>::from_data(TensorData::new(padding, [b, a]), device),
+            velocity: Tensor::<2>::from_data(TensorData::new(velocity, [b, 2]), device),
+            future: f3(future, [b, FUTURE, 2]),
+            known: Tensor::<2>::from_data(TensorData::new(known, [b, FUTURE]), device),
+            maneuver: class(0),
+            lateral: class(1),
+            longitudinal: class(2),
+        }
+    }
+
+    /// Samples in the batch.
+    pub fn len(&self) -> usize {
+        self.velocity.dims()[0]
+    }
+
+    /// Whether the batch is empty (never: [`Batch::new`] refuses that).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// The normalised adjacency `D^-1/2 (W + I) D^-1/2` of one sample at the current step into
+/// `out` (`[a, a]`); padded agents get only their self loop.
+fn write_adjacency(s: &Sample, out: &mut [f32], a: usize) {
+    let now = HISTORY - 1;
+    let position = |agent: usize| [s.value(agent, now, RELATIVE_AT), s.value(agent, now, RELATIVE_AT + 1)];
+    for i in 0..a {
+        out[i * a + i] = 1.0;
+        if i >= s.agents {
+            continue;
+        }
+        for j in i + 1..s.agents {
+            let (p, q) = (position(i), position(j));
+            let w = tie_strength((p[0] - q[0]).hypot(p[1] - q[1]));
+            out[i * a + j] = w;
+            out[j * a + i] = w;
+        }
+    }
+    let degree: Vec<f32> = (0..a).map(|i| out[i * a..(i + 1) * a].iter().sum::<f32>().sqrt().recip()).collect();
+    for i in 0..a {
+        for j in 0..a {
+            out[i * a + j] *= degree[i] * degree[j];
+        }
+    }
+}

@@ -1,0 +1,113 @@
+//! The training losses (`MODEL.md`, "Network"), each over the known future steps of the
+//! ground-truth maneuver's mode (as CS-LSTM and BAT train; at test time the model's own
+//! probabilities choose):
+//! - MSE of the mean (m^2), and RMSE its square root (m);
+//! - NLL of the bivariate Gaussian per step (nats):
+//!   `ln(2 pi sx sy sqrt(1 - rho^2)) + (zx^2 - 2 rho zx zy + zy^2) / (2 (1 - rho^2))`;
+//! - cross-entropy of the lateral and longitudinal heads;
+//! - fused with learned task uncertainties (Kendall et al. 2018): `sum_k exp(-s_k) L_k + s_k`,
+//!   `s_k` clamped to [-3, 3] because an NLL can be negative, where the unclamped optimum of
+//!   `s_k` would not exist.
+
+use burn::config::Config;
+use burn::module::{Module, Param};
+use burn::tensor::{Device, Int, Tensor};
+
+use crate::net::decoder::Output;
+use crate::net::input::Batch;
+
+/// The learned log-variances of the three tasks.
+#[derive(Module, Debug)]
+pub struct TaskWeights {
+    /// `s` of RMSE, NLL and cross-entropy: `[3]`.
+    pub log_variance: Param<Tensor<1>>,
+}
+
+/// How losses are fused.
+#[derive(Config, Debug, Copy, PartialEq)]
+pub enum Objective {
+    /// MSE of the mean only (warm-up).
+    Mse,
+    /// Kendall-weighted RMSE, NLL and cross-entropy.
+    Kendall,
+}
+
+impl TaskWeights {
+    /// `s = 0` for every task.
+    pub fn new(device: &Device) -> Self {
+        Self { log_variance: Param::from_tensor(Tensor::zeros([3], device)) }
+    }
+}
+
+/// The loss terms of one batch, each a scalar tensor `[1]`.
+pub struct Terms {
+    /// Mean squared error of the true mode's mean, m^2.
+    pub mse: Tensor<1>,
+    /// Mean NLL of the true mode per step, nats.
+    pub nll: Tensor<1>,
+    /// Cross-entropy of the maneuver heads (0 with one mode), nats.
+    pub cross_entropy: Tensor<1>,
+    /// Mean Euclidean error of the true mode's mean (ADE), metres; reported, not optimised.
+    pub ade: Tensor<1>,
+}
+
+/// Selects mode `index [B]` of `x [B, M, T, C]` -> `[B, T, C]`.
+fn mode_of<const D: usize>(x: Tensor<D>, index: &Tensor<1, Int>) -> Tensor<D> {
+    let dims = x.dims();
+    if dims[1] == 1 {
+        return x;
+    }
+    let mut shape = dims;
+    shape[1] = 1;
+    let mut index_shape = [1; D];
+    index_shape[0] = dims[0];
+    let index = index.clone().reshape(index_shape).expand(shape);
+    x.gather(1, index)
+}
+
+impl Terms {
+    /// The terms of `output` against the batch's truth.
+    pub fn new(output: &Output, batch: &Batch) -> Terms {
+        let [b, _, t, _] = output.mu.dims();
+        let known = batch.known.clone();
+        let count = known.clone().sum().clamp_min(1.0);
+        let mu = mode_of(output.mu.clone(), &batch.maneuver).reshape([b, t, 2]);
+        let sigma = mode_of(output.sigma.clone(), &batch.maneuver).reshape([b, t, 2]);
+        let rho = mode_of(output.rho.clone().unsqueeze_dim::<4>(3), &batch.maneuver).reshape([b, t]);
+        let error = batch.future.clone() - mu;
+        let squared = error.clone().powi_scalar(2).sum_dim(2).reshape([b, t]);
+        let mse = (squared.clone() * known.clone()).sum() / count.clone();
+        let ade = (squared.sqrt() * known.clone()).sum().detach() / count.clone().detach();
+        let z = error / sigma.clone();
+        let zx = z.clone().narrow(2, 0, 1).reshape([b, t]);
+        let zy = z.narrow(2, 1, 1).reshape([b, t]);
+        let one_minus = rho.clone().powi_scalar(2).neg().add_scalar(1.0);
+        let quadratic = (zx.clone().powi_scalar(2) - zx * zy.clone() * rho.mul_scalar(2.0) + zy.powi_scalar(2))
+            / one_minus.clone().mul_scalar(2.0);
+        let log_det = sigma.log().sum_dim(2).reshape([b, t]) + one_minus.log().mul_scalar(0.5);
+        let nll_step = log_det + quadratic + (2.0 * std::f32::consts::PI).ln();
+        let nll = (nll_step * known).sum() / count;
+        let cross_entropy = match &output.maneuver_log_probabilities {
+            Some((lat, lon)) => {
+                let pick = |logp: &Tensor<2>, class: &Tensor<1, Int>| {
+                    logp.clone().gather(1, class.clone().reshape([b, 1])).mean().neg()
+                };
+                pick(lat, &batch.lateral) + pick(lon, &batch.longitudinal)
+            }
+            None => Tensor::zeros([1], &batch.known.device()),
+        };
+        Terms { mse, nll, cross_entropy, ade }
+    }
+
+    /// The loss to minimise under `objective`.
+    pub fn loss(&self, objective: Objective, weights: &TaskWeights) -> Tensor<1> {
+        match objective {
+            Objective::Mse => self.mse.clone(),
+            Objective::Kendall => {
+                let s = weights.log_variance.val().clamp(-3.0, 3.0);
+                let terms = Tensor::cat(vec![self.mse.clone().add_scalar(1e-6).sqrt(), self.nll.clone(), self.cross_entropy.clone()], 0);
+                (s.clone().neg().exp() * terms + s).sum()
+            }
+        }
+    }
+}

@@ -1,0 +1,127 @@
+//! A short training run on synthetic traffic, end to end through `train`: it learns, keeps its
+//! best epoch, reloads to the same numbers (burnpack and safetensors), resumes, and refuses bad
+//! weight directories with clear errors.
+
+mod support;
+
+use std::path::Path;
+
+use burn::store::{ModuleSnapshot, SafetensorsStore};
+use burn::tensor::Device;
+use cogtraj_models::data::split::Split;
+use cogtraj_models::data::windows::{Dataset, DatasetSpec};
+use cogtraj_models::net::input::samples;
+use cogtraj_models::net::{CognitiveConfig, NetworkConfig};
+use cogtraj_models::train::{EpochLog, Progress, Run, TrainConfig, choose_windows, evaluate, train};
+use cogtraj_models::weights::{self, CARD_FILE, ModelCard, SAFETENSORS_FILE, WeightsError};
+use support::synthetic;
+
+struct Quiet;
+
+impl Progress for Quiet {
+    fn features(&self, _: usize, _: usize) {}
+    fn step(&self, _: usize, _: usize, _: usize, _: f64, _: f64) {}
+    fn epoch(&self, _: &EpochLog) {}
+}
+
+fn dataset() -> Dataset {
+    Dataset::build(&[synthetic()], DatasetSpec { window_stride: 1, ..DatasetSpec::default() })
+}
+
+fn tiny() -> NetworkConfig {
+    NetworkConfig::Cognitive(CognitiveConfig::new().with_d_model(8).with_d_priority(8).with_d_decoder(8).with_heads(2))
+}
+
+fn settings(epochs: usize) -> TrainConfig {
+    TrainConfig {
+        epochs,
+        warmup_epochs: 0,
+        batch_size: 32,
+        train_windows: 192,
+        validation_windows: 64,
+        restart_epochs: 8,
+        ..TrainConfig::default()
+    }
+}
+
+fn run<'a>(network: NetworkConfig, train: TrainConfig, out: &'a Path, resume: bool) -> Run<'a> {
+    let card = ModelCard {
+        name: "smoke".into(),
+        network: network.clone(),
+        scale: cogtraj_models::net::input::InputScale::fit(&[], false),
+        train: train.clone(),
+        data: "synthetic".into(),
+        command: "test".into(),
+        git_revision: "test".into(),
+        best_epoch: None,
+        epochs: Vec::new(),
+        train_seconds: 0.0,
+        setup_seconds: 0.0,
+    };
+    Run { network, train, out, resume, card, start: None }
+}
+
+#[test]
+fn a_short_run_learns_and_its_best_epoch_reloads_to_the_same_numbers() {
+    let data = dataset();
+    let dir = tempfile::tempdir().unwrap();
+    let card = train(&data, run(tiny(), settings(4), dir.path(), false), &Quiet).unwrap();
+    assert_eq!(card.epochs.len(), 4);
+    let (first, last) = (&card.epochs[0], &card.epochs[3]);
+    assert!(last.loss < first.loss, "training loss fell: {} -> {}", first.loss, last.loss);
+    let best = card.best_epoch.expect("a best epoch");
+
+    let device = Device::flex();
+    let (network, loaded) = weights::load(dir.path(), &device).unwrap();
+    assert_eq!(loaded.best_epoch, Some(best));
+    let windows = choose_windows(&data, Split::Validation, 64, 7, false);
+    let validation = samples(&data, &windows, None, |_| {}).unwrap();
+    let report = evaluate(&network, &loaded.scale, &validation, 512, &device);
+    for (h, (got, logged)) in report.rmse.iter().zip(card.epochs[best].validation_rmse).enumerate() {
+        assert!((got - logged).abs() < 1e-4, "horizon {h}: reloaded {got} vs logged {logged}");
+    }
+
+    // The safetensors export names tensors by module path and loads into a fresh network.
+    let bytes = std::fs::read(dir.path().join(SAFETENSORS_FILE)).unwrap();
+    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + header_len]).unwrap();
+    let names: Vec<&String> = header.as_object().unwrap().keys().collect();
+    assert!(names.iter().any(|n| n.ends_with("priority.lstm.input.weight")), "{names:?}");
+    assert!(names.iter().any(|n| n.ends_with("decoder.lateral.weight")), "{names:?}");
+    let mut fresh = loaded.network.init(&device);
+    fresh.load_from(&mut SafetensorsStore::from_file(dir.path().join(SAFETENSORS_FILE))).unwrap();
+    let again = evaluate(&fresh, &loaded.scale, &validation, 512, &device);
+    assert_eq!(again.rmse, report.rmse);
+}
+
+#[test]
+fn a_resumed_run_continues_where_the_checkpoint_stopped() {
+    let data = dataset();
+    let (whole, parts) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let straight = train(&data, run(tiny(), settings(2), whole.path(), false), &Quiet).unwrap();
+    train(&data, run(tiny(), settings(1), parts.path(), false), &Quiet).unwrap();
+    let resumed = train(&data, run(tiny(), settings(2), parts.path(), true), &Quiet).unwrap();
+    assert_eq!(resumed.epochs.iter().map(|e| e.epoch).collect::<Vec<_>>(), [0, 1]);
+    let (a, b) = (straight.epochs[1].loss, resumed.epochs[1].loss);
+    assert!((a - b).abs() <= 1e-3 * a.abs(), "second epoch loss: straight {a}, resumed {b}");
+}
+
+#[test]
+fn missing_or_malformed_weights_are_clear_errors() {
+    let device = Device::flex();
+    let dir = tempfile::tempdir().unwrap();
+    let err = weights::load(dir.path(), &device).unwrap_err();
+    assert!(matches!(err, WeightsError::Io { .. }) && err.to_string().contains(CARD_FILE), "{err}");
+    std::fs::write(dir.path().join(CARD_FILE), "{ not json").unwrap();
+    let err = weights::load(dir.path(), &device).unwrap_err();
+    assert!(matches!(err, WeightsError::Card { .. }), "{err}");
+}
+
+#[test]
+fn a_dataset_without_validation_windows_is_refused() {
+    let mut data = dataset();
+    data.windows.retain(|w| w.split != Split::Validation);
+    let dir = tempfile::tempdir().unwrap();
+    let err = train(&data, run(tiny(), settings(1), dir.path(), false), &Quiet).unwrap_err();
+    assert_eq!(err.to_string(), "the dataset has no validation windows");
+}
