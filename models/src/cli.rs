@@ -1,4 +1,4 @@
-//! The `train` and `eval models|latency` commands.
+//! The `train` and `eval models` commands.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -6,17 +6,16 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use burn::tensor::Device;
 use clap::Args;
+use cogtraj_models::Extrapolation;
 use cogtraj_models::data::cache;
 use cogtraj_models::data::split::Split;
 use cogtraj_models::data::windows::{Dataset, TEST_SETS, Window};
 use cogtraj_models::eval::{Accumulator, Report};
-use cogtraj_models::net::budget::Scene;
-use cogtraj_models::net::input::{Batch, Sample, samples};
+use cogtraj_models::net::input::{Sample, samples};
 use cogtraj_models::net::lstm_baseline::LstmBaselineConfig;
 use cogtraj_models::net::{CognitiveConfig, NetworkConfig, Switches};
 use cogtraj_models::train::{EpochLog, Progress, Run, TrainConfig, choose_windows, evaluate};
 use cogtraj_models::weights::{self, ModelCard};
-use cogtraj_models::Extrapolation;
 use cogtraj_proto::{AgentKind, AgentState, TargetPrediction};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
@@ -91,7 +90,9 @@ fn parse_ablation(s: &str) -> Result<char, String> {
 
 fn bar(multi: &MultiProgress, template: &str) -> ProgressBar {
     let bar = multi.add(ProgressBar::new(0));
-    bar.set_style(ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar()).progress_chars("=> "));
+    bar.set_style(
+        ProgressStyle::with_template(template).unwrap_or_else(|_| ProgressStyle::default_bar()).progress_chars("=> "),
+    );
     bar
 }
 
@@ -119,7 +120,17 @@ impl Progress for Bars {
         let r = log.validation_rmse;
         let line = format!(
             "epoch {}: loss {:.3}, train ADE {:.2} m, validation RMSE {:.2} / {:.2} / {:.2} / {:.2} / {:.2} m, minADE {:.2} m, {:.0} s ({:.0} ms a step)",
-            log.epoch, log.loss, log.train_ade, r[0], r[1], r[2], r[3], r[4], log.validation_min_ade, log.seconds, log.step_seconds * 1e3
+            log.epoch,
+            log.loss,
+            log.train_ade,
+            r[0],
+            r[1],
+            r[2],
+            r[3],
+            r[4],
+            log.validation_min_ade,
+            log.seconds,
+            log.step_seconds * 1e3
         );
         self.steps.suspend(|| tracing::info!("{line}"));
     }
@@ -150,7 +161,9 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
         ..TrainConfig::default()
     };
     let start = match &args.init_from {
-        Some(dir) => Some(weights::load(dir, &Device::flex().autodiff()).with_context(|| format!("--init-from {}", dir.display()))?),
+        Some(dir) => Some(
+            weights::load(dir, &Device::flex().autodiff()).with_context(|| format!("--init-from {}", dir.display()))?,
+        ),
         None => None,
     };
     let network = match (&start, args.lstm) {
@@ -164,9 +177,10 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
                 .with_switches(Switches::ablation(args.ablation.unwrap_or('F')).unwrap_or_else(Switches::new)),
         ),
     };
-    let name = args.name.clone().unwrap_or_else(|| {
-        args.out.file_name().map_or_else(|| "model".into(), |n| n.to_string_lossy().into_owned())
-    });
+    let name = args
+        .name
+        .clone()
+        .unwrap_or_else(|| args.out.file_name().map_or_else(|| "model".into(), |n| n.to_string_lossy().into_owned()));
     let command = std::env::args().collect::<Vec<_>>().join(" ");
     let card = ModelCard {
         name,
@@ -227,7 +241,14 @@ pub struct EvalArgs {
 
 fn row(model: &str, set: &str, r: &Report) -> String {
     let f = |v: &[f64]| v.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" | ");
-    format!("| {model} | {set} | {} | {} | {:.2} | {:.2} | {} |\n", r.windows, f(&r.rmse), r.min_ade, r.min_fde, f(&r.nll))
+    format!(
+        "| {model} | {set} | {} | {} | {:.2} | {:.2} | {} |\n",
+        r.windows,
+        f(&r.rmse),
+        r.min_ade,
+        r.min_fde,
+        f(&r.nll)
+    )
 }
 
 fn physics(dataset: &Dataset, windows: &[&Window], model: &Extrapolation) -> Report {
@@ -246,6 +267,24 @@ fn physics(dataset: &Dataset, windows: &[&Window], model: &Extrapolation) -> Rep
     acc.report()
 }
 
+/// The header of every evaluation table.
+fn table_header() -> String {
+    format!(
+        "| model | test set | windows | RMSE 1 s | 2 s | 3 s | 4 s | 5 s | minADE | minFDE | NLL 1 s | 2 s | 3 s | 4 s | 5 s |\n|{}\n",
+        " --- |".repeat(15)
+    )
+}
+
+/// Both physics baselines on the complete test windows of `dataset`.
+pub fn baseline_table(dataset: &Dataset) -> String {
+    let windows: Vec<&Window> = dataset.split(Split::Test).collect();
+    let mut out = table_header();
+    out += &row("constant velocity", "complete", &physics(dataset, &windows, &Extrapolation::constant_velocity()));
+    out +=
+        &row("constant acceleration", "complete", &physics(dataset, &windows, &Extrapolation::constant_acceleration()));
+    out
+}
+
 /// Runs `cogtraj eval models`.
 pub fn eval_models(args: &EvalArgs) -> anyhow::Result<()> {
     let dataset = cache::load(&args.dataset)?;
@@ -262,12 +301,12 @@ pub fn eval_models(args: &EvalArgs) -> anyhow::Result<()> {
         bail!("{} has no test windows", args.dataset.display());
     }
     let device = Device::flex();
-    let models: Vec<_> =
-        args.weights.iter().map(|d| weights::load(d, &device).with_context(|| d.display().to_string())).collect::<Result<_, _>>()?;
-    let mut out = format!(
-        "| model | test set | windows | RMSE 1 s | 2 s | 3 s | 4 s | 5 s | minADE | minFDE | NLL 1 s | 2 s | 3 s | 4 s | 5 s |\n|{}\n",
-        " --- |".repeat(15)
-    );
+    let models: Vec<_> = args
+        .weights
+        .iter()
+        .map(|d| weights::load(d, &device).with_context(|| d.display().to_string()))
+        .collect::<Result<_, _>>()?;
+    let mut out = table_header();
     for set in &args.sets {
         let Some((name, drop)) = TEST_SETS.iter().find(|(n, _)| n == set) else {
             bail!("unknown test set '{set}': use complete, drop-3, drop-5 or drop-8");
@@ -280,68 +319,13 @@ pub fn eval_models(args: &EvalArgs) -> anyhow::Result<()> {
         }
         if args.baselines {
             out += &row("constant velocity", name, &physics(&dataset, &windows, &Extrapolation::constant_velocity()));
-            out += &row("constant acceleration", name, &physics(&dataset, &windows, &Extrapolation::constant_acceleration()));
+            out += &row(
+                "constant acceleration",
+                name,
+                &physics(&dataset, &windows, &Extrapolation::constant_acceleration()),
+            );
         }
     }
     println!("{out}");
-    Ok(())
-}
-
-/// `cogtraj eval latency`.
-#[derive(Debug, Args)]
-pub struct LatencyArgs {
-    /// A `.cgds` dataset cache (test windows give the inputs).
-    #[arg(long, default_value = "data/sumo/dataset.cgds")]
-    dataset: PathBuf,
-    /// Weight directories.
-    #[arg(required = true)]
-    weights: Vec<PathBuf>,
-    /// Timed forward passes per batch size (after 3 untimed ones).
-    #[arg(long, default_value_t = 30)]
-    repeats: usize,
-}
-
-/// Runs `cogtraj eval latency`.
-pub fn latency(args: &LatencyArgs) -> anyhow::Result<()> {
-    let dataset = cache::load(&args.dataset)?;
-    let windows = choose_windows(&dataset, Split::Test, 128, 7, false);
-    if windows.len() < 128 {
-        bail!("{} needs at least 128 test windows", args.dataset.display());
-    }
-    let samples = samples(&dataset, &windows, None, |_| {})?;
-    let mean_agents = samples.iter().map(|s| s.agents).sum::<usize>() as f64 / samples.len() as f64;
-    let device = Device::flex();
-    println!("| model | MAC/target (serving) | MAC/target (direct) | 1 target | 16 | 64 | 128 |\n|{}", " --- |".repeat(7));
-    for dir in &args.weights {
-        let (network, card) = weights::load(dir, &device).with_context(|| dir.display().to_string())?;
-        let mut cells = Vec::new();
-        for n in [1usize, 16, 64, 128] {
-            let refs: Vec<&Sample> = samples[..n].iter().collect();
-            let mut times = Vec::with_capacity(args.repeats);
-            for k in 0..args.repeats + 3 {
-                let started = Instant::now();
-                let batch = Batch::new(&refs, &card.scale, &device);
-                let out = network.forward(&batch);
-                let _ = cogtraj_models::net::to_predictions(&out, &vec![[0.0, 0.0]; n], &[]);
-                if k >= 3 {
-                    times.push(started.elapsed().as_secs_f64() * 1e3);
-                }
-            }
-            times.sort_by(f64::total_cmp);
-            cells.push(times[times.len() / 2]);
-        }
-        let (serving, direct) = match &card.network {
-            NetworkConfig::Cognitive(c) => {
-                let scene = Scene { agents: 100, targets: 64, window_agents: mean_agents.round() as usize };
-                (format!("{:.2} M", c.budget(scene, true).total() / 1e6), format!("{:.2} M", c.budget(scene, false).total() / 1e6))
-            }
-            NetworkConfig::Lstm(_) => ("-".into(), "-".into()),
-        };
-        println!(
-            "| {} | {serving} | {direct} | {:.2} ms | {:.2} ms | {:.2} ms | {:.2} ms |",
-            card.name, cells[0], cells[1], cells[2], cells[3]
-        );
-    }
-    println!("\nmean agents per window: {mean_agents:.1}; median of {} runs, input building and output conversion included", args.repeats);
     Ok(())
 }

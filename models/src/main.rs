@@ -46,9 +46,6 @@ enum EvalCommand {
     /// Trained networks and the physics baselines on the same test windows, for every test set:
     /// one markdown table.
     Models(cli::EvalArgs),
-    /// Forward latency of trained weights for 1, 16, 64 and 128 targets (f32, flex backend), and
-    /// the multiply-accumulate budget per target.
-    Latency(cli::LatencyArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -161,11 +158,10 @@ fn main() -> anyhow::Result<()> {
         }
         Command::Train(args) => cli::train(&args),
         Command::Eval(EvalCommand::Models(args)) => cli::eval_models(&args),
-        Command::Eval(EvalCommand::Latency(args)) => cli::latency(&args),
         Command::Eval(EvalCommand::Baselines { datasets }) => {
             for path in &datasets {
                 let dataset = cache::load(path)?;
-                println!("{}", baseline_table(&path.display().to_string(), &dataset));
+                println!("{}, test split\n\n{}", path.display(), cli::baseline_table(&dataset));
             }
             Ok(())
         }
@@ -222,45 +218,4 @@ fn data_sumo(args: &SumoArgs) -> anyhow::Result<()> {
     println!("{} windows from {} runs written to {}", dataset.windows.len(), spec.runs, path.display());
     println!("{}", Stats::of(&dataset));
     Ok(())
-}
-
-/// The markdown table of both physics baselines on the test windows of `dataset`.
-fn baseline_table(name: &str, dataset: &Dataset) -> String {
-    use cogtraj_models::Extrapolation;
-    use cogtraj_models::data::split::Split;
-    use cogtraj_models::eval::Accumulator;
-    use cogtraj_proto::{AgentKind, AgentState, TargetPrediction};
-    let (cv, ca) = (Extrapolation::constant_velocity(), Extrapolation::constant_acceleration());
-    let (mut acc_cv, mut acc_ca) = (Accumulator::default(), Accumulator::default());
-    let mut prediction = TargetPrediction::default();
-    for w in dataset.split(Split::Test) {
-        let target = dataset.target(w);
-        let Some(s) = target.at(w.step) else { continue };
-        let state = AgentState::new(target.vehicle, AgentKind::Unknown)
-            .with_position(s.s, s.d)
-            .with_velocity(s.v_s, s.v_d)
-            .with_acceleration(s.a_s, s.a_d);
-        let future = dataset.future(w);
-        cv.predict_state(target.vehicle, &state, &mut prediction);
-        acc_cv.add(&prediction, &future);
-        ca.predict_state(target.vehicle, &state, &mut prediction);
-        acc_ca.add(&prediction, &future);
-    }
-    let mut out = format!(
-        "{name}, test split\n\n| model | windows | RMSE 1 s | 2 s | 3 s | 4 s | 5 s | minADE | minFDE | NLL 1 s | 2 s | 3 s | 4 s | 5 s |\n|{}\n",
-        " --- |".repeat(14)
-    );
-    for (model, acc) in [("constant velocity", &acc_cv), ("constant acceleration", &acc_ca)] {
-        let r = acc.report();
-        let f = |v: &[f64]| v.iter().map(|x| format!("{x:.2}")).collect::<Vec<_>>().join(" | ");
-        out += &format!(
-            "| {model} | {} | {} | {:.2} | {:.2} | {} |\n",
-            r.windows,
-            f(&r.rmse),
-            r.min_ade,
-            r.min_fde,
-            f(&r.nll)
-        );
-    }
-    out
 }

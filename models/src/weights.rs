@@ -107,7 +107,8 @@ impl ModelCard {
     /// # Errors
     /// [`WeightsError::Io`].
     pub fn write(&self, path: &Path) -> Result<(), WeightsError> {
-        let text = serde_json::to_string_pretty(self).map_err(|source| WeightsError::Card { path: path.to_path_buf(), source })?;
+        let text = serde_json::to_string_pretty(self)
+            .map_err(|source| WeightsError::Card { path: path.to_path_buf(), source })?;
         std::fs::write(path, text + "\n").map_err(|e| WeightsError::io(path, e))
     }
 }

@@ -5,7 +5,7 @@
 mod support;
 
 use cogtraj_models::data::windows::{Dataset, DatasetSpec, Drop};
-use cogtraj_models::data::read_path;
+use cogtraj_models::data::{State, read_path};
 use support::synthetic;
 
 const TOLERANCE: f32 = 1e-5;

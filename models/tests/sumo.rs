@@ -71,7 +71,7 @@ fn a_minute_of_sumo_traffic_becomes_a_deterministic_dataset() {
     assert!(eval.status.success(), "{}", String::from_utf8_lossy(&eval.stderr));
     let table = String::from_utf8_lossy(&eval.stdout).into_owned();
     let row = table.lines().find(|l| l.starts_with("| constant velocity")).expect("a constant-velocity row");
-    let rmse: Vec<f64> = row.split('|').skip(3).take(5).map(|x| x.trim().parse().unwrap()).collect();
+    let rmse: Vec<f64> = row.split('|').skip(4).take(5).map(|x| x.trim().parse().unwrap()).collect();
     assert!(rmse.windows(2).all(|w| w[0] < w[1]), "{row}");
 }
 

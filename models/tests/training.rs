@@ -16,6 +16,14 @@ use cogtraj_models::train::{EpochLog, Progress, Run, TrainConfig, choose_windows
 use cogtraj_models::weights::{self, CARD_FILE, ModelCard, SAFETENSORS_FILE, WeightsError};
 use support::synthetic;
 
+/// burn's random generator is one per process: training runs that must be reproducible take
+/// turns.
+static SEEDED: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn turn() -> std::sync::MutexGuard<'static, ()> {
+    SEEDED.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
 struct Quiet;
 
 impl Progress for Quiet {
@@ -63,6 +71,7 @@ fn run<'a>(network: NetworkConfig, train: TrainConfig, out: &'a Path, resume: bo
 
 #[test]
 fn a_short_run_learns_and_its_best_epoch_reloads_to_the_same_numbers() {
+    let _turn = turn();
     let data = dataset();
     let dir = tempfile::tempdir().unwrap();
     let card = train(&data, run(tiny(), settings(4), dir.path(), false), &Quiet).unwrap();
@@ -96,6 +105,7 @@ fn a_short_run_learns_and_its_best_epoch_reloads_to_the_same_numbers() {
 
 #[test]
 fn a_resumed_run_continues_where_the_checkpoint_stopped() {
+    let _turn = turn();
     let data = dataset();
     let (whole, parts) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
     let straight = train(&data, run(tiny(), settings(2), whole.path(), false), &Quiet).unwrap();

@@ -212,7 +212,7 @@ pub struct Dataset {
 }
 
 /// Which history steps a missing-data test set removes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Drop {
     steps: usize,
 }

@@ -10,13 +10,23 @@ use crate::data::windows::{Dataset, Drop, HISTORY, Scenes, State, Window};
 /// One step's scene: (vehicle, agent index, state, centralities), sorted by vehicle.
 type StepScene = Arc<Vec<(u32, u32, State, Centralities)>>;
 
+/// Which scene a memo entry holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+struct SceneKey {
+    recording: usize,
+    step: i64,
+    /// For a dropped step of a drop-k window: the window's current step and `k`, on which the
+    /// interpolation depends (every target of that current step shares the scene).
+    dropped: Option<(i64, Drop)>,
+}
+
 /// A dataset with an index of which agents are present at each step of each recording, and a
 /// memo of the steps' scenes (a step's graph is the same for every window that contains it, so
-/// each is built once; steps of a drop-k window are rebuilt from their interpolated states).
+/// each is built once; so is each interpolated step of the drop-k windows of one current step).
 pub struct OfflineFeatures<'a> {
     dataset: &'a Dataset,
     present: Vec<HashMap<i64, Vec<u32>>>,
-    memo: Mutex<HashMap<(usize, i64), StepScene>>,
+    memo: Mutex<HashMap<SceneKey, StepScene>>,
 }
 
 impl<'a> OfflineFeatures<'a> {
@@ -38,21 +48,25 @@ impl<'a> OfflineFeatures<'a> {
         Self { dataset, present, memo: Mutex::new(HashMap::new()) }
     }
 
-    /// The scene of a step without drop, from the memo or built now.
-    fn scene(&self, r: usize, step: i64) -> Result<StepScene, FeatureError> {
-        if let Some(scene) = self.memo.lock().unwrap_or_else(PoisonError::into_inner).get(&(r, step)) {
+    /// The scene of `key`, from the memo or built now.
+    fn scene(&self, key: SceneKey) -> Result<StepScene, FeatureError> {
+        if let Some(scene) = self.memo.lock().unwrap_or_else(PoisonError::into_inner).get(&key) {
             return Ok(Arc::clone(scene));
         }
+        let (r, step) = (key.recording, key.step);
         let scenes = &self.dataset.scenes[r];
-        let mut here: Vec<(u32, u32, State)> = self.present[r]
-            .get(&step)
-            .into_iter()
-            .flatten()
-            .filter_map(|&i| scenes.agents[i as usize].at(step).map(|s| (scenes.agents[i as usize].vehicle, i, *s)))
-            .collect();
+        let mut here: Vec<(u32, u32, State)> = match key.dropped {
+            Some((current, drop)) => interpolated_scene(&self.present[r], scenes, step, current, drop),
+            None => self.present[r]
+                .get(&step)
+                .into_iter()
+                .flatten()
+                .filter_map(|&i| scenes.agents[i as usize].at(step).map(|s| (scenes.agents[i as usize].vehicle, i, *s)))
+                .collect(),
+        };
         here.sort_by_key(|(vehicle, _, _)| *vehicle);
         let scene = Arc::new(with_centralities(here)?);
-        self.memo.lock().unwrap_or_else(PoisonError::into_inner).insert((r, step), Arc::clone(&scene));
+        self.memo.lock().unwrap_or_else(PoisonError::into_inner).insert(key, Arc::clone(&scene));
         Ok(scene)
     }
 
@@ -69,14 +83,8 @@ impl<'a> OfflineFeatures<'a> {
         let mut by_step: Vec<StepScene> = Vec::with_capacity(STEPS_KEPT);
         for k in 0..STEPS_KEPT {
             let step = first + k as i64;
-            by_step.push(match drop.filter(|d| in_drop(step, window.step, *d)) {
-                Some(drop) => {
-                    let mut here = interpolated_scene(&self.present[r], scenes, step, window.step, drop);
-                    here.sort_by_key(|(vehicle, _, _)| *vehicle);
-                    Arc::new(with_centralities(here)?)
-                }
-                None => self.scene(r, step)?,
-            });
+            let dropped = drop.filter(|d| in_drop(step, window.step, *d)).map(|d| (window.step, d));
+            by_step.push(self.scene(SceneKey { recording: r, step, dropped })?);
         }
         let steps_of = |i: u32| -> AgentSteps {
             AgentSteps {

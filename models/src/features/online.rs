@@ -15,7 +15,7 @@ use std::collections::{HashMap, VecDeque};
 use super::behaviour::{Centralities, step_centralities};
 use super::safety::check_finite;
 use super::{AgentSteps, FeatureError, SLOTS, STEPS_KEPT, WindowFeatures, assemble};
-use crate::data::windows::{GRID_COLUMNS, State, neighbour_grid};
+use crate::data::windows::{GRID_COLUMNS, HISTORY, State, neighbour_grid};
 
 /// The longest run of missed steps filled by interpolation (1.6 s at 5 Hz).
 pub const MAX_GAP_STEPS: i64 = 8;
@@ -124,6 +124,13 @@ impl OnlineFeatures {
             }
         }
         Some(steps)
+    }
+
+    /// The target's states over the 16 history steps ending at the last observed step (`None`
+    /// where unknown): what [`crate::net::input::Sample::new`] needs beside the features.
+    pub fn history(&self, target: u32) -> [Option<State>; HISTORY] {
+        let steps = self.last_step.and_then(|step| self.steps_of(target, step));
+        std::array::from_fn(|k| steps.as_ref().and_then(|s| s.states[k + STEPS_KEPT - HISTORY]))
     }
 
     /// The features of the window of `target` at the last observed step, its neighbours found

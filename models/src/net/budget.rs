@@ -70,8 +70,7 @@ impl CognitiveConfig {
             pairs += a * ((self.d_behaviour + d) * d) as f64 + tail(d);
         }
         let hp = self.d_priority;
-        pairs += a
-            * ((projected_steps * PRIORITY_INPUTS * 4 * hp) as f64 + lstm_recurrence(t, hp) + (hp * d) as f64)
+        pairs += a * ((projected_steps * PRIORITY_INPUTS * 4 * hp) as f64 + lstm_recurrence(t, hp) + (hp * d) as f64)
             + tail(d);
         let streams = 1 + usize::from(sw.safety_module) + usize::from(behaviour);
         pairs += a * (streams * d * d) as f64;

@@ -142,8 +142,8 @@ impl Decoder {
         let sigma = r.clone().narrow(3, 2, 2).clamp(-6.0, 4.0).exp() * (times + STEP_SECONDS);
         let rho = r.narrow(3, 4, 1).tanh().mul_scalar(0.95).reshape([b, m, t]);
         let heads = self.lateral.as_ref().zip(self.longitudinal.as_ref());
-        let maneuver_log_probabilities =
-            heads.map(|(lat, lon)| (log_softmax(lat.forward(context.clone()), 1), log_softmax(lon.forward(context), 1)));
+        let maneuver_log_probabilities = heads
+            .map(|(lat, lon)| (log_softmax(lat.forward(context.clone()), 1), log_softmax(lon.forward(context), 1)));
         Output { mu, sigma, rho, maneuver_log_probabilities }
     }
 }

@@ -139,7 +139,7 @@ pub fn samples(
             let f = features.window(w, drop)?;
             let history = dataset.history(w, w.agent, drop);
             let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-            if n % 1024 == 0 {
+            if n.is_multiple_of(1024) {
                 progress(n);
             }
             Ok(Sample::new(&f, &history, &dataset.future(w), w.maneuver()))
@@ -184,7 +184,9 @@ impl InputScale {
     pub fn fit(samples: &[Sample], absolute: bool) -> InputScale {
         let steps = || {
             samples.iter().flat_map(|s| {
-                (0..s.agents).flat_map(move |a| (0..HISTORY).map(move |k| (s, a, k))).filter(|(s, a, k)| s.value(*a, *k, 0) > 0.0)
+                (0..s.agents)
+                    .flat_map(move |a| (0..HISTORY).map(move |k| (s, a, k)))
+                    .filter(|(s, a, k)| s.value(*a, *k, 0) > 0.0)
             })
         };
         let safety = moments(
@@ -245,7 +247,8 @@ impl Batch {
         let mut priority = vec![0f32; b * a * t * PRIORITY_INPUTS];
         let mut adjacency = vec![0f32; b * a * a];
         let mut padding = vec![true; b * a];
-        let (mut velocity, mut future, mut known) = (vec![0f32; b * 2], vec![0f32; b * FUTURE * 2], vec![0f32; b * FUTURE]);
+        let (mut velocity, mut future, mut known) =
+            (vec![0f32; b * 2], vec![0f32; b * FUTURE * 2], vec![0f32; b * FUTURE]);
         let mut classes = vec![0i64; b * 3];
         for (i, s) in samples.iter().enumerate() {
             for agent in 0..s.agents {
@@ -258,7 +261,8 @@ impl Batch {
                     let at = ia * t + k;
                     if agent > 0 {
                         for f in 0..PAIR_FEATURES {
-                            safety[at * PAIR_FEATURES + f] = standardise(s.value(agent, k, SAFETY_AT + f), scale.safety[f]);
+                            safety[at * PAIR_FEATURES + f] =
+                                standardise(s.value(agent, k, SAFETY_AT + f), scale.safety[f]);
                         }
                     }
                     for f in 0..BEHAVIOUR_FEATURES {
@@ -278,11 +282,16 @@ impl Batch {
                     known[i * FUTURE + k] = 1.0;
                 }
             }
-            classes[i * 3..i * 3 + 3].copy_from_slice(&[s.maneuver as i64, (s.maneuver / 3) as i64, (s.maneuver % 3) as i64]);
+            classes[i * 3..i * 3 + 3].copy_from_slice(&[
+                s.maneuver as i64,
+                (s.maneuver / 3) as i64,
+                (s.maneuver % 3) as i64,
+            ]);
         }
         let f3 = |v: Vec<f32>, shape: [usize; 3]| Tensor::<3>::from_data(TensorData::new(v, shape), device);
         let priority = f3(priority, [b * a, t, PRIORITY_INPUTS]);
-        let target_priority = priority.clone().reshape([b, a, t, PRIORITY_INPUTS]).narrow(1, 0, 1).reshape([b, t, PRIORITY_INPUTS]);
+        let target_priority =
+            priority.clone().reshape([b, a, t, PRIORITY_INPUTS]).narrow(1, 0, 1).reshape([b, t, PRIORITY_INPUTS]);
         let classes = Tensor::<2, Int>::from_data(TensorData::new(classes, [b, 3]), device);
         let class = |k: usize| classes.clone().narrow(1, k, 1).reshape([b]);
         Batch {
@@ -334,5 +343,71 @@ fn write_adjacency(s: &Sample, out: &mut [f32], a: usize) {
         for j in 0..a {
             out[i * a + j] *= degree[i] * degree[j];
         }
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// Two agents for 16 steps: the target at the origin, a neighbour 10 m ahead closing at
+    /// 2 m/s; every future step 3 m along and 4 m across from the current position; maneuver
+    /// 4 (left, brake).
+    pub(crate) fn two_agents() -> Sample {
+        let mut steps = vec![0f32; 2 * HISTORY * STEP_VALUES];
+        for agent in 0..2 {
+            for k in 0..HISTORY {
+                let at = (agent * HISTORY + k) * STEP_VALUES;
+                steps[at] = 1.0;
+                steps[at + DELTAS_AT] = 4.0;
+                if agent == 1 {
+                    steps[at + SAFETY_AT] = 0.2;
+                    steps[at + RELATIVE_AT] = 10.0;
+                    steps[at + RELATIVE_AT + 2] = -2.0;
+                }
+                steps[at + BEHAVIOUR_AT] = 1.0 + agent as f32;
+            }
+        }
+        let history = std::array::from_fn(|k| [100.0 + 4.0 * k as f32, 1.8, 20.0, 0.0, 0.0, 0.0]);
+        Sample { agents: 2, steps, target_history: history, future: [Some([3.0, 4.0]); FUTURE], maneuver: 4 }
+    }
+
+    /// Two agents 10 m apart: tie 1 - 10/30 = 2/3, degrees 5/3 each, so the normalised
+    /// adjacency is 0.6 on the diagonal and 0.4 off it; a padded third slot keeps its self loop.
+    #[test]
+    fn the_adjacency_is_normalised_with_self_loops() {
+        let s = two_agents();
+        let mut a = vec![0f32; 9];
+        write_adjacency(&s, &mut a, 3);
+        let expected = [0.6, 0.4, 0.0, 0.4, 0.6, 0.0, 0.0, 0.0, 1.0];
+        for (got, want) in a.iter().zip(expected) {
+            assert!((got - want).abs() < 1e-6, "{a:?}");
+        }
+    }
+
+    /// Ablation C: the neighbour's absolute s is the target's s plus 10 m, over 100 m.
+    #[test]
+    fn absolute_inputs_add_the_target_state() {
+        let s = two_agents();
+        let p = s.priority(1, 15, true);
+        assert!((p[PRIORITY_FEATURES] - (160.0 + 10.0) / ABSOLUTE_S_SCALE_M).abs() < 1e-6);
+        assert!((p[PRIORITY_FEATURES + 2] - 18.0).abs() < 1e-6, "v_s 20 - 2");
+        assert_eq!(s.priority(1, 15, false)[PRIORITY_FEATURES], 10.0);
+    }
+
+    #[test]
+    fn a_batch_pads_to_its_largest_window_and_splits_the_maneuver() {
+        let (big, mut small) = (two_agents(), two_agents());
+        small.agents = 1;
+        small.steps.truncate(HISTORY * STEP_VALUES);
+        let scale = InputScale::fit(std::slice::from_ref(&big), false);
+        let b = Batch::new(&[&big, &small], &scale, &Device::default());
+        assert_eq!(b.safety.dims(), [2, 2, HISTORY * PAIR_FEATURES]);
+        assert_eq!(b.priority.dims(), [4, HISTORY, PRIORITY_INPUTS]);
+        let padding: Vec<bool> = b.padding.into_data().try_to_vec().unwrap();
+        assert_eq!(padding, [false, false, false, true]);
+        let lat: Vec<i64> = b.lateral.into_data().convert::<i64>().try_to_vec().unwrap();
+        let lon: Vec<i64> = b.longitudinal.into_data().convert::<i64>().try_to_vec().unwrap();
+        assert_eq!((lat, lon), (vec![1, 1], vec![1, 1]));
     }
 }

@@ -112,7 +112,8 @@ mod tests {
         let mut lstm = LstmConfig::new(1, 1).init(&device);
         lstm.input.weight = Param::from_tensor(Tensor::from_data(TensorData::new(vec![0.5f32; 4], [1, 4]), &device));
         lstm.input.bias = None;
-        lstm.recurrent.weight = Param::from_tensor(Tensor::from_data(TensorData::new(vec![0.5f32; 4], [1, 4]), &device));
+        lstm.recurrent.weight =
+            Param::from_tensor(Tensor::from_data(TensorData::new(vec![0.5f32; 4], [1, 4]), &device));
         let x = Tensor::<3>::ones([1, 2, 1], &device);
         let h: Vec<f32> = lstm.run(Projected::PerStep(lstm.project(x.clone())), true).into_data().try_to_vec().unwrap();
         assert!((h[0] - 0.1743).abs() < 1e-3, "{h:?}");

@@ -5,8 +5,8 @@
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{Linear, LinearConfig};
-use burn::tensor::activation::relu;
 use burn::tensor::Device;
+use burn::tensor::activation::relu;
 
 use super::decoder::{Decoder, DecoderConfig, Output};
 use super::input::{Batch, PRIORITY_INPUTS};

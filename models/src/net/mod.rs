@@ -176,6 +176,8 @@ pub enum NetworkConfig {
 }
 
 /// A trainable predictor.
+// One network lives per process, so the variants' size difference costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Module, Debug)]
 pub enum Network {
     /// The paper's model.
@@ -237,4 +239,55 @@ pub fn to_predictions(output: &Output, positions: &[[f32; 2]], agent_ids: &[u32]
             p
         })
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use input::InputScale;
+
+    /// Every ablation runs, gives nine modes (one for E) per target, finite numbers, and mode
+    /// probabilities that sum to 1.
+    #[test]
+    fn every_ablation_predicts_modes_whose_probabilities_sum_to_one() {
+        let device = Device::default();
+        let sample = input::tests::two_agents();
+        for letter in ['A', 'B', 'C', 'D', 'E', 'F'] {
+            let config = CognitiveConfig::new().with_d_model(8).with_d_priority(8).with_d_decoder(8).with_heads(2);
+            let switches = Switches::ablation(letter).unwrap();
+            let network = NetworkConfig::Cognitive(config.with_switches(switches));
+            let scale = InputScale::fit(std::slice::from_ref(&sample), network.absolute_inputs());
+            let batch = Batch::new(&[&sample, &sample], &scale, &device);
+            let out = network.init(&device).forward(&batch);
+            let modes = if letter == 'E' { 1 } else { decoder::MODES };
+            assert_eq!(out.mu.dims(), [2, modes, FUTURE_STEPS, 2], "{letter}");
+            for p in to_predictions(&out, &[sample.position(); 2], &[7, 8]) {
+                let total: f32 = p.probabilities[..modes].iter().sum();
+                assert!((total - 1.0).abs() < 1e-5, "{letter}: {total}");
+                assert!(p.modes[..modes].iter().flatten().all(|s| s.mu_s.is_finite() && s.sigma_s > 0.0));
+            }
+        }
+        let lstm = NetworkConfig::Lstm(LstmBaselineConfig::new().with_d_encoder(8).with_d_model(8).with_d_decoder(8));
+        let scale = InputScale::fit(std::slice::from_ref(&sample), false);
+        let out = lstm.init(&device).forward(&Batch::new(&[&sample], &scale, &device));
+        assert_eq!(out.mu.dims(), [1, 1, FUTURE_STEPS, 2]);
+    }
+
+    /// Ablation B drops both perceived-safety encoders, A only DBP, D keeps the token fusion.
+    #[test]
+    fn ablations_remove_their_modules() {
+        let device = Device::default();
+        let build = |l| {
+            CognitiveConfig::new()
+                .with_d_model(8)
+                .with_heads(2)
+                .with_switches(Switches::ablation(l).unwrap())
+                .init(&device)
+        };
+        let (a, b, d) = (build('A'), build('B'), build('D'));
+        assert!(a.safety.is_some() && a.behaviour.is_none());
+        assert!(b.safety.is_none() && b.behaviour.is_none());
+        assert!(!d.interact && d.safety.is_some());
+        assert!(Switches::ablation('G').is_none());
+    }
 }

@@ -105,9 +105,51 @@ impl Terms {
             Objective::Mse => self.mse.clone(),
             Objective::Kendall => {
                 let s = weights.log_variance.val().clamp(-3.0, 3.0);
-                let terms = Tensor::cat(vec![self.mse.clone().add_scalar(1e-6).sqrt(), self.nll.clone(), self.cross_entropy.clone()], 0);
+                let terms = Tensor::cat(
+                    vec![self.mse.clone().add_scalar(1e-6).sqrt(), self.nll.clone(), self.cross_entropy.clone()],
+                    0,
+                );
                 (s.clone().neg().exp() * terms + s).sum()
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::net::input::{InputScale, tests::two_agents};
+    use burn::tensor::Tensor;
+
+    /// Every future step is 3 m along and 4 m across. The true mode (4) predicts the origin with
+    /// unit spreads: MSE = 25 m^2, NLL = ln(2 pi) + 25 / 2 = 14.338 nats; uniform maneuver
+    /// heads give a cross-entropy of 2 ln 3 = 2.197 nats. The other modes are far off and must
+    /// not count.
+    #[test]
+    fn the_terms_of_the_true_mode_by_hand() {
+        let device = Device::default();
+        let sample = two_agents();
+        let batch = Batch::new(&[&sample], &InputScale::fit(std::slice::from_ref(&sample), false), &device);
+        let mut mu = vec![100f32; 9 * 25 * 2];
+        mu[4 * 50..5 * 50].fill(0.0);
+        let output = Output {
+            mu: Tensor::<1>::from_floats(mu.as_slice(), &device).reshape([1, 9, 25, 2]),
+            sigma: Tensor::ones([1, 9, 25, 2], &device),
+            rho: Tensor::zeros([1, 9, 25], &device),
+            maneuver_log_probabilities: Some((
+                Tensor::<2>::ones([1, 3], &device).mul_scalar(-(3f32.ln())),
+                Tensor::<2>::ones([1, 3], &device).mul_scalar(-(3f32.ln())),
+            )),
+        };
+        let t = Terms::new(&output, &batch);
+        let scalar = |x: Tensor<1>| x.into_scalar::<f32>();
+        assert!((scalar(t.mse.clone()) - 25.0).abs() < 1e-4);
+        assert!((scalar(t.ade.clone()) - 5.0).abs() < 1e-4);
+        assert!((scalar(t.nll.clone()) - 14.3379).abs() < 1e-3);
+        assert!((scalar(t.cross_entropy.clone()) - 2.1972).abs() < 1e-3);
+        // Kendall with s = 0: RMSE + NLL + CE = 5 + 14.338 + 2.197.
+        let fused = scalar(t.loss(Objective::Kendall, &TaskWeights::new(&device)));
+        assert!((fused - 21.535).abs() < 1e-2, "{fused}");
+        assert!((scalar(t.loss(Objective::Mse, &TaskWeights::new(&device))) - 25.0).abs() < 1e-4);
     }
 }

@@ -208,7 +208,8 @@ pub fn train(dataset: &Dataset, mut run: Run<'_>, progress: &dyn Progress) -> Re
     if run.resume && progress_file.exists() {
         let card = ModelCard::read(&progress_file)?;
         trainee = trainee.load_file(checkpoints.join("trainee.bpk"));
-        optimizer = optimizer.load(checkpoints.join("optimizer.bpk")).map_err(|e| WeightsError::record(&checkpoints, e))?;
+        optimizer =
+            optimizer.load(checkpoints.join("optimizer.bpk")).map_err(|e| WeightsError::record(&checkpoints, e))?;
         first_epoch = card.epochs.len();
         best = card.best_epoch.and_then(|b| card.epochs.get(b)).map(|e| score(&e.validation_rmse));
         run.card.epochs = card.epochs;
@@ -261,7 +262,10 @@ pub fn train(dataset: &Dataset, mut run: Run<'_>, progress: &dyn Progress) -> Re
             run.card.best_epoch = Some(epoch);
             crate::weights::save(&trainee.network.valid(), &run.card, run.out)?;
         }
-        trainee.clone().save_file(checkpoints.join("trainee.bpk")).map_err(|e| WeightsError::record(&checkpoints, e))?;
+        trainee
+            .clone()
+            .save_file(checkpoints.join("trainee.bpk"))
+            .map_err(|e| WeightsError::record(&checkpoints, e))?;
         optimizer.save(checkpoints.join("optimizer.bpk")).map_err(|e| WeightsError::record(&checkpoints, e))?;
         run.card.write(&progress_file)?;
     }
@@ -276,7 +280,13 @@ fn score(rmse: &[f64; 5]) -> f64 {
 }
 
 /// The evaluation protocol's report of `network` on `samples`, in batches of `batch_size`.
-pub fn evaluate(network: &Network, scale: &InputScale, samples: &[Sample], batch_size: usize, device: &Device) -> Report {
+pub fn evaluate(
+    network: &Network,
+    scale: &InputScale,
+    samples: &[Sample],
+    batch_size: usize,
+    device: &Device,
+) -> Report {
     let mut acc = crate::eval::Accumulator::default();
     for chunk in samples.chunks(batch_size.max(1)) {
         let refs: Vec<&Sample> = chunk.iter().collect();

@@ -5,9 +5,9 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 
 use cogtraj_models::data::windows::{Dataset, Drop, HISTORY, State, Window};
+use cogtraj_models::data::{Recording, Source, Track, TrackPoint};
 use cogtraj_models::features::offline::OfflineFeatures;
 use cogtraj_models::features::online::OnlineFeatures;
-use cogtraj_models::data::{Recording, Source, Track, TrackPoint};
 
 /// What a replay compared.
 #[derive(Debug, Default)]
@@ -128,4 +128,3 @@ pub fn synthetic() -> Recording {
     }
     Recording { name: "synthetic".into(), source: Source::Sumo, sample_rate_hz: 10.0, tracks }
 }
-
