@@ -2,8 +2,10 @@
 //!
 //! The server feeds every accepted frame into a [`Scene`] (each agent's recent states), then asks
 //! a [`Predictor`] to update its features and to predict all targets of the frame in one batch.
-//! This crate holds the [`Predictor`] trait and its implementations; the first is the
-//! physics baselines ([`Extrapolation`]); the cognitive model of the paper comes in later.
+//! This crate holds the [`Predictor`] trait and its implementations (today the physics
+//! baselines, [`Extrapolation`]), the datasets ([`data`]), the cognitive features ([`features`]),
+//! the paper's network in burn ([`net`]), its training ([`train`]) and weights ([`weights`]),
+//! and the evaluation protocol ([`eval`]).
 //!
 //! ```
 //! use cogtraj_models::{Extrapolation, Predictor, Scene};

@@ -2,7 +2,7 @@
 //! training step time, and the multiply-accumulate budget per target.
 //!
 //! Inputs come from the server's own feature path: a synthetic 5-lane highway of 128 vehicles
-//! stepped at 5 Hz through `OnlineFeatures` for 20 steps, then every vehicle's window as a
+//! (about 16 m between vehicles of a lane, like dense SUMO traffic) stepped at 5 Hz through `OnlineFeatures` for 20 steps, then every vehicle's window as a
 //! sample. Weights: the shipped `models/weights/cognitive` (or the directory in
 //! `COGTRAJ_WEIGHTS`). Forward: batch building, the network and the conversion to the wire form,
 //! median of 30 runs after 3 of warm-up. Training step: forward, backward and an Adam update on
@@ -33,7 +33,7 @@ fn main() -> anyhow::Result<()> {
     let device = Device::flex();
     let (network, card) = weights::load(&dir, &device)?;
     let mut scene =
-        HighwayScene::new(HighwayConfig { vehicles: 128, lanes: 5, road_length: 1024.0, ..HighwayConfig::default() });
+        HighwayScene::new(HighwayConfig { vehicles: 128, lanes: 5, road_length: 400.0, ..HighwayConfig::default() });
     let mut online = OnlineFeatures::new();
     for step in 0..20i64 {
         scene.step(0.2);
@@ -92,19 +92,22 @@ fn main() -> anyhow::Result<()> {
 
     if let NetworkConfig::Cognitive(config) = &card.network {
         let scene = Scene { agents: 100, targets: 64, window_agents: mean_agents.round() as usize };
-        let (serving, direct) = (config.budget(scene, true), config.budget(scene, false));
         println!(
             "multiply-accumulates per target, 64 targets of a 100-agent scene, {} agents per window:",
             scene.window_agents
         );
-        println!(
-            "  serving-aware {:.2} M (shared per-agent {:.2} M, pairs {:.2} M, decoder {:.2} M); direct {:.2} M",
-            serving.total() / 1e6,
-            serving.shared / 1e6,
-            serving.pairs / 1e6,
-            serving.decoder / 1e6,
-            direct.total() / 1e6
-        );
+        let large = config.clone().with_d_model(64).with_d_priority(64).with_d_decoder(64);
+        for (name, config) in [("shipped", config.clone()), ("large (64/64/64)", large)] {
+            let (serving, direct) = (config.budget(scene, true), config.budget(scene, false));
+            println!(
+                "  {name}: serving-aware {:.2} M (shared per-agent {:.2} M, pairs {:.2} M, decoder {:.2} M); direct {:.2} M",
+                serving.total() / 1e6,
+                serving.shared / 1e6,
+                serving.pairs / 1e6,
+                serving.decoder / 1e6,
+                direct.total() / 1e6
+            );
+        }
     }
     Ok(())
 }

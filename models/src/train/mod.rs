@@ -57,7 +57,7 @@ pub struct TrainConfig {
 impl Default for TrainConfig {
     fn default() -> Self {
         Self {
-            epochs: 8,
+            epochs: 4,
             warmup_epochs: 1,
             batch_size: 128,
             learning_rate: 1e-3,
@@ -65,7 +65,7 @@ impl Default for TrainConfig {
             restart_epochs: 4,
             gradient_clip: 10.0,
             seed: 7,
-            train_windows: 60_000,
+            train_windows: 0,
             validation_windows: 4_000,
             quarter: false,
         }
@@ -207,15 +207,21 @@ pub fn train(dataset: &Dataset, mut run: Run<'_>, progress: &dyn Progress) -> Re
     let progress_file = checkpoints.join("progress.json");
     if run.resume && progress_file.exists() {
         let card = ModelCard::read(&progress_file)?;
-        trainee = trainee.load_file(checkpoints.join("trainee.bpk"));
+        let weights = checkpoints.join("trainee.bpk");
+        trainee = trainee.try_load_file(&weights).map_err(|e| WeightsError::record(&weights, e))?;
         optimizer =
             optimizer.load(checkpoints.join("optimizer.bpk")).map_err(|e| WeightsError::record(&checkpoints, e))?;
         first_epoch = card.epochs.len();
         best = card.best_epoch.and_then(|b| card.epochs.get(b)).map(|e| score(&e.validation_rmse));
+        run.card.command = format!("{}; resumed with: {}", card.command, run.card.command);
+        run.card.git_revision = format!("{} (resumed at {})", card.git_revision, run.card.git_revision);
         run.card.epochs = card.epochs;
         run.card.best_epoch = card.best_epoch;
         run.card.train_seconds = card.train_seconds;
+        run.card.setup_seconds = card.setup_seconds;
     }
+    // Feature computation and set-up of this process (a resumed run adds its own).
+    run.card.setup_seconds += started.elapsed().as_secs_f64();
     run.card.network = run.network.clone();
     run.card.scale = scale.clone();
     run.card.train = cfg.clone();
@@ -269,7 +275,6 @@ pub fn train(dataset: &Dataset, mut run: Run<'_>, progress: &dyn Progress) -> Re
         optimizer.save(checkpoints.join("optimizer.bpk")).map_err(|e| WeightsError::record(&checkpoints, e))?;
         run.card.write(&progress_file)?;
     }
-    run.card.setup_seconds = started.elapsed().as_secs_f64() - run.card.train_seconds;
     run.card.write(&run.out.join(crate::weights::CARD_FILE))?;
     Ok(run.card)
 }
