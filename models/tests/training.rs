@@ -1,5 +1,6 @@
 //! A short training run on synthetic traffic, end to end through `train`: it learns, keeps its
-//! best epoch, reloads to the same numbers (burnpack and safetensors), resumes, and refuses bad
+//! best epoch, reloads to the same numbers (burnpack and safetensors), trains to the same numbers
+//! again from the same seed, resumes exactly, and refuses bad
 //! weight directories with clear errors.
 
 mod support;
@@ -112,8 +113,20 @@ fn a_resumed_run_continues_where_the_checkpoint_stopped() {
     train(&data, run(tiny(), settings(1), parts.path(), false), &Quiet).unwrap();
     let resumed = train(&data, run(tiny(), settings(2), parts.path(), true), &Quiet).unwrap();
     assert_eq!(resumed.epochs.iter().map(|e| e.epoch).collect::<Vec<_>>(), [0, 1]);
-    let (a, b) = (straight.epochs[1].loss, resumed.epochs[1].loss);
-    assert!((a - b).abs() <= 1e-3 * a.abs(), "second epoch loss: straight {a}, resumed {b}");
+    let (a, b) = (&straight.epochs[1], &resumed.epochs[1]);
+    assert_eq!((a.loss, a.validation_rmse), (b.loss, b.validation_rmse), "the second epoch, straight and resumed");
+}
+
+#[test]
+fn the_same_seed_trains_to_the_same_numbers() {
+    let _turn = turn();
+    let data = dataset();
+    let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+    let first = train(&data, run(tiny(), settings(2), a.path(), false), &Quiet).unwrap();
+    let second = train(&data, run(tiny(), settings(2), b.path(), false), &Quiet).unwrap();
+    for (x, y) in first.epochs.iter().zip(&second.epochs) {
+        assert_eq!((x.loss, x.train_ade, x.validation_rmse), (y.loss, y.train_ade, y.validation_rmse));
+    }
 }
 
 #[test]
