@@ -1,7 +1,7 @@
 //! A short training run on synthetic traffic, end to end through `train`: it learns, keeps its
 //! best epoch, reloads to the same numbers (burnpack and safetensors), trains to the same numbers
-//! again from the same seed, resumes exactly, and refuses bad
-//! weight directories with clear errors.
+//! again from the same seed, resumes exactly, and refuses bad weight directories with clear
+//! errors.
 
 mod support;
 
