@@ -76,6 +76,10 @@ pub struct TrainArgs {
     /// Seed of weights, windows and batch order.
     #[arg(long, default_value_t = TrainConfig::default().seed)]
     seed: u64,
+    /// Also train the mode the model ranks first, besides the true maneuver's (see
+    /// `train::loss`).
+    #[arg(long)]
+    train_ranked_mode: bool,
     /// Continue from `OUT/checkpoint` when it exists.
     #[arg(long)]
     resume: bool,
@@ -158,6 +162,7 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
         validation_windows: args.validation_windows,
         quarter: args.quarter,
         seed: args.seed,
+        train_ranked_mode: args.train_ranked_mode,
         ..TrainConfig::default()
     };
     let start = match &args.init_from {

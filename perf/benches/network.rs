@@ -83,7 +83,7 @@ fn main() -> anyhow::Result<()> {
     for _ in 0..12 {
         let t = Instant::now();
         let batch = Batch::new(&refs, &card.scale, &train_device);
-        let loss = Terms::new(&trainee.forward(&batch), &batch).loss(Objective::Kendall, &weights);
+        let loss = Terms::new(&trainee.forward(&batch), &batch, false).loss(Objective::Kendall, &weights);
         let grads = GradientsParams::from_grads(loss.backward(), &trainee);
         trainee = optimizer.step(1e-4, trainee, grads);
         times.push(t.elapsed().as_secs_f64());

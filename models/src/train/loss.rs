@@ -5,6 +5,9 @@
 //! - NLL of the bivariate Gaussian per step (nats):
 //!   `ln(2 pi sx sy sqrt(1 - rho^2)) + (zx^2 - 2 rho zx zy + zy^2) / (2 (1 - rho^2))`;
 //! - cross-entropy of the lateral and longitudinal heads;
+//! - optionally (`TrainConfig::train_ranked_mode`), the MSE of the mode the model itself ranks
+//!   first, added to the true mode's: the evaluation reports that mode, so this trains it to
+//!   hedge over every window it is chosen for (the ranking is not differentiated through);
 //! - fused with learned task uncertainties (Kendall et al. 2018): `sum_k exp(-s_k) L_k + s_k`,
 //!   `s_k` clamped to [-3, 3] because an NLL can be negative, where the unclamped optimum of
 //!   `s_k` would not exist.
@@ -49,6 +52,8 @@ pub struct Terms {
     pub cross_entropy: Tensor<1>,
     /// Mean Euclidean error of the true mode's mean (ADE), metres; reported, not optimised.
     pub ade: Tensor<1>,
+    /// Mean squared error of the mode the model ranks first, m^2 (with `ranked`, else absent).
+    pub ranked_mse: Option<Tensor<1>>,
 }
 
 /// Selects mode `index [B]` of `x [B, M, T, C]` -> `[B, T, C]`.
@@ -66,8 +71,8 @@ fn mode_of<const D: usize>(x: Tensor<D>, index: &Tensor<1, Int>) -> Tensor<D> {
 }
 
 impl Terms {
-    /// The terms of `output` against the batch's truth.
-    pub fn new(output: &Output, batch: &Batch) -> Terms {
+    /// The terms of `output` against the batch's truth; `ranked` adds [`Terms::ranked_mse`].
+    pub fn new(output: &Output, batch: &Batch, ranked: bool) -> Terms {
         let [b, _, t, _] = output.mu.dims();
         let known = batch.known.clone();
         let count = known.clone().sum().clamp_min(1.0);
@@ -77,6 +82,12 @@ impl Terms {
         let error = batch.future.clone() - mu;
         let squared = error.clone().powi_scalar(2).sum_dim(2).reshape([b, t]);
         let mse = (squared.clone() * known.clone()).sum() / count.clone();
+        let ranked_mse = (ranked && output.maneuver_log_probabilities.is_some()).then(|| {
+            let first = output.mode_log_probabilities().detach().argmax(1).reshape([b]);
+            let mu = mode_of(output.mu.clone(), &first).reshape([b, t, 2]);
+            let squared = (batch.future.clone() - mu).powi_scalar(2).sum_dim(2).reshape([b, t]);
+            (squared * known.clone()).sum() / count.clone()
+        });
         let ade = (squared.sqrt() * known.clone()).sum().detach() / count.clone().detach();
         let z = error / sigma.clone();
         let zx = z.clone().narrow(2, 0, 1).reshape([b, t]);
@@ -96,19 +107,21 @@ impl Terms {
             }
             None => Tensor::zeros([1], &batch.known.device()),
         };
-        Terms { mse, nll, cross_entropy, ade }
+        Terms { mse, nll, cross_entropy, ade, ranked_mse }
     }
 
     /// The loss to minimise under `objective`.
     pub fn loss(&self, objective: Objective, weights: &TaskWeights) -> Tensor<1> {
+        let mse = match &self.ranked_mse {
+            Some(ranked) => self.mse.clone() + ranked.clone(),
+            None => self.mse.clone(),
+        };
         match objective {
-            Objective::Mse => self.mse.clone(),
+            Objective::Mse => mse,
             Objective::Kendall => {
                 let s = weights.log_variance.val().clamp(-3.0, 3.0);
-                let terms = Tensor::cat(
-                    vec![self.mse.clone().add_scalar(1e-6).sqrt(), self.nll.clone(), self.cross_entropy.clone()],
-                    0,
-                );
+                let terms =
+                    Tensor::cat(vec![mse.add_scalar(1e-6).sqrt(), self.nll.clone(), self.cross_entropy.clone()], 0);
                 (s.clone().neg().exp() * terms + s).sum()
             }
         }
@@ -141,7 +154,7 @@ mod tests {
                 Tensor::<2>::ones([1, 3], &device).mul_scalar(-(3f32.ln())),
             )),
         };
-        let t = Terms::new(&output, &batch);
+        let t = Terms::new(&output, &batch, false);
         let scalar = |x: Tensor<1>| x.into_scalar::<f32>();
         assert!((scalar(t.mse.clone()) - 25.0).abs() < 1e-4);
         assert!((scalar(t.ade.clone()) - 5.0).abs() < 1e-4);
@@ -151,5 +164,29 @@ mod tests {
         let fused = scalar(t.loss(Objective::Kendall, &TaskWeights::new(&device)));
         assert!((fused - 21.535).abs() < 1e-2, "{fused}");
         assert!((scalar(t.loss(Objective::Mse, &TaskWeights::new(&device))) - 25.0).abs() < 1e-4);
+        assert!(t.ranked_mse.is_none());
+    }
+
+    /// The heads rank mode 0 (keep, normal) first; it predicts (100, 100) for a truth of (3, 4):
+    /// its MSE is 97^2 + 96^2 = 18625 m^2, and the MSE objective adds it to the true mode's 25.
+    #[test]
+    fn the_ranked_mode_term_follows_the_models_own_ranking() {
+        let device = Device::default();
+        let sample = two_agents();
+        let batch = Batch::new(&[&sample], &InputScale::fit(std::slice::from_ref(&sample), false), &device);
+        let mut mu = vec![100f32; 9 * 25 * 2];
+        mu[4 * 50..5 * 50].fill(0.0);
+        let favour_first = || Tensor::<1>::from_floats([-0.1f32, -3.0, -3.0], &device).reshape([1, 3]);
+        let output = Output {
+            mu: Tensor::<1>::from_floats(mu.as_slice(), &device).reshape([1, 9, 25, 2]),
+            sigma: Tensor::ones([1, 9, 25, 2], &device),
+            rho: Tensor::zeros([1, 9, 25], &device),
+            maneuver_log_probabilities: Some((favour_first(), favour_first())),
+        };
+        let t = Terms::new(&output, &batch, true);
+        let ranked = t.ranked_mse.clone().expect("a ranked term").into_scalar::<f32>();
+        assert!((ranked - 18625.0).abs() < 1e-1, "{ranked}");
+        let total = t.loss(Objective::Mse, &TaskWeights::new(&device)).into_scalar::<f32>();
+        assert!((total - 18650.0).abs() < 1e-1, "{total}");
     }
 }

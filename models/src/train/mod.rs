@@ -52,6 +52,9 @@ pub struct TrainConfig {
     pub validation_windows: usize,
     /// Train on the 25 % subset of the training vehicles only.
     pub quarter: bool,
+    /// Also train the mode the model ranks first ([`loss`]); off for the shipped model.
+    #[serde(default)]
+    pub train_ranked_mode: bool,
 }
 
 impl Default for TrainConfig {
@@ -68,6 +71,7 @@ impl Default for TrainConfig {
             train_windows: 0,
             validation_windows: 4_000,
             quarter: false,
+            train_ranked_mode: false,
         }
     }
 }
@@ -237,7 +241,7 @@ pub fn train(dataset: &Dataset, mut run: Run<'_>, progress: &dyn Progress) -> Re
             let batch: Vec<&Sample> = chunk.iter().map(|&i| &train_samples[i]).collect();
             let batch = Batch::new(&batch, &scale, &device);
             let output = trainee.network.forward(&batch);
-            let terms = Terms::new(&output, &batch);
+            let terms = Terms::new(&output, &batch, cfg.train_ranked_mode);
             let loss = terms.loss(objective, &trainee.tasks);
             let loss_value = f64::from(loss.clone().into_scalar::<f32>());
             let ade_value = f64::from(terms.ade.clone().into_scalar::<f32>());
