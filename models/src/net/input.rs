@@ -209,8 +209,6 @@ pub struct Batch {
     pub behaviour: Tensor<3>,
     /// Standardised priority inputs: `[B * A, T, 12]`.
     pub priority: Tensor<3>,
-    /// The target's own priority inputs (agent 0 of `priority`): `[B, T, 12]`.
-    pub target_priority: Tensor<3>,
     /// Normalised adjacency with self loops at the current step, `D^-1/2 (W + I) D^-1/2` with
     /// the tie strengths `W` of the behaviour graph: `[B, A, A]`.
     pub adjacency: Tensor<3>,
@@ -222,8 +220,6 @@ pub struct Batch {
     pub future: Tensor<3>,
     /// 1 where the future step is known: `[B, 25]`.
     pub known: Tensor<2>,
-    /// Maneuver classes: `[B]`, lateral `[B]`, longitudinal `[B]`.
-    pub maneuver: Tensor<1, Int>,
     /// Lateral class (keep, left, right): `[B]`.
     pub lateral: Tensor<1, Int>,
     /// Longitudinal class (normal, brake, accelerate): `[B]`.
@@ -249,7 +245,7 @@ impl Batch {
         let mut padding = vec![true; b * a];
         let (mut velocity, mut future, mut known) =
             (vec![0f32; b * 2], vec![0f32; b * FUTURE * 2], vec![0f32; b * FUTURE]);
-        let mut classes = vec![0i64; b * 3];
+        let mut classes = vec![0i64; b * 2];
         for (i, s) in samples.iter().enumerate() {
             for agent in 0..s.agents {
                 let ia = i * a + agent;
@@ -282,32 +278,36 @@ impl Batch {
                     known[i * FUTURE + k] = 1.0;
                 }
             }
-            classes[i * 3..i * 3 + 3].copy_from_slice(&[
-                s.maneuver as i64,
-                (s.maneuver / 3) as i64,
-                (s.maneuver % 3) as i64,
-            ]);
+            classes[i * 2..i * 2 + 2].copy_from_slice(&[(s.maneuver / 3) as i64, (s.maneuver % 3) as i64]);
         }
         let f3 = |v: Vec<f32>, shape: [usize; 3]| Tensor::<3>::from_data(TensorData::new(v, shape), device);
         let priority = f3(priority, [b * a, t, PRIORITY_INPUTS]);
-        let target_priority =
-            priority.clone().reshape([b, a, t, PRIORITY_INPUTS]).narrow(1, 0, 1).reshape([b, t, PRIORITY_INPUTS]);
-        let classes = Tensor::<2, Int>::from_data(TensorData::new(classes, [b, 3]), device);
+        let classes = Tensor::<2, Int>::from_data(TensorData::new(classes, [b, 2]), device);
         let class = |k: usize| classes.clone().narrow(1, k, 1).reshape([b]);
         Batch {
             safety: f3(safety, [b, a, t * PAIR_FEATURES]),
             behaviour: f3(behaviour, [b * a, t, BEHAVIOUR_FEATURES]),
             priority,
-            target_priority,
             adjacency: f3(adjacency, [b, a, a]),
             padding: Tensor::<2, Bool>::from_data(TensorData::new(padding, [b, a]), device),
             velocity: Tensor::<2>::from_data(TensorData::new(velocity, [b, 2]), device),
             future: f3(future, [b, FUTURE, 2]),
             known: Tensor::<2>::from_data(TensorData::new(known, [b, FUTURE]), device),
-            maneuver: class(0),
-            lateral: class(1),
-            longitudinal: class(2),
+            lateral: class(0),
+            longitudinal: class(1),
         }
+    }
+
+    /// The target's own priority inputs (agent 0 of `priority`): `[B, T, 12]`.
+    pub fn target_priority(&self) -> Tensor<3> {
+        let [b, a] = self.padding.dims();
+        let [_, t, f] = self.priority.dims();
+        self.priority.clone().reshape([b, a, t, f]).narrow(1, 0, 1).reshape([b, t, f])
+    }
+
+    /// The maneuver classes, `3 * lateral + longitudinal` (the decoder's mode index): `[B]`.
+    pub fn maneuver(&self) -> Tensor<1, Int> {
+        self.lateral.clone().mul_scalar(3) + self.longitudinal.clone()
     }
 
     /// Samples in the batch.

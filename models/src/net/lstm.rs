@@ -60,15 +60,11 @@ impl Lstm {
     /// Runs the recurrence from a zero state and returns the hidden state after every step,
     /// `[N, T, h]`, or after the last only (`[N, 1, h]`) when `all_steps` is false.
     pub fn run(&self, projected: Projected, all_steps: bool) -> Tensor<3> {
-        let (n, steps) = match &projected {
-            Projected::PerStep(x) => (x.dims()[0], x.dims()[1]),
-            Projected::Constant(x, steps) => (x.dims()[0], *steps),
+        let (n, steps, device) = match &projected {
+            Projected::PerStep(x) => (x.dims()[0], x.dims()[1], x.device()),
+            Projected::Constant(x, steps) => (x.dims()[0], *steps, x.device()),
         };
         let h_size = self.d_hidden;
-        let device = match &projected {
-            Projected::PerStep(x) => x.device(),
-            Projected::Constant(x, _) => x.device(),
-        };
         let mut h = Tensor::<2>::zeros([n, h_size], &device);
         let mut c = Tensor::<2>::zeros([n, h_size], &device);
         let mut out = Vec::with_capacity(if all_steps { steps } else { 1 });

@@ -51,7 +51,7 @@ impl LstmBaselineConfig {
 impl LstmBaseline {
     /// Predicts the batch's targets.
     pub fn forward(&self, batch: &Batch) -> Output {
-        let context = relu(self.embed.forward(self.encoder.last(batch.target_priority.clone())));
+        let context = relu(self.embed.forward(self.encoder.last(batch.target_priority())));
         self.decoder.forward(context, batch.velocity.clone())
     }
 }

@@ -76,9 +76,10 @@ impl Terms {
         let [b, _, t, _] = output.mu.dims();
         let known = batch.known.clone();
         let count = known.clone().sum().clamp_min(1.0);
-        let mu = mode_of(output.mu.clone(), &batch.maneuver).reshape([b, t, 2]);
-        let sigma = mode_of(output.sigma.clone(), &batch.maneuver).reshape([b, t, 2]);
-        let rho = mode_of(output.rho.clone().unsqueeze_dim::<4>(3), &batch.maneuver).reshape([b, t]);
+        let maneuver = batch.maneuver();
+        let mu = mode_of(output.mu.clone(), &maneuver).reshape([b, t, 2]);
+        let sigma = mode_of(output.sigma.clone(), &maneuver).reshape([b, t, 2]);
+        let rho = mode_of(output.rho.clone().unsqueeze_dim::<4>(3), &maneuver).reshape([b, t]);
         let error = batch.future.clone() - mu;
         let squared = error.clone().powi_scalar(2).sum_dim(2).reshape([b, t]);
         let mse = (squared.clone() * known.clone()).sum() / count.clone();
@@ -134,6 +135,24 @@ mod tests {
     use crate::net::input::{InputScale, tests::two_agents};
     use burn::tensor::Tensor;
 
+    /// The batch of [`two_agents`] and an output whose true mode (4) predicts the origin with
+    /// unit spreads, every other mode (100, 100), and maneuver heads with log-probabilities
+    /// `heads` (lateral and longitudinal alike).
+    fn batch_and_output(heads: [f32; 3], device: &Device) -> (Batch, Output) {
+        let sample = two_agents();
+        let batch = Batch::new(&[&sample], &InputScale::fit(std::slice::from_ref(&sample), false), device);
+        let mut mu = vec![100f32; 9 * 25 * 2];
+        mu[4 * 50..5 * 50].fill(0.0);
+        let heads = || Tensor::<1>::from_floats(heads, device).reshape([1, 3]);
+        let output = Output {
+            mu: Tensor::<1>::from_floats(mu.as_slice(), device).reshape([1, 9, 25, 2]),
+            sigma: Tensor::ones([1, 9, 25, 2], device),
+            rho: Tensor::zeros([1, 9, 25], device),
+            maneuver_log_probabilities: Some((heads(), heads())),
+        };
+        (batch, output)
+    }
+
     /// Every future step is 3 m along and 4 m across. The true mode (4) predicts the origin with
     /// unit spreads: MSE = 25 m^2, NLL = ln(2 pi) + 25 / 2 = 14.338 nats; uniform maneuver
     /// heads give a cross-entropy of 2 ln 3 = 2.197 nats. The other modes are far off and must
@@ -141,19 +160,7 @@ mod tests {
     #[test]
     fn the_terms_of_the_true_mode_by_hand() {
         let device = Device::default();
-        let sample = two_agents();
-        let batch = Batch::new(&[&sample], &InputScale::fit(std::slice::from_ref(&sample), false), &device);
-        let mut mu = vec![100f32; 9 * 25 * 2];
-        mu[4 * 50..5 * 50].fill(0.0);
-        let output = Output {
-            mu: Tensor::<1>::from_floats(mu.as_slice(), &device).reshape([1, 9, 25, 2]),
-            sigma: Tensor::ones([1, 9, 25, 2], &device),
-            rho: Tensor::zeros([1, 9, 25], &device),
-            maneuver_log_probabilities: Some((
-                Tensor::<2>::ones([1, 3], &device).mul_scalar(-(3f32.ln())),
-                Tensor::<2>::ones([1, 3], &device).mul_scalar(-(3f32.ln())),
-            )),
-        };
+        let (batch, output) = batch_and_output([-(3f32.ln()); 3], &device);
         let t = Terms::new(&output, &batch, false);
         let scalar = |x: Tensor<1>| x.into_scalar::<f32>();
         assert!((scalar(t.mse.clone()) - 25.0).abs() < 1e-4);
@@ -172,17 +179,7 @@ mod tests {
     #[test]
     fn the_ranked_mode_term_follows_the_models_own_ranking() {
         let device = Device::default();
-        let sample = two_agents();
-        let batch = Batch::new(&[&sample], &InputScale::fit(std::slice::from_ref(&sample), false), &device);
-        let mut mu = vec![100f32; 9 * 25 * 2];
-        mu[4 * 50..5 * 50].fill(0.0);
-        let favour_first = || Tensor::<1>::from_floats([-0.1f32, -3.0, -3.0], &device).reshape([1, 3]);
-        let output = Output {
-            mu: Tensor::<1>::from_floats(mu.as_slice(), &device).reshape([1, 9, 25, 2]),
-            sigma: Tensor::ones([1, 9, 25, 2], &device),
-            rho: Tensor::zeros([1, 9, 25], &device),
-            maneuver_log_probabilities: Some((favour_first(), favour_first())),
-        };
+        let (batch, output) = batch_and_output([-0.1, -3.0, -3.0], &device);
         let t = Terms::new(&output, &batch, true);
         let ranked = t.ranked_mse.clone().expect("a ranked term").into_scalar::<f32>();
         assert!((ranked - 18625.0).abs() < 1e-1, "{ranked}");

@@ -253,7 +253,8 @@ pub fn train(dataset: &Dataset, mut run: Run<'_>, progress: &dyn Progress) -> Re
             ade_sum += ade_value;
             progress.step(epoch, step + 1, steps_per_epoch, loss_sum / (step + 1) as f64, ade_sum / (step + 1) as f64);
         }
-        let report = evaluate(&trainee.network.valid(), &scale, &validation_samples, 512, &device.clone().inner());
+        let network = trainee.network.valid();
+        let report = evaluate(&network, &scale, &validation_samples, 512, &device.clone().inner());
         step_times.sort_by(f64::total_cmp);
         let log = EpochLog {
             epoch,
@@ -270,7 +271,7 @@ pub fn train(dataset: &Dataset, mut run: Run<'_>, progress: &dyn Progress) -> Re
         if best.is_none_or(|b| score(&report.rmse) < b) {
             best = Some(score(&report.rmse));
             run.card.best_epoch = Some(epoch);
-            crate::weights::save(&trainee.network.valid(), &run.card, run.out)?;
+            crate::weights::save(&network, &run.card, run.out)?;
         }
         trainee
             .clone()
