@@ -8,7 +8,7 @@
 
 use cogtraj_proto::{AgentState, FUTURE_STEPS, GaussianStep, ModelId, STEP_SECONDS, TargetPrediction};
 
-use crate::{PredictError, Predictor, Scene};
+use crate::{Frame, PredictError, Predictor};
 
 /// How the uncertainty of an extrapolation grows with the horizon.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -105,18 +105,13 @@ impl Predictor for Extrapolation {
         ModelId::new(self.name())
     }
 
-    fn predict(
-        &mut self,
-        stream_id: u32,
-        scene: &Scene,
-        targets: &[u32],
-        out: &mut [TargetPrediction],
-    ) -> Result<(), PredictError> {
+    fn predict(&mut self, frame: &Frame<'_>, out: &mut [TargetPrediction]) -> Result<(), PredictError> {
+        let targets = frame.targets;
         if targets.len() != out.len() {
             return Err(PredictError::OutputLength { targets: targets.len(), out: out.len() });
         }
         for (&id, slot) in targets.iter().zip(out.iter_mut()) {
-            let track = scene.track(id).ok_or(PredictError::UnknownTarget { stream_id, id })?;
+            let track = frame.scene.track(id).ok_or(PredictError::UnknownTarget { stream_id: frame.stream_id, id })?;
             self.predict_state(id, &track.latest().state, slot);
         }
         Ok(())
@@ -126,6 +121,7 @@ impl Predictor for Extrapolation {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::Scene;
     use cogtraj_proto::AgentKind;
 
     /// A car at s = 10 m, d = 1 m moving at (25, -0.5) m/s: at t = 5 s (the last step) it is at
@@ -136,7 +132,7 @@ mod tests {
         let car = AgentState::new(7, AgentKind::Human).with_position(10.0, 1.0).with_velocity(25.0, -0.5);
         scene.observe(0, [&car]);
         let mut out = [TargetPrediction::default()];
-        Extrapolation::constant_velocity().predict(0, &scene, &[7], &mut out).unwrap();
+        Extrapolation::constant_velocity().predict(&Frame::new(0, &scene, &[7]), &mut out).unwrap();
         let last = out[0].modes[0][FUTURE_STEPS - 1];
         assert!((last.mu_s - 135.0).abs() < 1e-4);
         assert!((last.mu_d + 1.5).abs() < 1e-5);
@@ -150,14 +146,14 @@ mod tests {
     fn an_unknown_target_is_an_error() {
         let scene = Scene::new(16);
         let mut out = [TargetPrediction::default()];
-        let err = Extrapolation::constant_velocity().predict(3, &scene, &[1], &mut out).unwrap_err();
+        let err = Extrapolation::constant_velocity().predict(&Frame::new(3, &scene, &[1]), &mut out).unwrap_err();
         assert!(matches!(err, PredictError::UnknownTarget { stream_id: 3, id: 1 }));
     }
 
     #[test]
     fn a_mismatched_output_is_an_error() {
         let scene = Scene::new(16);
-        let err = Extrapolation::constant_velocity().predict(0, &scene, &[1, 2], &mut []).unwrap_err();
+        let err = Extrapolation::constant_velocity().predict(&Frame::new(0, &scene, &[1, 2]), &mut []).unwrap_err();
         assert!(matches!(err, PredictError::OutputLength { targets: 2, out: 0 }));
     }
 

@@ -8,7 +8,7 @@
 //! and the evaluation protocol ([`eval`]).
 //!
 //! ```
-//! use cogtraj_models::{Extrapolation, Predictor, Scene};
+//! use cogtraj_models::{Extrapolation, Frame, Predictor, Scene};
 //! use cogtraj_proto::{AgentKind, AgentState, TargetPrediction};
 //!
 //! let mut scene = Scene::new(16);
@@ -17,14 +17,16 @@
 //!
 //! let mut predictor = Extrapolation::constant_velocity();
 //! let mut out = [TargetPrediction::default()];
-//! predictor.predict(0, &scene, &[1], &mut out).unwrap();
+//! predictor.predict(&Frame::new(0, &scene, &[1]), &mut out).unwrap();
 //! // One second ahead (step index 4 at 5 Hz) the car is 20 m further.
 //! assert!((out[0].modes[0][4].mu_s - 120.0).abs() < 1e-4);
 //! ```
 #![deny(missing_docs)]
 
 pub mod baseline;
+pub mod cognitive;
 pub mod data;
+pub mod engine;
 pub mod eval;
 pub mod features;
 pub mod net;
@@ -35,5 +37,6 @@ pub mod train;
 pub mod weights;
 
 pub use baseline::{Extrapolation, Motion, UncertaintyGrowth};
-pub use predictor::{PredictError, Predictor};
+pub use cognitive::CognitivePredictor;
+pub use predictor::{Frame, PredictError, Predictor};
 pub use scene::{AgentTrack, Scene, TimedState};

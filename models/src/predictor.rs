@@ -3,6 +3,7 @@
 use cogtraj_proto::{ModelId, TargetPrediction};
 
 use crate::Scene;
+use crate::features::online::OnlineFeatures;
 
 /// Why a predictor could not answer.
 #[derive(Debug, thiserror::Error)]
@@ -25,42 +26,63 @@ pub enum PredictError {
     },
 }
 
+/// One accepted frame of one stream, as the server hands it to a predictor.
+#[derive(Clone, Copy)]
+pub struct Frame<'a> {
+    /// The stream.
+    pub stream_id: u32,
+    /// The stream's scene, already holding this frame.
+    pub scene: &'a Scene,
+    /// The agents to predict, in the order of the answer.
+    pub targets: &'a [u32],
+    /// The stream's 5 Hz cognitive features, when the server computes them.
+    pub features: Option<&'a OnlineFeatures>,
+    /// How many 5 Hz feature steps this frame completed (0 between steps).
+    pub new_steps: usize,
+}
+
+impl<'a> Frame<'a> {
+    /// A frame without features (what the physics baselines need).
+    pub fn new(stream_id: u32, scene: &'a Scene, targets: &'a [u32]) -> Self {
+        Frame { stream_id, scene, targets, features: None, new_steps: 0 }
+    }
+}
+
 /// A trajectory predictor, called by the server once per accepted frame.
 ///
-/// The server first calls [`Predictor::update_features`] with the stream's scene (already holding
-/// the new frame), then [`Predictor::predict`] for all targets of the frame in one batch. A
-/// predictor may keep per-stream caches keyed by the stream id; it is told when a stream's scene
-/// is dropped through [`Predictor::forget_stream`].
+/// The server first calls [`Predictor::update_features`] with the frame (its scene already
+/// holding the new states), then [`Predictor::predict`] for all targets of the frame in one
+/// batch. A predictor may keep per-stream caches keyed by the stream id; it is told when a
+/// stream's scene is dropped through [`Predictor::forget_stream`].
 pub trait Predictor: Send {
     /// The id written into every prediction set this predictor produces.
     fn model_id(&self) -> ModelId;
 
-    /// Brings per-agent features up to date with the newest frame of `scene`. Runs in the server's
-    /// `features` stage; the default does nothing.
+    /// Whether the predictor reads [`Frame::features`] (the server then computes them).
+    fn needs_features(&self) -> bool {
+        false
+    }
+
+    /// Brings per-target inputs up to date with the frame. Runs in the server's `features`
+    /// stage; the default does nothing.
     ///
     /// # Errors
     /// A [`PredictError`] when the features cannot be computed.
-    fn update_features(&mut self, stream_id: u32, scene: &Scene) -> Result<(), PredictError> {
-        let _ = (stream_id, scene);
+    fn update_features(&mut self, frame: &Frame<'_>) -> Result<(), PredictError> {
+        let _ = frame;
         Ok(())
     }
 
-    /// Predicts every target, writing `out[i]` for `targets[i]`. Runs in the server's `inference`
-    /// stage.
+    /// Predicts every target, writing `out[i]` for `frame.targets[i]`. Runs in the server's
+    /// `inference` stage.
     ///
     /// The slots are reused from frame to frame and hold an earlier prediction: start each with
     /// [`TargetPrediction::reset`] and then write its modes, so no stale mode survives.
     ///
     /// # Errors
-    /// [`PredictError::OutputLength`] when `out` and `targets` differ in length,
+    /// [`PredictError::OutputLength`] when `out` and the targets differ in length,
     /// [`PredictError::UnknownTarget`] when a target has no track.
-    fn predict(
-        &mut self,
-        stream_id: u32,
-        scene: &Scene,
-        targets: &[u32],
-        out: &mut [TargetPrediction],
-    ) -> Result<(), PredictError>;
+    fn predict(&mut self, frame: &Frame<'_>, out: &mut [TargetPrediction]) -> Result<(), PredictError>;
 
     /// Drops any cache kept for a stream that no longer exists. The default does nothing.
     fn forget_stream(&mut self, stream_id: u32) {

@@ -8,7 +8,7 @@ use clap::{Args, Parser, Subcommand};
 use tracing_subscriber::EnvFilter;
 
 use crate::Server;
-use crate::config::{DEFAULT_CONFIG_TOML, ModelChoice, RawConfig, RawZenoh, WaitMode};
+use crate::config::{Backend, DEFAULT_CONFIG_TOML, ModelChoice, Precision, RawConfig, RawZenoh, WaitMode};
 use crate::demo::{DemoArgs, run_demo};
 
 /// cogtraj inference server: agent frames in over iceoryx2, multimodal trajectory predictions
@@ -47,6 +47,15 @@ pub struct ServeArgs {
     /// Predictor to serve.
     #[arg(long, value_enum)]
     pub model: Option<ModelChoice>,
+    /// The cognitive model's weights directory (default: the shipped model).
+    #[arg(long, value_name = "DIR")]
+    pub weights: Option<PathBuf>,
+    /// Where the cognitive network runs.
+    #[arg(long, value_enum)]
+    pub backend: Option<Backend>,
+    /// The engine's precision.
+    #[arg(long, value_enum)]
+    pub precision: Option<Precision>,
     /// Compute the cognitive features and send each target's safety and behaviour scores.
     #[arg(long)]
     pub features: bool,
@@ -101,6 +110,9 @@ impl ServeArgs {
             namespace: self.namespace.clone(),
             wait: self.wait,
             model: self.model,
+            weights: self.weights.clone(),
+            backend: self.backend,
+            precision: self.precision,
             features: self.features.then_some(true),
             frame_period_ms: self.frame_period_ms,
             history_frames: self.history_frames,

@@ -8,6 +8,8 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use cogtraj_client::ZenohEndpoints;
+pub use cogtraj_models::cognitive::Backend;
+pub use cogtraj_models::engine::Precision;
 use cogtraj_proto::names;
 use serde::Deserialize;
 
@@ -32,6 +34,23 @@ pub enum ModelChoice {
     ConstantVelocity,
     /// [`cogtraj_models::Extrapolation::constant_acceleration`].
     ConstantAcceleration,
+    /// The cognitive network ([`cogtraj_models::CognitivePredictor`]).
+    Cognitive,
+}
+
+/// The weights the server loads when the model is `cognitive` by default: the checkout's shipped
+/// model (a path fixed at build time, so tests and the demo find it from any directory).
+pub const SHIPPED_WEIGHTS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/weights/cognitive");
+
+/// How the cognitive model runs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CognitiveSpec {
+    /// The weights directory (`model.json`, `model.safetensors`, `model.bpk`).
+    pub weights: PathBuf,
+    /// Engine or burn.
+    pub backend: Backend,
+    /// int8 or f32 (burn: f32 only).
+    pub precision: Precision,
 }
 
 /// The `[zenoh]` table as written.
@@ -58,6 +77,12 @@ pub struct RawConfig {
     pub wait: Option<WaitMode>,
     /// Predictor.
     pub model: Option<ModelChoice>,
+    /// The cognitive model's weights directory (empty: the shipped weights).
+    pub weights: Option<PathBuf>,
+    /// The cognitive model's backend.
+    pub backend: Option<Backend>,
+    /// The cognitive model's precision.
+    pub precision: Option<Precision>,
     /// Compute the cognitive features and scores.
     pub features: Option<bool>,
     /// Nominal perception frame period, milliseconds.
@@ -135,6 +160,9 @@ impl RawConfig {
             namespace: over.namespace.or(self.namespace),
             wait: over.wait.or(self.wait),
             model: over.model.or(self.model),
+            weights: over.weights.or(self.weights),
+            backend: over.backend.or(self.backend),
+            precision: over.precision.or(self.precision),
             features: over.features.or(self.features),
             frame_period_ms: over.frame_period_ms.or(self.frame_period_ms),
             history_frames: over.history_frames.or(self.history_frames),
@@ -188,11 +216,21 @@ impl RawConfig {
         if zenoh_enabled {
             endpoints.to_config().map_err(|e| ConfigError::Invalid { key: "zenoh", reason: e.to_string() })?;
         }
+        let backend = full.backend.unwrap_or(Backend::Engine);
+        let precision = full.precision.unwrap_or(Precision::Int8);
+        if backend == Backend::Burn && precision == Precision::Int8 {
+            return Err(invalid("precision", "the burn backend runs f32 only; use precision = \"f32\""));
+        }
+        let weights = full.weights.filter(|w| !w.as_os_str().is_empty()).unwrap_or_else(|| SHIPPED_WEIGHTS.into());
+        let model = full.model.unwrap_or(ModelChoice::Cognitive);
+        // The cognitive model reads the features, so it turns them on.
+        let features = full.features.unwrap_or(false) || model == ModelChoice::Cognitive;
         Ok(ServerConfig {
             namespace,
             wait: full.wait.unwrap_or(WaitMode::Waitset),
-            model: full.model.unwrap_or(ModelChoice::ConstantVelocity),
-            features: full.features.unwrap_or(false).then(|| Duration::from_millis(frame_period_ms)),
+            model,
+            cognitive: CognitiveSpec { weights, backend, precision },
+            features: features.then(|| Duration::from_millis(frame_period_ms)),
             history_frames,
             evict_after: Duration::from_millis(evict_after_ms),
             max_streams,
@@ -211,6 +249,8 @@ pub struct ServerConfig {
     pub wait: WaitMode,
     /// The predictor.
     pub model: ModelChoice,
+    /// How the cognitive model runs (read only when `model` is `cognitive`).
+    pub cognitive: CognitiveSpec,
     /// `Some(frame period)`: compute the cognitive features and send the targets' scores.
     pub features: Option<Duration>,
     /// Raw frames of history per agent.
@@ -241,7 +281,10 @@ mod tests {
         assert_eq!(c.namespace, "default");
         assert_eq!(c.wait, WaitMode::Waitset);
         assert_eq!(c.history_frames, 32);
-        assert_eq!(c.features, None);
+        assert_eq!(c.model, ModelChoice::Cognitive);
+        assert_eq!((c.cognitive.backend, c.cognitive.precision), (Backend::Engine, Precision::Int8));
+        assert!(c.cognitive.weights.join("model.json").is_file(), "{}", c.cognitive.weights.display());
+        assert_eq!(c.features, Some(Duration::from_millis(100)), "the cognitive model turns the features on");
         assert_eq!(c.evict_after, Duration::from_secs(1));
         assert_eq!(c.max_streams, 16);
         assert_eq!(c.log_interval, Some(Duration::from_secs(10)));
@@ -296,6 +339,7 @@ mod tests {
             ("log_interval_s = -1.0", "log_interval_s"),
             ("log_interval_s = 1e20", "log_interval_s"),
             ("[zenoh]\nlisten = [\"nonsense\"]", "zenoh"),
+            ("backend = \"burn\"\nprecision = \"int8\"", "precision"),
         ] {
             let raw: RawConfig = toml::from_str(toml).unwrap();
             let err = raw.validate().unwrap_err();

@@ -13,7 +13,7 @@ use std::thread;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
-use clap::Args;
+use clap::{Args, ValueEnum};
 use cogtraj_client::{
     HighwayConfig, HighwayScene, PerceptionPublisher, PlannerSubscriber, RemoteSubscriber, ZenohEndpoints,
 };
@@ -21,7 +21,7 @@ use cogtraj_proto::metrics::{MetricsReport, StageSummary};
 use cogtraj_proto::now_ns;
 use hdrhistogram::Histogram;
 
-use crate::config::WaitMode;
+use crate::config::{Backend, ModelChoice, Precision, WaitMode};
 use crate::metrics::{latency_histogram, record_ns, summarize};
 use crate::process::ChildGuard;
 
@@ -43,9 +43,19 @@ pub struct DemoArgs {
     /// Seed of the synthetic traffic.
     #[arg(long, default_value_t = 7)]
     pub seed: u64,
-    /// Let the server compute the cognitive features and send the targets' scores.
+    /// Let the server compute the cognitive features and send the targets' scores (the
+    /// cognitive model always does).
     #[arg(long)]
     pub features: bool,
+    /// The predictor the server serves.
+    #[arg(long, value_enum, default_value_t = ModelChoice::Cognitive)]
+    pub model: ModelChoice,
+    /// Where the cognitive network runs.
+    #[arg(long, value_enum, default_value_t = Backend::Engine)]
+    pub backend: Backend,
+    /// The cognitive engine's precision.
+    #[arg(long, value_enum, default_value_t = Precision::Int8)]
+    pub precision: Precision,
 }
 
 /// What one subscriber saw.
@@ -72,7 +82,11 @@ pub fn run_demo(args: &DemoArgs) -> anyhow::Result<()> {
     let mut command = Command::new(std::env::current_exe().context("locating this binary")?);
     command.args(["serve", "--namespace", &namespace, "--zenoh-listen", &endpoint, "--log-interval-s", "0"]);
     command.args(["--wait", if args.wait == WaitMode::BusyPoll { "busy-poll" } else { "waitset" }]);
-    if args.features {
+    let model = args.model.to_possible_value().map(|v| v.get_name().to_owned()).unwrap_or_default();
+    let backend = args.backend.to_possible_value().map(|v| v.get_name().to_owned()).unwrap_or_default();
+    command.args(["--model", &model, "--backend", &backend, "--precision", args.precision.name()]);
+    let features = args.features || args.model == ModelChoice::Cognitive;
+    if features {
         let period_ms = (1000.0 / args.rate_hz).round().max(1.0).to_string();
         command.args(["--features", "--frame-period-ms", &period_ms]);
     }
@@ -88,13 +102,18 @@ pub fn run_demo(args: &DemoArgs) -> anyhow::Result<()> {
     let remote = Arc::new(remote);
     let listener = spawn_listener(Arc::clone(&remote), Arc::clone(&stop));
 
+    let served = match args.model {
+        ModelChoice::Cognitive => format!("cognitive model on {backend}-{}", args.precision.name()),
+        _ => model.clone(),
+    };
     println!(
-        "cogtraj demo: {} vehicles on a synthetic highway, {} frames/s for {} s, server wait mode {:?}, features {}",
+        "cogtraj demo: {} vehicles on a synthetic highway, {} frames/s for {} s, server wait mode {:?}, \
+         model {served}, features {}",
         args.agents,
         args.rate_hz,
         args.seconds,
         args.wait,
-        if args.features { "on" } else { "off" }
+        if features { "on" } else { "off" }
     );
     let (sent, elapsed) = replay(&namespace, args)?;
     thread::sleep(Duration::from_millis(300));

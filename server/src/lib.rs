@@ -52,4 +52,7 @@ pub enum ServerError {
     /// Waiting for frames failed.
     #[error("{0}")]
     Wait(String),
+    /// The cognitive model could not be loaded.
+    #[error("cannot load the cognitive model: {0}")]
+    Model(#[from] cogtraj_models::engine::EngineError),
 }

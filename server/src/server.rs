@@ -9,7 +9,7 @@ use cogtraj_client::{ClientError, services};
 use cogtraj_models::data::State;
 use cogtraj_models::features::scores::target_scores;
 use cogtraj_models::features::stream::StreamFeatures;
-use cogtraj_models::{Extrapolation, Predictor, Scene};
+use cogtraj_models::{CognitivePredictor, Extrapolation, Frame, Predictor, Scene};
 use cogtraj_proto::{
     AgentFrame, BehaviourScores, ModelId, PredictionHeader, SafetyScores, StageTimings, TargetPrediction, names, now_ns,
 };
@@ -76,11 +76,19 @@ fn lock(metrics: &Mutex<Metrics>) -> MutexGuard<'_, Metrics> {
 }
 
 /// The predictor a configuration names.
-pub fn predictor_for(model: ModelChoice) -> Box<dyn Predictor> {
-    match model {
+///
+/// # Errors
+/// [`ServerError::Model`] when the cognitive model's weights cannot be loaded (the message names
+/// the file and the problem).
+pub fn predictor_for(config: &ServerConfig) -> Result<Box<dyn Predictor>, ServerError> {
+    Ok(match config.model {
         ModelChoice::ConstantVelocity => Box::new(Extrapolation::constant_velocity()),
         ModelChoice::ConstantAcceleration => Box::new(Extrapolation::constant_acceleration()),
-    }
+        ModelChoice::Cognitive => {
+            let spec = &config.cognitive;
+            Box::new(CognitivePredictor::load(&spec.weights, spec.backend, spec.precision)?)
+        }
+    })
 }
 
 impl Server {
@@ -89,8 +97,9 @@ impl Server {
     /// # Errors
     /// [`ServerError`] when a service, port or the zenoh session cannot be created.
     pub fn new(config: ServerConfig) -> Result<Self, ServerError> {
-        let predictor = predictor_for(config.model);
+        let predictor = predictor_for(&config)?;
         let model = predictor.model_id();
+        let predictor_needs_features = predictor.needs_features();
         let metrics = Arc::new(Mutex::new(Metrics::new(model.as_str())));
         let node = services::node("cogtraj-server")?;
         let agents = names::agents_service(&config.namespace);
@@ -118,7 +127,7 @@ impl Server {
             history_frames: config.history_frames,
             evict_after: config.evict_after,
             max_streams: config.max_streams,
-            features: config.features,
+            features: config.features.or(predictor_needs_features.then(|| Duration::from_millis(100))),
             feature_states: Vec::with_capacity(services::MAX_TARGETS),
         };
         info!(namespace = %config.namespace, model = model.as_str(), wait = ?config.wait,
@@ -297,16 +306,23 @@ impl Engine {
         let t_received = Instant::now();
 
         let stream_id = frame.stream_id;
-        if let Some(cache) = stream.features.as_mut() {
-            update_scores(cache, &mut stream.scores, frame, &self.admission, &mut self.feature_states);
-        }
-        let scene = &stream.scene;
-        let features = self.predictor.update_features(stream_id, scene);
+        let new_steps = match stream.features.as_mut() {
+            Some(cache) => update_scores(cache, &mut stream.scores, frame, &self.admission, &mut self.feature_states),
+            None => 0,
+        };
+        let targets = self.admission.targets();
+        let input = Frame {
+            stream_id,
+            scene: &stream.scene,
+            targets,
+            features: stream.features.as_ref().map(StreamFeatures::features),
+            new_steps,
+        };
+        let features = self.predictor.update_features(&input);
         let t_features = Instant::now();
 
-        let targets = self.admission.targets();
         let predictions = &mut self.predictions[..targets.len()];
-        let inference = features.and_then(|()| self.predictor.predict(stream_id, scene, targets, predictions));
+        let inference = features.and_then(|()| self.predictor.predict(&input, predictions));
         if inference.is_ok() && stream.features.is_some() {
             for (prediction, id) in predictions.iter_mut().zip(targets) {
                 let (safety, behaviour) = stream.scores.get(id).copied().unwrap_or_default();
@@ -378,27 +394,32 @@ impl Engine {
 
 /// Feeds the admitted agents of `frame` to the stream's feature cache and, when that completes a
 /// 5 Hz step, recomputes every target's scores; between steps the scores of the last step stay.
+/// Returns the 5 Hz steps the frame completed.
 fn update_scores(
     cache: &mut StreamFeatures,
     scores: &mut HashMap<u32, (SafetyScores, BehaviourScores)>,
     frame: &AgentFrame,
     admission: &Admission,
     states: &mut Vec<(u32, State)>,
-) {
+) -> usize {
     states.clear();
     states.extend(admission.agents().iter().map(|a| (a.id, State::from(a))));
     match cache.observe(frame.timestamp_ns, states) {
-        Ok(0) => {}
-        Ok(_) => {
+        Ok(0) => 0,
+        Ok(steps) => {
             scores.clear();
             for &id in admission.targets() {
                 if let Ok(window) = cache.features().window(id) {
                     scores.insert(id, target_scores(&window));
                 }
             }
+            steps
         }
         // Admission passed only finite states and frames moving forward in time.
-        Err(error) => warn!(stream = frame.stream_id, sequence = frame.sequence, %error, "feature update failed"),
+        Err(error) => {
+            warn!(stream = frame.stream_id, sequence = frame.sequence, %error, "feature update failed");
+            0
+        }
     }
 }
 

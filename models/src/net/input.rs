@@ -31,8 +31,8 @@ pub const PRIORITY_INPUTS: usize = 2 * PRIORITY_FEATURES;
 /// Road length that scales the absolute longitudinal position of ablation C, metres.
 pub const ABSOLUTE_S_SCALE_M: f32 = 100.0;
 
-const SAFETY_AT: usize = 1;
-const BEHAVIOUR_AT: usize = SAFETY_AT + PAIR_FEATURES;
+pub(crate) const SAFETY_AT: usize = 1;
+pub(crate) const BEHAVIOUR_AT: usize = SAFETY_AT + PAIR_FEATURES;
 const DELTAS_AT: usize = BEHAVIOUR_AT + BEHAVIOUR_FEATURES;
 const RELATIVE_AT: usize = DELTAS_AT + PRIORITY_FEATURES;
 
@@ -41,6 +41,9 @@ const RELATIVE_AT: usize = DELTAS_AT + PRIORITY_FEATURES;
 pub struct Sample {
     /// Agents stored: the target first, then neighbours by distance.
     pub agents: usize,
+    /// The vehicle id of each stored agent (`[agents]`): lets a server share one agent's
+    /// per-agent work between the windows of a frame.
+    pub vehicles: Vec<u32>,
     /// `[agents, HISTORY, STEP_VALUES]`, flat.
     pub steps: Vec<f32>,
     /// The target's own states over the history (s, d, v_s, v_d, a_s, a_d; m, m/s, m/s^2).
@@ -68,6 +71,7 @@ impl Sample {
         neighbours.sort_by(|&a, &b| distance(a).total_cmp(&distance(b)));
         neighbours.truncate(MAX_NEIGHBOURS);
         let slots: Vec<usize> = std::iter::once(0).chain(neighbours).collect();
+        let vehicles = slots.iter().map(|&slot| features.vehicles[slot].unwrap_or(0)).collect();
         let mut steps = Vec::with_capacity(slots.len() * HISTORY * STEP_VALUES);
         for &slot in &slots {
             for k in 0..HISTORY {
@@ -83,10 +87,10 @@ impl Sample {
         let target_history = std::array::from_fn(|k| target_history[k].as_ref().map_or([0.0; 6], fields));
         let current: [f32; 6] = target_history[now];
         let future = std::array::from_fn(|k| future[k].as_ref().map(|s| [s.s - current[0], s.d - current[1]]));
-        Sample { agents: slots.len(), steps, target_history, future, maneuver }
+        Sample { agents: slots.len(), vehicles, steps, target_history, future, maneuver }
     }
 
-    fn value(&self, agent: usize, step: usize, at: usize) -> f32 {
+    pub(crate) fn value(&self, agent: usize, step: usize, at: usize) -> f32 {
         self.steps[(agent * HISTORY + step) * STEP_VALUES + at]
     }
 
@@ -103,7 +107,7 @@ impl Sample {
     /// The Priority-Aware inputs of one agent at one step, unscaled: `S` then `P`, or with
     /// `absolute` the agent's own road state in place of `P` (ablation C; s scaled by
     /// [`ABSOLUTE_S_SCALE_M`] / the position scale so it stays in range).
-    fn priority(&self, agent: usize, step: usize, absolute: bool) -> [f32; PRIORITY_INPUTS] {
+    pub(crate) fn priority(&self, agent: usize, step: usize, absolute: bool) -> [f32; PRIORITY_INPUTS] {
         let mut out = [0.0; PRIORITY_INPUTS];
         for f in 0..PRIORITY_FEATURES {
             out[f] = self.value(agent, step, DELTAS_AT + f);
@@ -226,7 +230,7 @@ pub struct Batch {
     pub longitudinal: Tensor<1, Int>,
 }
 
-fn standardise(x: f32, (mean, std): (f32, f32)) -> f32 {
+pub(crate) fn standardise(x: f32, (mean, std): (f32, f32)) -> f32 {
     (x - mean) / std
 }
 
@@ -323,7 +327,7 @@ impl Batch {
 
 /// The normalised adjacency `D^-1/2 (W + I) D^-1/2` of one sample at the current step into
 /// `out` (`[a, a]`); padded agents get only their self loop.
-fn write_adjacency(s: &Sample, out: &mut [f32], a: usize) {
+pub(crate) fn write_adjacency(s: &Sample, out: &mut [f32], a: usize) {
     let now = HISTORY - 1;
     let position = |agent: usize| [s.value(agent, now, RELATIVE_AT), s.value(agent, now, RELATIVE_AT + 1)];
     for i in 0..a {
@@ -369,7 +373,8 @@ pub(crate) mod tests {
             }
         }
         let history = std::array::from_fn(|k| [100.0 + 4.0 * k as f32, 1.8, 20.0, 0.0, 0.0, 0.0]);
-        Sample { agents: 2, steps, target_history: history, future: [Some([3.0, 4.0]); FUTURE], maneuver: 4 }
+        let future = [Some([3.0, 4.0]); FUTURE];
+        Sample { agents: 2, vehicles: vec![1, 2], steps, target_history: history, future, maneuver: 4 }
     }
 
     /// Two agents 10 m apart: tie 1 - 10/30 = 2/3, degrees 5/3 each, so the normalised
@@ -399,6 +404,7 @@ pub(crate) mod tests {
     fn a_batch_pads_to_its_largest_window_and_splits_the_maneuver() {
         let (big, mut small) = (two_agents(), two_agents());
         small.agents = 1;
+        small.vehicles.truncate(1);
         small.steps.truncate(HISTORY * STEP_VALUES);
         let scale = InputScale::fit(std::slice::from_ref(&big), false);
         let b = Batch::new(&[&big, &small], &scale, &Device::default());

@@ -1,0 +1,198 @@
+//! [`CognitivePredictor`]: the cognitive network behind the [`Predictor`] trait, on the
+//! inference engine (f32 or int8) or on burn (the f32 reference).
+//!
+//! The network reads the 5 Hz feature windows, which change only when a frame completes a 5 Hz
+//! step. So the network runs once per step, for every target of that frame in one batch, and
+//! its answer is kept per target as offsets from the target's position at the step. Frames in
+//! between (10 Hz perception gives one in two; 100 Hz gives nine in ten) are answered from that
+//! answer, re-anchored to the target's state in the frame itself: with the decoder's own form
+//! `mu(t) = v t + r(t) t`, each mode's learned deviation `r(t) t`, its spreads and the mode
+//! probabilities are kept, and the constant-velocity part is redone from the frame's position
+//! and velocity. At a step frame this is exactly the network's output. An answer older than
+//! [`MAX_REANCHOR_NS`] is not re-anchored; a target without one (it appeared since the last
+//! step, or its window cannot be built) is answered by constant velocity, and both are counted
+//! ([`CognitivePredictor::fallbacks`]).
+
+use std::collections::HashMap;
+use std::path::Path;
+
+use burn::tensor::Device;
+use cogtraj_proto::{FUTURE_STEPS, ModelId, STEP_SECONDS, TargetPrediction};
+
+use crate::data::windows::FUTURE;
+use crate::engine::{Engine, EngineError, Precision};
+use crate::features::stream::STEP_NS;
+use crate::net::input::{Batch, InputScale, Sample};
+use crate::net::{Network, to_predictions};
+use crate::{Extrapolation, Frame, PredictError, Predictor, weights};
+
+/// The oldest network answer re-anchored to a newer frame: two 5 Hz steps, nanoseconds.
+pub const MAX_REANCHOR_NS: u64 = 2 * STEP_NS;
+
+/// Which implementation runs the network.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    /// [`crate::engine`]: f32 or int8, per-agent work shared, no padding.
+    Engine,
+    /// burn's flex backend, f32: the reference the engine is tested against.
+    Burn,
+}
+
+enum Runner {
+    Engine(Box<Engine>),
+    Burn { network: Network, scale: InputScale, device: Device },
+}
+
+/// The network's last answer for one target.
+struct Answer {
+    /// Offsets from the target's position at the step, metres.
+    prediction: TargetPrediction,
+    /// The target's velocity at the step, m/s.
+    velocity: [f32; 2],
+    /// Frame time of the step, nanoseconds.
+    at_ns: u64,
+}
+
+/// The cognitive model as a server predictor.
+pub struct CognitivePredictor {
+    runner: Runner,
+    model: ModelId,
+    answers: HashMap<u32, HashMap<u32, Answer>>,
+    samples: Vec<Sample>,
+    ids: Vec<u32>,
+    fresh: Vec<TargetPrediction>,
+    /// Whether `samples` waits for the network (built in the features stage of this frame).
+    pending: bool,
+    fallback: Extrapolation,
+    fallbacks: u64,
+}
+
+impl CognitivePredictor {
+    /// Loads the weights in `dir` for `backend` in `precision` (burn runs f32 only).
+    ///
+    /// # Errors
+    /// [`EngineError`] naming the file and the problem; [`EngineError::Unsupported`] for burn
+    /// with int8.
+    pub fn load(dir: &Path, backend: Backend, precision: Precision) -> Result<Self, EngineError> {
+        let runner = match backend {
+            Backend::Engine => Runner::Engine(Box::new(Engine::load(dir, precision)?)),
+            Backend::Burn if precision == Precision::Int8 => {
+                return Err(EngineError::Unsupported {
+                    path: dir.to_path_buf(),
+                    problem: "the burn backend runs f32 only (its int8 path dequantises to f32)".into(),
+                });
+            }
+            Backend::Burn => {
+                let device = Device::flex();
+                let (network, card) = weights::load(dir, &device)?;
+                Runner::Burn { network, scale: card.scale, device }
+            }
+        };
+        let backend_name = match backend {
+            Backend::Engine => "engine",
+            Backend::Burn => "burn",
+        };
+        Ok(CognitivePredictor {
+            runner,
+            model: ModelId::new(&format!("cognitive/{backend_name}-{}", precision.name())),
+            answers: HashMap::new(),
+            samples: Vec::new(),
+            ids: Vec::new(),
+            fresh: Vec::new(),
+            pending: false,
+            fallback: Extrapolation::constant_velocity(),
+            fallbacks: 0,
+        })
+    }
+
+    /// Targets answered by constant velocity so far (no network answer, or one too old).
+    pub fn fallbacks(&self) -> u64 {
+        self.fallbacks
+    }
+
+    fn run_network(&mut self) {
+        let n = self.samples.len();
+        if self.fresh.len() < n {
+            self.fresh.resize(n, TargetPrediction::default());
+        }
+        let refs: Vec<&Sample> = self.samples.iter().collect();
+        match &mut self.runner {
+            Runner::Engine(engine) => engine.forward(&refs, &self.ids, &mut self.fresh[..n]),
+            Runner::Burn { network, scale, device } => {
+                let output = network.forward(&Batch::new(&refs, scale, device));
+                let predictions = to_predictions(&output, &vec![[0.0; 2]; n], &self.ids);
+                self.fresh[..n].copy_from_slice(&predictions);
+            }
+        }
+    }
+}
+
+impl Predictor for CognitivePredictor {
+    fn model_id(&self) -> ModelId {
+        self.model
+    }
+
+    fn needs_features(&self) -> bool {
+        true
+    }
+
+    /// At a frame that completed a 5 Hz step: the window of every target.
+    fn update_features(&mut self, frame: &Frame<'_>) -> Result<(), PredictError> {
+        self.pending = false;
+        let Some(features) = frame.features.filter(|_| frame.new_steps > 0) else { return Ok(()) };
+        self.samples.clear();
+        self.ids.clear();
+        for &id in frame.targets {
+            if let Ok(window) = features.window(id) {
+                self.samples.push(Sample::new(&window, &features.history(id), &[None; FUTURE], 0));
+                self.ids.push(id);
+            }
+        }
+        self.pending = true;
+        Ok(())
+    }
+
+    fn predict(&mut self, frame: &Frame<'_>, out: &mut [TargetPrediction]) -> Result<(), PredictError> {
+        if frame.targets.len() != out.len() {
+            return Err(PredictError::OutputLength { targets: frame.targets.len(), out: out.len() });
+        }
+        let now_ns = frame.scene.latest_ns().unwrap_or(0);
+        if self.pending {
+            self.pending = false;
+            if !self.samples.is_empty() {
+                self.run_network();
+            }
+            let answers = self.answers.entry(frame.stream_id).or_default();
+            answers.clear();
+            for ((sample, &id), prediction) in self.samples.iter().zip(&self.ids).zip(&self.fresh) {
+                answers.insert(id, Answer { prediction: *prediction, velocity: sample.velocity(), at_ns: now_ns });
+            }
+        }
+        let answers = self.answers.get(&frame.stream_id);
+        for (&id, slot) in frame.targets.iter().zip(out.iter_mut()) {
+            let track = frame.scene.track(id).ok_or(PredictError::UnknownTarget { stream_id: frame.stream_id, id })?;
+            let state = &track.latest().state;
+            let answer = answers.and_then(|a| a.get(&id)).filter(|a| now_ns.saturating_sub(a.at_ns) <= MAX_REANCHOR_NS);
+            let Some(answer) = answer else {
+                self.fallbacks += 1;
+                self.fallback.predict_state(id, state, slot);
+                continue;
+            };
+            *slot = answer.prediction;
+            let dv = [state.v_s - answer.velocity[0], state.v_d - answer.velocity[1]];
+            for mode in &mut slot.modes[..answer.prediction.mode_count as usize] {
+                for (k, step) in mode.iter_mut().enumerate().take(FUTURE_STEPS) {
+                    let t = (k + 1) as f32 * STEP_SECONDS;
+                    step.mu_s += state.s + dv[0] * t;
+                    step.mu_d += state.d + dv[1] * t;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn forget_stream(&mut self, stream_id: u32) {
+        self.answers.remove(&stream_id);
+    }
+}

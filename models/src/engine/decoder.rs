@@ -1,0 +1,187 @@
+//! The multimodal decoder, as [`crate::net::decoder`]: nine maneuver modes (or one) of every
+//! target stepped together, `[targets * modes, h]` per step.
+//!
+//! The LSTM's input `[c, e_m]` is the same at every step, so it is projected once, and split:
+//! `[c, e_m] W_x + b = (c W_c + b) + W_lat[m / 3] + W_lon[m % 3]`, the context part once per
+//! target and the two maneuver rows added per mode. Then per step `r = MLP(GroupNorm(h))`, and
+//! at `t_k = 0.2 (k + 1)` s: `mu = v t_k + r[0..2] t_k`, `sigma = exp(clamp(r[2..4], -6, 4))
+//! (0.2 + t_k)`, `rho = 0.95 tanh(r[4])`; `P(m) = softmax(c W_lat)[m / 3] softmax(c W_lon)[m % 3]`.
+
+use cogtraj_proto::{FUTURE_STEPS, GaussianStep, STEP_SECONDS, TargetPrediction};
+
+use super::attention::relu;
+use super::kernels::{Isa, math};
+use super::linear::{Linear, QuantScratch, grow};
+use super::lstm::{LstmScratch, Projected, Recurrence};
+use super::norm::GroupNorm;
+use super::tensors::{EngineError, Tensors};
+use super::Precision;
+use crate::net::decoder::{LATERAL, LONGITUDINAL, MODES};
+
+/// Numbers per step: mu_s, mu_d, sigma_s, sigma_d, rho.
+const STEP_OUTPUTS: usize = 5;
+/// Maneuver one-hot width.
+const MANEUVERS: usize = LATERAL + LONGITUDINAL;
+
+/// The decoder.
+#[derive(Debug, Clone)]
+pub struct Decoder {
+    /// `W_lat [d, 3]` and `W_lon [d, 3]` (absent with one mode).
+    pub heads: Option<(Linear, Linear)>,
+    /// The context rows of the LSTM's input projection, `c W_c + b`: `[d, 4h]`.
+    pub context: Linear,
+    /// The maneuver rows of the input projection, `[6, 4h]` (f32; added per mode).
+    pub maneuver_rows: Vec<f32>,
+    /// The LSTM's recurrence (its input projection is `context` and `maneuver_rows`).
+    pub recurrence: Recurrence,
+    /// GroupNorm over the hidden state.
+    pub norm: GroupNorm,
+    /// MLP hidden layer `[h, h]`.
+    pub mlp_in: Linear,
+    /// MLP output `[h, 5]`.
+    pub mlp_out: Linear,
+    /// Modes: 9 or 1.
+    pub modes: usize,
+}
+
+/// Working memory of the decoder.
+#[derive(Debug, Default)]
+pub struct DecoderScratch {
+    context: Vec<f32>,
+    input: Vec<f32>,
+    lstm: LstmScratch,
+    hidden: Vec<f32>,
+    mlp: Vec<f32>,
+    r: Vec<f32>,
+    logits: Vec<f32>,
+}
+
+fn log_softmax(x: &mut [f32]) {
+    let max = x.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let log_total = x.iter().map(|v| (v - max).exp()).sum::<f32>().ln();
+    for v in x {
+        *v -= max + log_total;
+    }
+}
+
+impl Decoder {
+    /// Reads `decoder.*` for context size `d`, hidden size `h`, GroupNorm `groups`.
+    ///
+    /// # Errors
+    /// As [`Tensors::get`].
+    pub fn load(
+        t: &Tensors,
+        d: usize,
+        h: usize,
+        groups: usize,
+        multimodal: bool,
+        p: Precision,
+    ) -> Result<Decoder, EngineError> {
+        let heads = if multimodal {
+            Some((
+                t.linear("decoder.lateral", d, LATERAL, true, p)?,
+                t.linear("decoder.longitudinal", d, LONGITUDINAL, true, p)?,
+            ))
+        } else {
+            None
+        };
+        let weight = t.get("decoder.lstm.input.weight", &[d + MANEUVERS, 4 * h])?;
+        let bias = t.get("decoder.lstm.input.bias", &[4 * h])?;
+        let context = Linear::new(weight[..d * 4 * h].to_vec(), Some(bias), d, 4 * h, p);
+        let maneuver_rows = weight[d * 4 * h..].to_vec();
+        Ok(Decoder {
+            heads,
+            context,
+            maneuver_rows,
+            recurrence: Recurrence::load(t, "decoder.lstm", h, p)?,
+            norm: GroupNorm { affine: t.affine("decoder.norm", h)?, groups },
+            mlp_in: t.linear("decoder.mlp_in", h, h, true, p)?,
+            mlp_out: t.linear("decoder.mlp_out", h, STEP_OUTPUTS, true, p)?,
+            modes: if multimodal { MODES } else { 1 },
+        })
+    }
+
+    /// The modes of every target: `context [b, d]`, `velocity [b, 2]` (m/s), written into
+    /// `out[i]` as offsets from target `i`'s current position (metres), with `ids[i]` as agent id.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward(
+        &self,
+        isa: Isa,
+        context: &[f32],
+        velocity: &[f32],
+        ids: &[u32],
+        out: &mut [TargetPrediction],
+        s: &mut DecoderScratch,
+        q: &mut QuantScratch,
+    ) {
+        let (d, h, m, steps) = (self.context.k, self.recurrence.d_hidden, self.modes, FUTURE_STEPS);
+        let b = context.len() / d;
+        let n = b * m;
+        grow(&mut s.context, b * 4 * h);
+        grow(&mut s.input, n * 4 * h);
+        let projected = &mut s.context[..b * 4 * h];
+        self.context.forward(isa, context, projected, q);
+        let input = &mut s.input[..n * 4 * h];
+        for i in 0..b {
+            for mode in 0..m {
+                let row = &mut input[(i * m + mode) * 4 * h..(i * m + mode + 1) * 4 * h];
+                row.copy_from_slice(&projected[i * 4 * h..(i + 1) * 4 * h]);
+                if m == MODES {
+                    let lateral = &self.maneuver_rows[(mode / LONGITUDINAL) * 4 * h..][..4 * h];
+                    let longitudinal = &self.maneuver_rows[(LATERAL + mode % LONGITUDINAL) * 4 * h..][..4 * h];
+                    for ((v, a), c) in row.iter_mut().zip(lateral).zip(longitudinal) {
+                        *v += a + c;
+                    }
+                }
+            }
+        }
+        grow(&mut s.hidden, steps * n * h);
+        let hidden = &mut s.hidden[..steps * n * h];
+        self.recurrence.run(isa, Projected::Constant(input), n, steps, Some(hidden), &mut s.lstm, q);
+        self.norm.forward(hidden);
+        grow(&mut s.mlp, steps * n * h);
+        grow(&mut s.r, steps * n * STEP_OUTPUTS);
+        let mlp = &mut s.mlp[..steps * n * h];
+        self.mlp_in.forward(isa, hidden, mlp, q);
+        relu(mlp);
+        let r = &mut s.r[..steps * n * STEP_OUTPUTS];
+        self.mlp_out.forward(isa, mlp, r, q);
+
+        grow(&mut s.logits, b * MANEUVERS);
+        let logits = &mut s.logits[..b * MANEUVERS];
+        if let Some((lateral, longitudinal)) = &self.heads {
+            for i in 0..b {
+                let c = &context[i * d..(i + 1) * d];
+                let (lat, lon) = logits[i * MANEUVERS..(i + 1) * MANEUVERS].split_at_mut(LATERAL);
+                lateral.forward(isa, c, lat, q);
+                longitudinal.forward(isa, c, lon, q);
+                log_softmax(lat);
+                log_softmax(lon);
+            }
+        }
+        for (i, (p, &id)) in out.iter_mut().zip(ids).enumerate().take(b) {
+            p.reset(id, m as u32);
+            let v = [velocity[i * 2], velocity[i * 2 + 1]];
+            for mode in 0..m {
+                p.probabilities[mode] = if m == MODES {
+                    let l = &logits[i * MANEUVERS..(i + 1) * MANEUVERS];
+                    (l[mode / LONGITUDINAL] + l[LATERAL + mode % LONGITUDINAL]).exp()
+                } else {
+                    1.0
+                };
+                for k in 0..steps {
+                    let t = (k + 1) as f32 * STEP_SECONDS;
+                    let r = &r[(k * n + i * m + mode) * STEP_OUTPUTS..][..STEP_OUTPUTS];
+                    let spread = t + STEP_SECONDS;
+                    p.modes[mode][k] = GaussianStep {
+                        mu_s: v[0] * t + r[0] * t,
+                        mu_d: v[1] * t + r[1] * t,
+                        sigma_s: math::exp::<false>(r[2].clamp(-6.0, 4.0)) * spread,
+                        sigma_d: math::exp::<false>(r[3].clamp(-6.0, 4.0)) * spread,
+                        rho: 0.95 * math::tanh::<false>(r[4]),
+                    };
+                }
+            }
+        }
+    }
+}

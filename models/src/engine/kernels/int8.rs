@@ -1,0 +1,247 @@
+//! int8 matrix products: symmetric int8 weights per output channel, activations quantised per
+//! row at run time, products accumulated in i32 and scaled back to f32.
+//!
+//! With `x ≈ s_x q_x` (one scale per row) and `W[:, n] ≈ s_n q_n` (one per column),
+//! `y[n] = s_x s_n sum_k q_x[k] q_n[k] + b[n]`. Both `q` are in `[-127, 127]`, so no
+//! instruction below can saturate, and every path gives the same integers:
+//! - AVX-512 VNNI: `vpdpbusd` multiplies unsigned by signed bytes, so the row is shifted to
+//!   `q_x + 128` and `128 sum_k q_n[k]` (kept per column) is subtracted once;
+//! - AVX2: `vpmaddubsw(|q_n|, q_x sign(q_n))` gives pairs of at most `2 * 127 * 127` (no i16
+//!   saturation), `vpmaddwd` with ones sums them into i32;
+//! - portable: plain i32 loops.
+//!
+//! Weights are packed `[ceil(k / 4), n16, 4]` (`n16` = `n` rounded up to 16, zero padded): four
+//! consecutive `k` of one column are one 32-bit lane.
+
+use super::Isa;
+
+/// One layer's weights in int8, packed for the kernels.
+#[derive(Debug, Clone)]
+pub struct QuantWeights {
+    /// Inner dimension.
+    pub k: usize,
+    /// Output columns.
+    pub n: usize,
+    /// Groups of four along `k`.
+    k4: usize,
+    /// `n` rounded up to a multiple of 16.
+    n16: usize,
+    /// `[k4, n16, 4]`.
+    packed: Vec<i8>,
+    /// Scale of each column, `[n16]` (0 in the padding).
+    scales: Vec<f32>,
+    /// `128 * sum_k q[k, n]`, `[n16]`: the VNNI path's correction for its unsigned shift.
+    shifted_sums: Vec<i32>,
+}
+
+/// Rounds `x / scale` into `[-127, 127]`.
+fn quantize(x: f32, inverse_scale: f32) -> i8 {
+    (x * inverse_scale).round().clamp(-127.0, 127.0) as i8
+}
+
+impl QuantWeights {
+    /// Quantises `w [k, n]` (row-major, `y = x w`), each column with its own scale
+    /// `max_k |w[k, n]| / 127`.
+    pub fn new(w: &[f32], k: usize, n: usize) -> QuantWeights {
+        assert_eq!(w.len(), k * n, "weights shape");
+        let (k4, n16) = (k.div_ceil(4), n.div_ceil(16) * 16);
+        let mut scales = vec![0f32; n16];
+        let mut packed = vec![0i8; k4 * n16 * 4];
+        let mut shifted_sums = vec![0i32; n16];
+        for j in 0..n {
+            let max = (0..k).map(|kk| w[kk * n + j].abs()).fold(0f32, f32::max);
+            let scale = if max > 0.0 { max / 127.0 } else { 1.0 };
+            scales[j] = scale;
+            for kk in 0..k {
+                let q = quantize(w[kk * n + j], 1.0 / scale);
+                packed[((kk / 4) * n16 + j) * 4 + kk % 4] = q;
+                shifted_sums[j] += 128 * i32::from(q);
+            }
+        }
+        QuantWeights { k, n, k4, n16, packed, scales, shifted_sums }
+    }
+
+    /// The padded row length of quantised activations: `k` rounded up to 4.
+    pub fn row_len(&self) -> usize {
+        self.k4 * 4
+    }
+}
+
+/// Quantises `x [rows, k]` per row into `q [rows, k4 * 4]` (zero padded) and `scales [rows]`.
+pub fn quantize_rows(x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
+    let padded = k.div_ceil(4) * 4;
+    for ((row, qr), s) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(scales.iter_mut()) {
+        let max = row.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let scale = if max > 0.0 && max.is_finite() { max / 127.0 } else { 1.0 };
+        let inverse = 1.0 / scale;
+        for (qv, &v) in qr.iter_mut().zip(row) {
+            *qv = quantize(v, inverse);
+        }
+        qr[k..].fill(0);
+        *s = scale;
+    }
+}
+
+/// `out [rows, n] = (q [rows, k4 * 4] · W) * scales_x * scales_w + bias`, from rows quantised
+/// by [`quantize_rows`]. `acc` is scratch of at least `w.n16` i32.
+///
+/// # Panics
+/// If the lengths do not fit.
+pub fn matmul(
+    isa: Isa,
+    q: &[i8],
+    row_scales: &[f32],
+    w: &QuantWeights,
+    bias: Option<&[f32]>,
+    out: &mut [f32],
+    acc: &mut [i32],
+) {
+    let (k4, n16, n) = (w.k4, w.n16, w.n);
+    let rows = out.len() / n;
+    assert!(q.len() >= rows * k4 * 4 && row_scales.len() >= rows && acc.len() >= n16, "int8 matmul shapes");
+    for r in 0..rows {
+        let qr = &q[r * k4 * 4..(r + 1) * k4 * 4];
+        let acc = &mut acc[..n16];
+        match isa {
+            // SAFETY: `Isa::detect` chose these only where the CPU has the features.
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx512Vnni => unsafe { x86::row_vnni(qr, w, acc) },
+            #[cfg(target_arch = "x86_64")]
+            Isa::Avx2 => unsafe { x86::row_avx2(qr, w, acc) },
+            _ => row_portable(qr, w, acc),
+        }
+        let s = row_scales[r];
+        let o = &mut out[r * n..(r + 1) * n];
+        for j in 0..n {
+            o[j] = acc[j] as f32 * (s * w.scales[j]) + bias.map_or(0.0, |b| b[j]);
+        }
+    }
+}
+
+fn row_portable(q: &[i8], w: &QuantWeights, acc: &mut [i32]) {
+    acc.fill(0);
+    for (g, x) in q.chunks_exact(4).enumerate() {
+        let block = &w.packed[g * w.n16 * 4..(g + 1) * w.n16 * 4];
+        for (a, wv) in acc.iter_mut().zip(block.chunks_exact(4)) {
+            *a += (0..4).map(|j| i32::from(x[j]) * i32::from(wv[j])).sum::<i32>();
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    use super::QuantWeights;
+
+    /// One row on AVX-512 VNNI: up to four 16-column blocks at a time, one accumulator each.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
+    pub(super) fn row_vnni(q: &[i8], w: &QuantWeights, acc: &mut [i32]) {
+        let blocks = w.n16 / 16;
+        let flip = _mm512_set1_epi32(0x8080_8080u32 as i32);
+        let mut b = 0;
+        while b < blocks {
+            let width = (blocks - b).min(4);
+            let mut sum = [_mm512_setzero_si512(); 4];
+            for (g, x) in q.chunks_exact(4).enumerate() {
+                let x = i32::from_le_bytes([x[0] as u8, x[1] as u8, x[2] as u8, x[3] as u8]);
+                let x = _mm512_xor_si512(_mm512_set1_epi32(x), flip);
+                for (i, s) in sum.iter_mut().enumerate().take(width) {
+                    let at = (g * w.n16 + (b + i) * 16) * 4;
+                    let wv: &[i8; 64] = w.packed[at..at + 64].try_into().expect("64 bytes");
+                    // SAFETY: `wv` is 64 readable bytes; unaligned loads are allowed.
+                    let wv = unsafe { _mm512_loadu_si512(wv.as_ptr().cast()) };
+                    *s = _mm512_dpbusd_epi32(*s, x, wv);
+                }
+            }
+            for (i, s) in sum.iter().enumerate().take(width) {
+                let at = (b + i) * 16;
+                let shift: &[i32; 16] = w.shifted_sums[at..at + 16].try_into().expect("16 lanes");
+                // SAFETY: `shift` is 16 readable i32.
+                let total = _mm512_sub_epi32(*s, unsafe { _mm512_loadu_si512(shift.as_ptr().cast()) });
+                let out: &mut [i32; 16] = (&mut acc[at..at + 16]).try_into().expect("16 lanes");
+                // SAFETY: `out` is 16 writable i32.
+                unsafe { _mm512_storeu_si512(out.as_mut_ptr().cast(), total) };
+            }
+            b += width;
+        }
+    }
+
+    /// One row on AVX2: 8-column blocks, four at a time.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn row_avx2(q: &[i8], w: &QuantWeights, acc: &mut [i32]) {
+        let blocks = w.n16 / 8;
+        let ones = _mm256_set1_epi16(1);
+        let mut b = 0;
+        while b < blocks {
+            let width = (blocks - b).min(4);
+            let mut sum = [_mm256_setzero_si256(); 4];
+            for (g, x) in q.chunks_exact(4).enumerate() {
+                let x = _mm256_set1_epi32(i32::from_le_bytes([x[0] as u8, x[1] as u8, x[2] as u8, x[3] as u8]));
+                for (i, s) in sum.iter_mut().enumerate().take(width) {
+                    let at = (g * w.n16 + (b + i) * 8) * 4;
+                    let wv: &[i8; 32] = w.packed[at..at + 32].try_into().expect("32 bytes");
+                    // SAFETY: `wv` is 32 readable bytes; unaligned loads are allowed.
+                    let wv = unsafe { _mm256_loadu_si256(wv.as_ptr().cast()) };
+                    let pairs = _mm256_maddubs_epi16(_mm256_abs_epi8(wv), _mm256_sign_epi8(x, wv));
+                    *s = _mm256_add_epi32(*s, _mm256_madd_epi16(pairs, ones));
+                }
+            }
+            for (i, s) in sum.iter().enumerate().take(width) {
+                let at = (b + i) * 8;
+                let out: &mut [i32; 8] = (&mut acc[at..at + 8]).try_into().expect("8 lanes");
+                // SAFETY: `out` is 8 writable i32.
+                unsafe { _mm256_storeu_si256(out.as_mut_ptr().cast(), *s) };
+            }
+            b += width;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn case() -> (Vec<f32>, Vec<f32>, Vec<f32>, usize, usize, usize) {
+        let (rows, k, n) = (5, 38, 37);
+        let x: Vec<f32> = (0..rows * k).map(|i| ((i * 37 % 101) as f32 - 50.0) / 25.0).collect();
+        let w: Vec<f32> = (0..k * n).map(|i| ((i * 53 % 97) as f32 - 48.0) / 40.0).collect();
+        let b: Vec<f32> = (0..n).map(|j| j as f32 * 0.01).collect();
+        (x, w, b, rows, k, n)
+    }
+
+    /// Every instruction set gives exactly the portable integers, and the result is within the
+    /// quantisation error of the f32 product (a relative 2 % of the output range here).
+    #[test]
+    fn every_instruction_set_gives_the_same_integers_close_to_f32() {
+        let (x, w, b, rows, k, n) = case();
+        let qw = QuantWeights::new(&w, k, n);
+        let mut q = vec![0i8; rows * qw.row_len()];
+        let mut s = vec![0f32; rows];
+        quantize_rows(&x, k, &mut q, &mut s);
+        let mut acc = vec![0i32; 64];
+        let mut reference = vec![0f32; rows * n];
+        matmul(Isa::Portable, &q, &s, &qw, Some(&b), &mut reference, &mut acc);
+        for isa in Isa::available() {
+            let mut out = vec![0f32; rows * n];
+            matmul(isa, &q, &s, &qw, Some(&b), &mut out, &mut acc);
+            assert_eq!(out, reference, "{isa:?}");
+        }
+        let mut exact = vec![0f32; rows * n];
+        super::super::f32::matmul(Isa::Portable, &x, k, &w, Some(&b), &mut exact);
+        let range = exact.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let worst = exact.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+        assert!(worst < 0.02 * range, "{worst} of {range}");
+    }
+
+    /// A zero row has scale 1 and gives the bias alone.
+    #[test]
+    fn a_zero_row_gives_the_bias() {
+        let qw = QuantWeights::new(&[0.5, -0.25, 1.0, 2.0], 2, 2);
+        let (mut q, mut s) = (vec![0i8; 4], vec![0f32; 1]);
+        quantize_rows(&[0.0, 0.0], 2, &mut q, &mut s);
+        let mut out = vec![0f32; 2];
+        matmul(Isa::detect(), &q, &s, &qw, Some(&[3.0, 4.0]), &mut out, &mut [0i32; 16]);
+        assert_eq!((s[0], out), (1.0, vec![3.0, 4.0]));
+    }
+}

@@ -1,0 +1,91 @@
+//! A linear layer `y = x W + b` in the engine's precision: f32, or int8 weights with int8
+//! activations quantised per row (see [`super::kernels::int8`]).
+
+use super::kernels::{Isa, f32 as kf32, int8};
+
+/// Numbers the engine computes with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Precision {
+    /// f32 everywhere: the reference that must match burn's forward.
+    F32,
+    /// int8 weights (symmetric, per output channel) and activations (per row, at run time) in
+    /// every matrix product; element-wise work, attention scores and norms stay f32.
+    Int8,
+}
+
+impl Precision {
+    /// `f32` or `int8`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Precision::F32 => "f32",
+            Precision::Int8 => "int8",
+        }
+    }
+}
+
+/// Scratch the int8 path needs per call: quantised rows, their scales, one row of i32 sums.
+#[derive(Debug, Default)]
+pub struct QuantScratch {
+    rows: Vec<i8>,
+    scales: Vec<f32>,
+    acc: Vec<i32>,
+}
+
+impl QuantScratch {
+    /// Makes room for `rows` rows of `k` inputs and `n` outputs. The engine calls it for its
+    /// largest layer at its configured capacity when it is built, so serving never allocates.
+    pub fn reserve(&mut self, rows: usize, k: usize, n: usize) {
+        grow(&mut self.rows, rows * k.div_ceil(4) * 4);
+        grow(&mut self.scales, rows);
+        grow(&mut self.acc, n.div_ceil(16) * 16);
+    }
+}
+
+/// Lengthens `v` to `len` zeros when it is shorter (a no-op once warmed up).
+pub(crate) fn grow<T: Clone + Default>(v: &mut Vec<T>, len: usize) {
+    if v.len() < len {
+        v.resize(len, T::default());
+    }
+}
+
+/// A linear layer.
+#[derive(Debug, Clone)]
+pub struct Linear {
+    /// Inputs.
+    pub k: usize,
+    /// Outputs.
+    pub n: usize,
+    /// `W [k, n]`, f32 (kept in both precisions: the reference and the source of `quant`).
+    pub weight: Vec<f32>,
+    /// `b [n]`.
+    pub bias: Option<Vec<f32>>,
+    quant: Option<int8::QuantWeights>,
+}
+
+impl Linear {
+    /// A layer of `weight [k, n]` and `bias [n]` computing in `precision`.
+    pub fn new(weight: Vec<f32>, bias: Option<Vec<f32>>, k: usize, n: usize, precision: Precision) -> Linear {
+        let quant = (precision == Precision::Int8).then(|| int8::QuantWeights::new(&weight, k, n));
+        Linear { k, n, weight, bias, quant }
+    }
+
+    /// `out [rows, n] = x [rows, k] W + b`.
+    pub fn forward(&self, isa: Isa, x: &[f32], out: &mut [f32], scratch: &mut QuantScratch) {
+        match &self.quant {
+            None => kf32::matmul(isa, x, self.k, &self.weight, self.bias.as_deref(), out),
+            Some(q) => {
+                let rows = x.len() / self.k;
+                scratch.reserve(rows, self.k, self.n);
+                let (qr, qs) = (&mut scratch.rows[..rows * q.row_len()], &mut scratch.scales[..rows]);
+                int8::quantize_rows(x, self.k, qr, qs);
+                int8::matmul(isa, qr, qs, q, self.bias.as_deref(), out, &mut scratch.acc);
+            }
+        }
+    }
+
+    /// Multiply-accumulates of one row.
+    pub fn macs(&self) -> usize {
+        self.k * self.n
+    }
+}

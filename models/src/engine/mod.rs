@@ -1,0 +1,207 @@
+//! The inference engine: the cognitive network of [`crate::net`] on host memory, in f32 or int8,
+//! for serving. It loads the same weights (`model.safetensors`, sizes from the model card) and
+//! mirrors `net/` block for block, in files of the same names:
+//!
+//! | paper | burn (`net/`) | engine (`engine/`) |
+//! | --- | --- | --- |
+//! | 4.1 QSA | `safety.rs` | [`safety`] |
+//! | 4.1 DBP | `behaviour.rs` | [`behaviour`] (the LSTM once per distinct agent of the frame) |
+//! | 4.2 Priority-Aware | `priority.rs` | [`priority`] |
+//! | 4.3 Leanformer | `leanformer.rs` | [`leanformer`] |
+//! | 4.4 Decoder | `decoder.rs` | [`decoder`] (context projected once per target, modes batched) |
+//! | shared tail, LSTM | `attention.rs`, `lstm.rs` | [`attention`], [`lstm`] |
+//! | inputs | `input.rs` (`Batch`, padded) | [`input`] (`Packed`, no padding) |
+//!
+//! What differs is how the work is laid out, not what is computed: windows are packed by their
+//! real agents (no padding rows), every matrix product covers all rows of the frame at once (all
+//! targets, all agents, all nine modes), work that depends on one agent alone runs once per
+//! agent, and buffers keep their size from frame to frame. [`kernels`] holds the matrix
+//! products and element-wise functions, chosen at run time for the CPU.
+//!
+//! ```no_run
+//! use cogtraj_models::engine::{Engine, Precision};
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let mut engine = Engine::load("models/weights/cognitive".as_ref(), Precision::Int8)?;
+//! # let samples: Vec<cogtraj_models::net::input::Sample> = Vec::new();
+//! let mut out = vec![cogtraj_proto::TargetPrediction::default(); samples.len()];
+//! let refs: Vec<&_> = samples.iter().collect();
+//! let ids: Vec<u32> = samples.iter().map(|s| s.vehicles[0]).collect();
+//! engine.forward(&refs, &ids, &mut out);
+//! # Ok(()) }
+//! ```
+
+pub mod attention;
+pub mod behaviour;
+pub mod decoder;
+pub mod input;
+pub mod kernels;
+pub mod leanformer;
+pub mod linear;
+pub mod lstm;
+pub mod norm;
+pub mod priority;
+pub mod safety;
+pub mod tensors;
+
+use std::path::Path;
+
+use cogtraj_proto::TargetPrediction;
+
+use crate::net::NetworkConfig;
+use crate::net::input::{InputScale, Sample};
+use crate::weights::{self, SAFETENSORS_FILE};
+use behaviour::{BehaviourEncoder, BehaviourScratch};
+use decoder::{Decoder, DecoderScratch};
+use input::Packed;
+pub use kernels::Isa;
+use leanformer::{Leanformer, LeanformerScratch};
+pub use linear::Precision;
+use linear::{QuantScratch, grow};
+use priority::{PriorityEncoder, PriorityScratch};
+use safety::{SafetyEncoder, SafetyScratch};
+pub use tensors::EngineError;
+
+/// The cognitive network, ready to serve.
+#[derive(Debug)]
+pub struct Engine {
+    /// QSA encoder (absent in ablation B).
+    pub safety: Option<SafetyEncoder>,
+    /// DBP encoder (absent in ablations A and B).
+    pub behaviour: Option<BehaviourEncoder>,
+    /// Priority-Aware encoder.
+    pub priority: PriorityEncoder,
+    /// Leanformer (its fusion is used even without the attention).
+    pub interaction: Leanformer,
+    /// Whether the Leanformer's attention runs (off in ablation D).
+    pub interact: bool,
+    /// Decoder.
+    pub decoder: Decoder,
+    /// Input standardisation from the model card.
+    pub scale: InputScale,
+    /// The model card's name.
+    pub name: String,
+    precision: Precision,
+    isa: Isa,
+    scratch: Scratch,
+}
+
+/// Every buffer of one forward pass, kept from frame to frame.
+#[derive(Debug, Default)]
+struct Scratch {
+    packed: Packed,
+    safety: SafetyScratch,
+    behaviour: BehaviourScratch,
+    priority: PriorityScratch,
+    leanformer: LeanformerScratch,
+    decoder: DecoderScratch,
+    quant: QuantScratch,
+    /// QSA, DBP and priority tokens side by side, `[rows, streams * d]`.
+    streams: Vec<f32>,
+    stream: Vec<f32>,
+    tokens: Vec<f32>,
+    context: Vec<f32>,
+}
+
+impl Engine {
+    /// Builds the engine from a weights directory (`model.json` for the sizes and input
+    /// scale, `model.safetensors` for the tensors) computing in `precision`, on the best
+    /// instruction set of this CPU.
+    ///
+    /// # Errors
+    /// [`EngineError`] naming the file and the problem: missing, truncated or foreign files,
+    /// a tensor missing or of the wrong shape, a card that is not the cognitive network.
+    pub fn load(dir: &Path, precision: Precision) -> Result<Engine, EngineError> {
+        Self::load_with(dir, precision, Isa::detect())
+    }
+
+    /// [`Engine::load`] on a given instruction set (tests compare them).
+    ///
+    /// # Errors
+    /// As [`Engine::load`].
+    pub fn load_with(dir: &Path, precision: Precision, isa: Isa) -> Result<Engine, EngineError> {
+        let card_path = dir.join(weights::CARD_FILE);
+        let card = weights::ModelCard::read(&card_path)?;
+        let NetworkConfig::Cognitive(config) = &card.network else {
+            return Err(EngineError::Unsupported {
+                path: card_path,
+                problem: "the engine serves the cognitive network, this card holds the LSTM baseline".into(),
+            });
+        };
+        let t = tensors::Tensors::read(&dir.join(SAFETENSORS_FILE), "Cognitive")?;
+        let (d, heads, sw, p) = (config.d_model, config.heads, &config.switches, precision);
+        let behaviour = sw.safety_module && sw.behaviour_profiling;
+        let streams = 1 + usize::from(sw.safety_module) + usize::from(behaviour);
+        Ok(Engine {
+            safety: sw.safety_module.then(|| SafetyEncoder::load(&t, d, heads, p)).transpose()?,
+            behaviour: behaviour.then(|| BehaviourEncoder::load(&t, d, config.d_behaviour, heads, p)).transpose()?,
+            priority: PriorityEncoder::load(&t, d, config.d_priority, heads, p)?,
+            interaction: Leanformer::load(&t, streams, d, heads, p)?,
+            interact: sw.interaction,
+            decoder: Decoder::load(&t, d, config.d_decoder, config.decoder_groups, sw.multimodal, p)?,
+            scale: card.scale.clone(),
+            name: card.name.clone(),
+            precision,
+            isa,
+            scratch: Scratch::default(),
+        })
+    }
+
+    /// The precision the engine computes in.
+    pub fn precision(&self) -> Precision {
+        self.precision
+    }
+
+    /// The instruction set the kernels run on.
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
+
+    /// Predicts the windows `samples` (one per target, ids `ids`), writing `out[i]` as offsets
+    /// from target `i`'s current position (metres, road frame), like [`crate::net::to_predictions`]
+    /// with zero positions.
+    ///
+    /// # Panics
+    /// If `ids` or `out` are shorter than `samples`.
+    pub fn forward(&mut self, samples: &[&Sample], ids: &[u32], out: &mut [TargetPrediction]) {
+        assert!(ids.len() >= samples.len() && out.len() >= samples.len(), "one id and one slot per sample");
+        if samples.is_empty() {
+            return;
+        }
+        let (isa, s) = (self.isa, &mut self.scratch);
+        s.packed.fill(samples, &self.scale);
+        let input = &s.packed;
+        let (rows, b, d) = (input.rows, input.windows, self.interaction.fuse.n);
+        let streams = self.interaction.fuse.k / d;
+        grow(&mut s.streams, rows * streams * d);
+        grow(&mut s.stream, rows * d);
+        grow(&mut s.tokens, rows * d);
+        grow(&mut s.context, b * d);
+        // Streams in the order of the fusion: DBP, QSA, priority.
+        let mut column = 0;
+        let place = |streams_buf: &mut [f32], token: &[f32], column: &mut usize| {
+            for r in 0..rows {
+                let at = (r * streams + *column) * d;
+                streams_buf[at..at + d].copy_from_slice(&token[r * d..(r + 1) * d]);
+            }
+            *column += 1;
+        };
+        if let Some(safety) = &self.safety {
+            let q = &mut s.tokens[..rows * d];
+            safety.forward(isa, input, q, &mut s.safety, &mut s.quant);
+            if let Some(behaviour) = &self.behaviour {
+                let token = &mut s.stream[..rows * d];
+                behaviour.forward(isa, input, q, token, &mut s.behaviour, &mut s.quant);
+                place(&mut s.streams, token, &mut column);
+            }
+            place(&mut s.streams, q, &mut column);
+        }
+        let token = &mut s.stream[..rows * d];
+        self.priority.forward(isa, input, token, &mut s.priority, &mut s.quant);
+        place(&mut s.streams, token, &mut column);
+        let tokens = &mut s.tokens[..rows * d];
+        self.interaction.fuse(isa, &s.streams[..rows * streams * d], tokens, &mut s.quant);
+        let context = &mut s.context[..b * d];
+        self.interaction.forward(isa, input, tokens, self.interact, context, &mut s.leanformer, &mut s.quant);
+        self.decoder.forward(isa, context, &input.velocity[..b * 2], ids, out, &mut s.decoder, &mut s.quant);
+    }
+}

@@ -1,0 +1,60 @@
+//! Priority-Aware encoder, as [`crate::net::priority`]: the LSTM over each row's `S` and `P`
+//! (pair-specific, so one sequence per packed row), `relu(e W_e)`, then the attention tail.
+
+use super::attention::{AgentAttention, TailScratch, relu};
+use super::input::Packed;
+use super::kernels::Isa;
+use super::linear::{Linear, QuantScratch, grow};
+use super::lstm::{Lstm, LstmScratch, Projected};
+use super::tensors::{EngineError, Tensors};
+use super::Precision;
+use crate::data::windows::HISTORY;
+use crate::net::input::PRIORITY_INPUTS;
+
+/// The Priority-Aware encoder.
+#[derive(Debug, Clone)]
+pub struct PriorityEncoder {
+    /// The LSTM over `[S, P]`.
+    pub lstm: Lstm,
+    /// `W_e`: `[h, d]`.
+    pub embed: Linear,
+    /// Attention, GLU, MLP, LayerNorm.
+    pub tail: AgentAttention,
+}
+
+/// Working memory of the priority encoder.
+#[derive(Debug, Default)]
+pub struct PriorityScratch {
+    projected: Vec<f32>,
+    lstm: LstmScratch,
+    x: Vec<f32>,
+    tail: TailScratch,
+}
+
+impl PriorityEncoder {
+    /// Reads `priority.{lstm,embed,tail}`.
+    ///
+    /// # Errors
+    /// As [`Tensors::get`].
+    pub fn load(t: &Tensors, d: usize, h: usize, heads: usize, p: Precision) -> Result<PriorityEncoder, EngineError> {
+        Ok(PriorityEncoder {
+            lstm: Lstm::load(t, "priority.lstm", PRIORITY_INPUTS, h, p)?,
+            embed: t.linear("priority.embed", h, d, true, p)?,
+            tail: AgentAttention::load(t, "priority.tail", d, heads, p)?,
+        })
+    }
+
+    /// The priority token of every packed row, `out [rows, d]`.
+    pub fn forward(&self, isa: Isa, input: &Packed, out: &mut [f32], s: &mut PriorityScratch, q: &mut QuantScratch) {
+        let (rows, h, d) = (input.rows, self.lstm.recurrence.d_hidden, self.embed.n);
+        grow(&mut s.projected, HISTORY * rows * 4 * h);
+        let projected = &mut s.projected[..HISTORY * rows * 4 * h];
+        self.lstm.input.forward(isa, &input.priority[..HISTORY * rows * PRIORITY_INPUTS], projected, q);
+        let e = self.lstm.recurrence.run(isa, Projected::PerStep(projected), rows, HISTORY, None, &mut s.lstm, q);
+        grow(&mut s.x, rows * d);
+        let x = &mut s.x[..rows * d];
+        self.embed.forward(isa, e, x, q);
+        relu(x);
+        self.tail.forward(isa, x, |r| input.window_of_row(r), out, &mut s.tail, q);
+    }
+}

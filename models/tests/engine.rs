@@ -1,0 +1,174 @@
+//! The inference engine against burn's forward on the same weights (the shipped model):
+//! engine-f32 must give every output within 1e-4 (absolute; relative for the sigmas) on every
+//! instruction set of this CPU, and engine-int8 must keep the RMSE at every horizon and the
+//! minADE within 2 % of f32. Run on synthetic traffic (always), on SUMO traffic (generated here),
+//! and on the real US-101 maps when `../shared` is there.
+
+mod support;
+
+use std::path::{Path, PathBuf};
+
+use burn::tensor::Device;
+use cogtraj_models::data::State;
+use cogtraj_models::data::sumo::{self, SumoSpec};
+use cogtraj_models::data::windows::{Dataset, DatasetSpec, FUTURE};
+use cogtraj_models::engine::{Engine, EngineError, Isa, Precision};
+use cogtraj_models::eval::{Accumulator, Report};
+use cogtraj_models::net::input::{Batch, Sample, samples};
+use cogtraj_models::net::to_predictions;
+use cogtraj_models::weights;
+use cogtraj_proto::TargetPrediction;
+
+const BATCH: usize = 64;
+
+fn shipped() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights/cognitive")
+}
+
+fn windows_of(dataset: &Dataset, most: usize) -> Vec<Sample> {
+    let step = dataset.windows.len().div_ceil(most).max(1);
+    let windows: Vec<_> = dataset.windows.iter().step_by(step).collect();
+    samples(dataset, &windows, None, |_| {}).expect("finite recordings")
+}
+
+fn burn_forward(samples: &[Sample]) -> Vec<TargetPrediction> {
+    let device = Device::flex();
+    let (network, card) = weights::load(&shipped(), &device).expect("shipped weights");
+    let mut out = Vec::new();
+    for chunk in samples.chunks(BATCH) {
+        let refs: Vec<&Sample> = chunk.iter().collect();
+        let ids: Vec<u32> = chunk.iter().map(|s| s.vehicles[0]).collect();
+        let output = network.forward(&Batch::new(&refs, &card.scale, &device));
+        out.extend(to_predictions(&output, &vec![[0.0; 2]; chunk.len()], &ids));
+    }
+    out
+}
+
+fn engine_forward(engine: &mut Engine, samples: &[Sample]) -> Vec<TargetPrediction> {
+    let mut out = vec![TargetPrediction::default(); samples.len()];
+    for (chunk, slots) in samples.chunks(BATCH).zip(out.chunks_mut(BATCH)) {
+        let refs: Vec<&Sample> = chunk.iter().collect();
+        let ids: Vec<u32> = chunk.iter().map(|s| s.vehicles[0]).collect();
+        engine.forward(&refs, &ids, slots);
+    }
+    out
+}
+
+/// The largest differences over every output: (means m, sigmas relative, correlations,
+/// probabilities).
+fn worst_difference(a: &[TargetPrediction], b: &[TargetPrediction]) -> [f32; 4] {
+    let mut worst = [0f32; 4];
+    for (p, q) in a.iter().zip(b) {
+        assert_eq!((p.agent_id, p.mode_count), (q.agent_id, q.mode_count));
+        for m in 0..p.mode_count as usize {
+            worst[3] = worst[3].max((p.probabilities[m] - q.probabilities[m]).abs());
+            for (x, y) in p.modes[m].iter().zip(&q.modes[m]) {
+                worst[0] = worst[0].max((x.mu_s - y.mu_s).abs()).max((x.mu_d - y.mu_d).abs());
+                let rel = |u: f32, v: f32| (u - v).abs() / v.abs().max(1e-6);
+                worst[1] = worst[1].max(rel(x.sigma_s, y.sigma_s)).max(rel(x.sigma_d, y.sigma_d));
+                worst[2] = worst[2].max((x.rho - y.rho).abs());
+            }
+        }
+    }
+    worst
+}
+
+fn assert_f32_parity(samples: &[Sample], what: &str) {
+    assert!(samples.len() > 50, "{what}: only {} windows", samples.len());
+    let reference = burn_forward(samples);
+    for isa in Isa::available() {
+        let mut engine = Engine::load_with(&shipped(), Precision::F32, isa).expect("shipped weights");
+        let worst = worst_difference(&engine_forward(&mut engine, samples), &reference);
+        eprintln!("{what}, {} windows, {isa:?}: worst mu {:.2e} m, sigma {:.2e} (relative), rho {:.2e}, p {:.2e}",
+            samples.len(), worst[0], worst[1], worst[2], worst[3]);
+        assert!(worst.iter().all(|&w| w <= 1e-4), "{what} on {isa:?}: {worst:?}");
+    }
+}
+
+/// The evaluation protocol on predictions given as offsets from each target's position.
+fn evaluate(samples: &[Sample], predictions: &[TargetPrediction]) -> Report {
+    let mut acc = Accumulator::default();
+    for (s, p) in samples.iter().zip(predictions) {
+        let [s0, d0] = s.position();
+        let mut absolute = *p;
+        for mode in &mut absolute.modes {
+            for step in mode.iter_mut() {
+                (step.mu_s, step.mu_d) = (step.mu_s + s0, step.mu_d + d0);
+            }
+        }
+        let future: [Option<State>; FUTURE] = std::array::from_fn(|k| {
+            s.future[k].map(|[ds, dd]| State { s: s0 + ds, d: d0 + dd, v_s: 0.0, v_d: 0.0, a_s: 0.0, a_d: 0.0, lane: 0 })
+        });
+        acc.add(&absolute, &future);
+    }
+    acc.report()
+}
+
+fn assert_int8_accuracy(samples: &[Sample], what: &str) {
+    let f32 = engine_forward(&mut Engine::load(&shipped(), Precision::F32).unwrap(), samples);
+    let int8 = engine_forward(&mut Engine::load(&shipped(), Precision::Int8).unwrap(), samples);
+    let (a, b) = (evaluate(samples, &f32), evaluate(samples, &int8));
+    eprintln!("{what}: f32 RMSE {:?} minADE {:.4}; int8 RMSE {:?} minADE {:.4}", a.rmse, a.min_ade, b.rmse, b.min_ade);
+    for h in 0..5 {
+        let ratio = b.rmse[h] / a.rmse[h];
+        assert!((ratio - 1.0).abs() <= 0.02, "{what}: RMSE at {} s: int8 {} against f32 {}", h + 1, b.rmse[h], a.rmse[h]);
+    }
+    assert!((b.min_ade / a.min_ade - 1.0).abs() <= 0.02, "{what}: minADE int8 {} f32 {}", b.min_ade, a.min_ade);
+}
+
+#[test]
+fn engine_f32_matches_burn_on_synthetic_windows() {
+    let dataset = Dataset::build(&[support::synthetic()], DatasetSpec::default());
+    assert_f32_parity(&windows_of(&dataset, 600), "synthetic");
+}
+
+#[test]
+fn engine_matches_burn_and_int8_keeps_accuracy_on_sumo_traffic() {
+    let recordings = {
+        let dir = tempfile::tempdir().unwrap();
+        let venv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.venv/sumo");
+        let spec = SumoSpec { runs: 1, first_seed: 21, seconds: 120.0, warmup_s: 60.0, ..SumoSpec::default() };
+        sumo::generate(&spec, dir.path(), &venv, |_| {}).expect("SUMO runs")
+    };
+    let dataset = Dataset::build(&recordings, DatasetSpec::default());
+    let windows = windows_of(&dataset, 3000);
+    assert_f32_parity(&windows[..600.min(windows.len())], "SUMO");
+    assert_int8_accuracy(&windows, "SUMO");
+}
+
+#[test]
+fn engine_matches_burn_and_int8_keeps_accuracy_on_real_maps() {
+    let Some(dir) = support::shared_commonroad() else { return };
+    let recordings = cogtraj_models::data::read_path(&dir).expect("all files load");
+    let dataset = Dataset::build(&recordings, DatasetSpec::default());
+    let windows = windows_of(&dataset, usize::MAX);
+    assert_f32_parity(&windows, "US-101");
+    assert_int8_accuracy(&windows, "US-101");
+}
+
+/// A missing directory, a truncated tensor file and a file of other shapes are refused, each
+/// with the file named.
+#[test]
+fn bad_weights_are_refused_naming_the_file() {
+    let err = Engine::load(Path::new("/nonexistent/weights"), Precision::Int8).unwrap_err();
+    assert!(err.to_string().contains("/nonexistent/weights/model.json"), "{err}");
+
+    let dir = tempfile::tempdir().unwrap();
+    for file in ["model.json", "model.safetensors"] {
+        std::fs::copy(shipped().join(file), dir.path().join(file)).unwrap();
+    }
+    let tensors = dir.path().join("model.safetensors");
+    let bytes = std::fs::read(&tensors).unwrap();
+    std::fs::write(&tensors, &bytes[..bytes.len() / 2]).unwrap();
+    let err = Engine::load(dir.path(), Precision::F32).unwrap_err();
+    assert!(matches!(err, EngineError::Format { .. }) && err.to_string().contains("model.safetensors"), "{err}");
+
+    // The card says d_model 48: every tensor has the wrong shape for it.
+    std::fs::write(&tensors, &bytes).unwrap();
+    let card = std::fs::read_to_string(dir.path().join("model.json")).unwrap();
+    let resized = card.replacen("\"d_model\": 32", "\"d_model\": 48", 1);
+    assert_ne!(card, resized, "the card names d_model");
+    std::fs::write(dir.path().join("model.json"), resized).unwrap();
+    let err = Engine::load(dir.path(), Precision::F32).unwrap_err();
+    assert!(matches!(err, EngineError::Tensor { .. }) && err.to_string().contains("shape"), "{err}");
+}
