@@ -7,7 +7,7 @@
 
 use super::Precision;
 use super::kernels::{Isa, math};
-use super::linear::{Linear, QuantScratch, grow};
+use super::linear::{Linear, Work, grow};
 use super::norm::LayerNorm;
 use super::tensors::{EngineError, Tensors};
 
@@ -58,7 +58,7 @@ impl Mha {
         groups: impl Fn(usize) -> std::ops::Range<usize>,
         out: &mut [f32],
         s: &mut MhaScratch,
-        qs: &mut QuantScratch,
+        qs: &mut Work,
     ) {
         let d = self.query.n;
         let (nq, rows) = (queries.len() / d, keys_from.len() / d);
@@ -74,6 +74,8 @@ impl Mha {
         for i in 0..nq {
             let group = groups(i);
             let len = group.len();
+            // Scores and the weighted sum of values: 2 d per key.
+            qs.macs += (2 * len * d) as u64;
             grow(&mut s.scores, len);
             for h in 0..self.heads {
                 let q = &s.q[i * d + h * dk..i * d + (h + 1) * dk];
@@ -150,7 +152,7 @@ impl AgentAttention {
         group_of: impl Fn(usize) -> std::ops::Range<usize>,
         out: &mut [f32],
         s: &mut TailScratch,
-        q: &mut QuantScratch,
+        q: &mut Work,
     ) {
         let d = self.gate.k;
         let rows = x.len() / d;

@@ -5,7 +5,7 @@
 use super::attention::{AgentAttention, TailScratch, relu};
 use super::input::Packed;
 use super::kernels::Isa;
-use super::linear::{Linear, QuantScratch, grow};
+use super::linear::{Linear, Work, grow};
 use super::lstm::{Lstm, LstmScratch, Projected};
 use super::tensors::{EngineError, Tensors};
 use super::Precision;
@@ -55,7 +55,7 @@ impl BehaviourEncoder {
         safety: &[f32],
         out: &mut [f32],
         s: &mut BehaviourScratch,
-        q: &mut QuantScratch,
+        q: &mut Work,
     ) {
         let (u, rows, h, d) = (input.unique, input.rows, self.lstm.recurrence.d_hidden, self.join.n);
         grow(&mut s.projected, HISTORY * u * 4 * h);

@@ -11,7 +11,7 @@ use cogtraj_proto::{FUTURE_STEPS, GaussianStep, STEP_SECONDS, TargetPrediction};
 
 use super::attention::relu;
 use super::kernels::{Isa, math};
-use super::linear::{Linear, QuantScratch, grow};
+use super::linear::{Linear, Work, grow};
 use super::lstm::{LstmScratch, Projected, Recurrence};
 use super::norm::GroupNorm;
 use super::tensors::{EngineError, Tensors};
@@ -112,7 +112,7 @@ impl Decoder {
         ids: &[u32],
         out: &mut [TargetPrediction],
         s: &mut DecoderScratch,
-        q: &mut QuantScratch,
+        q: &mut Work,
     ) {
         let (d, h, m, steps) = (self.context.k, self.recurrence.d_hidden, self.modes, FUTURE_STEPS);
         let b = context.len() / d;
@@ -137,7 +137,7 @@ impl Decoder {
         }
         grow(&mut s.hidden, steps * n * h);
         let hidden = &mut s.hidden[..steps * n * h];
-        self.recurrence.run(isa, Projected::Constant(input), n, steps, Some(hidden), &mut s.lstm, q);
+        self.recurrence.run(isa, Projected::Constant(input), n, steps, Some(&mut *hidden), &mut s.lstm, q);
         self.norm.forward(hidden);
         grow(&mut s.mlp, steps * n * h);
         grow(&mut s.r, steps * n * STEP_OUTPUTS);

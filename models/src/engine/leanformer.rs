@@ -5,7 +5,7 @@
 use super::attention::{Mha, MhaScratch, relu};
 use super::input::Packed;
 use super::kernels::Isa;
-use super::linear::{Linear, QuantScratch, grow};
+use super::linear::{Linear, Work, grow};
 use super::norm::LayerNorm;
 use super::tensors::{EngineError, Tensors};
 use super::Precision;
@@ -54,7 +54,7 @@ impl Leanformer {
 
     /// The fused tokens of the concatenated streams `streams [rows, streams * d]` into
     /// `out [rows, d]`.
-    pub fn fuse(&self, isa: Isa, streams: &[f32], out: &mut [f32], q: &mut QuantScratch) {
+    pub fn fuse(&self, isa: Isa, streams: &[f32], out: &mut [f32], q: &mut Work) {
         self.fuse.forward(isa, streams, out, q);
     }
 
@@ -69,7 +69,7 @@ impl Leanformer {
         interact: bool,
         out: &mut [f32],
         s: &mut LeanformerScratch,
-        q: &mut QuantScratch,
+        q: &mut Work,
     ) {
         let (b, d) = (input.windows, self.fuse.n);
         grow(&mut s.targets, b * d);

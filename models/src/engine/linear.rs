@@ -24,21 +24,29 @@ impl Precision {
     }
 }
 
-/// Scratch the int8 path needs per call: quantised rows, their scales, one row of i32 sums.
+/// What every layer call of a forward pass shares: the int8 path's scratch (quantised rows,
+/// their scales, one row of i32 sums) and the count of multiply-accumulates performed.
 #[derive(Debug, Default)]
-pub struct QuantScratch {
+pub struct Work {
     rows: Vec<i8>,
     scales: Vec<f32>,
     acc: Vec<i32>,
+    /// f32 outputs of a narrow layer padded to [`NARROW`] columns.
+    wide: Vec<f32>,
+    /// Multiply-accumulates performed since the count was last reset.
+    pub macs: u64,
 }
 
-impl QuantScratch {
+impl Work {
     /// Makes room for `rows` rows of `k` inputs and `n` outputs. The engine calls it for its
     /// largest layer at its configured capacity when it is built, so serving never allocates.
     pub fn reserve(&mut self, rows: usize, k: usize, n: usize) {
         grow(&mut self.rows, rows * k.div_ceil(4) * 4);
         grow(&mut self.scales, rows);
-        grow(&mut self.acc, n.div_ceil(16) * 16);
+        grow(&mut self.acc, rows * int8::padded_columns(n));
+        if n < NARROW {
+            grow(&mut self.wide, rows * NARROW);
+        }
     }
 }
 
@@ -48,6 +56,10 @@ pub(crate) fn grow<T: Clone + Default>(v: &mut Vec<T>, len: usize) {
         v.resize(len, T::default());
     }
 }
+
+/// Layers with fewer outputs are computed as this many (zero-padded weights), so that the f32
+/// kernel's narrowest tile (8 columns) serves them instead of a scalar loop.
+const NARROW: usize = 8;
 
 /// A linear layer.
 #[derive(Debug, Clone)]
@@ -61,24 +73,47 @@ pub struct Linear {
     /// `b [n]`.
     pub bias: Option<Vec<f32>>,
     quant: Option<int8::QuantWeights>,
+    /// For `n < 8` in f32: `W` and `b` zero-padded to 8 columns.
+    narrow: Option<(Vec<f32>, Vec<f32>)>,
 }
 
 impl Linear {
     /// A layer of `weight [k, n]` and `bias [n]` computing in `precision`.
     pub fn new(weight: Vec<f32>, bias: Option<Vec<f32>>, k: usize, n: usize, precision: Precision) -> Linear {
         let quant = (precision == Precision::Int8).then(|| int8::QuantWeights::new(&weight, k, n));
-        Linear { k, n, weight, bias, quant }
+        let narrow = (quant.is_none() && n < NARROW).then(|| {
+            let mut w = vec![0f32; k * NARROW];
+            for kk in 0..k {
+                w[kk * NARROW..kk * NARROW + n].copy_from_slice(&weight[kk * n..(kk + 1) * n]);
+            }
+            let mut b = vec![0f32; NARROW];
+            if let Some(bias) = &bias {
+                b[..n].copy_from_slice(bias);
+            }
+            (w, b)
+        });
+        Linear { k, n, weight, bias, quant, narrow }
     }
 
     /// `out [rows, n] = x [rows, k] W + b`.
-    pub fn forward(&self, isa: Isa, x: &[f32], out: &mut [f32], scratch: &mut QuantScratch) {
-        match &self.quant {
-            None => kf32::matmul(isa, x, self.k, &self.weight, self.bias.as_deref(), out),
-            Some(q) => {
+    pub fn forward(&self, isa: Isa, x: &[f32], out: &mut [f32], scratch: &mut Work) {
+        scratch.macs += (x.len() / self.k * self.macs()) as u64;
+        match (&self.quant, &self.narrow) {
+            (None, Some((w, b))) => {
+                let rows = x.len() / self.k;
+                scratch.reserve(rows, self.k, self.n);
+                let wide = &mut scratch.wide[..rows * NARROW];
+                kf32::matmul(isa, x, self.k, w, Some(b), wide);
+                for (o, w) in out.chunks_exact_mut(self.n).zip(wide.chunks_exact(NARROW)) {
+                    o.copy_from_slice(&w[..self.n]);
+                }
+            }
+            (None, None) => kf32::matmul(isa, x, self.k, &self.weight, self.bias.as_deref(), out),
+            (Some(q), _) => {
                 let rows = x.len() / self.k;
                 scratch.reserve(rows, self.k, self.n);
                 let (qr, qs) = (&mut scratch.rows[..rows * q.row_len()], &mut scratch.scales[..rows]);
-                int8::quantize_rows(x, self.k, qr, qs);
+                int8::quantize_rows(isa, x, self.k, qr, qs);
                 int8::matmul(isa, qr, qs, q, self.bias.as_deref(), out, &mut scratch.acc);
             }
         }

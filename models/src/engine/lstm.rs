@@ -3,7 +3,7 @@
 //! so each step is one `[n, h] x [h, 4h]` product.
 
 use super::kernels::{Isa, dispatch, math};
-use super::linear::{Linear, QuantScratch, grow};
+use super::linear::{Linear, Work, grow};
 use super::tensors::{EngineError, Tensors};
 use super::Precision;
 
@@ -42,9 +42,9 @@ pub enum Projected<'a> {
 }
 
 /// The element-wise LSTM step, on the chosen instruction set.
-fn cell(isa: Isa, gates: &[f32], c: &mut [f32], out: &mut [f32], h: usize) {
-    dispatch!(isa, (gates: &[f32], c: &mut [f32], out: &mut [f32], h: usize) {
-        math::lstm_cell::<FMA>(gates, c, out, h)
+fn cell(isa: Isa, recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
+    dispatch!(isa, (recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
+        math::lstm_cell::<FMA>(recurrent, input, c, out, h)
     })
 }
 
@@ -72,40 +72,53 @@ impl Recurrence {
 
     /// Runs `steps` steps of `n` sequences from a zero state. Every hidden state goes to
     /// `all [steps, n, h]` (time-major) when given; the last one is returned, `[n, h]`.
+    #[allow(clippy::too_many_arguments)]
     pub fn run<'s>(
         &self,
         isa: Isa,
         projected: Projected<'_>,
         n: usize,
         steps: usize,
-        mut all: Option<&mut [f32]>,
+        all: Option<&'s mut [f32]>,
         s: &'s mut LstmScratch,
-        q: &mut QuantScratch,
+        q: &mut Work,
     ) -> &'s [f32] {
         let h = self.d_hidden;
+        let size = n * h;
         grow(&mut s.gates, n * 4 * h);
-        grow(&mut s.cell, n * h);
-        grow(&mut s.hidden, n * h);
-        let (gates, c, hidden) = (&mut s.gates[..n * 4 * h], &mut s.cell[..n * h], &mut s.hidden[..n * h]);
+        grow(&mut s.cell, size);
+        let hidden: &'s mut [f32] = match all {
+            Some(all) => &mut all[..steps * size],
+            None => {
+                grow(&mut s.hidden, 2 * size);
+                &mut s.hidden[..2 * size]
+            }
+        };
+        let keep_all = hidden.len() == steps * size;
+        let (gates, c) = (&mut s.gates[..n * 4 * h], &mut s.cell[..size]);
         c.fill(0.0);
+        let mut last = 0;
         for t in 0..steps {
             let x = match projected {
                 Projected::PerStep(x) => &x[t * n * 4 * h..(t + 1) * n * 4 * h],
                 Projected::Constant(x) => &x[..n * 4 * h],
             };
+            // The hidden state of step t goes to slot t (all steps kept) or t % 2 (two slots).
+            let slot = if keep_all { t } else { t % 2 };
             if t == 0 {
-                gates.copy_from_slice(x);
+                cell(isa, x, None, c, &mut hidden[slot * size..(slot + 1) * size], h);
             } else {
-                self.recurrent.forward(isa, hidden, gates, q);
-                for (g, x) in gates.iter_mut().zip(x) {
-                    *g += x;
-                }
+                let (before, after) = hidden.split_at_mut(slot.max(last) * size);
+                let (previous, current) = if slot > last {
+                    (&before[last * size..(last + 1) * size], &mut after[..size])
+                } else {
+                    (&after[..size], &mut before[slot * size..(slot + 1) * size])
+                };
+                self.recurrent.forward(isa, previous, gates, q);
+                cell(isa, gates, Some(x), c, current, h);
             }
-            cell(isa, gates, c, hidden, h);
-            if let Some(all) = all.as_deref_mut() {
-                all[t * n * h..(t + 1) * n * h].copy_from_slice(hidden);
-            }
+            last = slot;
         }
-        &s.hidden[..n * h]
+        &hidden[last * size..(last + 1) * size]
     }
 }

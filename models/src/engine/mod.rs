@@ -56,14 +56,14 @@ use input::Packed;
 pub use kernels::Isa;
 use leanformer::{Leanformer, LeanformerScratch};
 pub use linear::Precision;
-use linear::{QuantScratch, grow};
+use linear::{Work, grow};
 use priority::{PriorityEncoder, PriorityScratch};
 use safety::{SafetyEncoder, SafetyScratch};
 pub use tensors::EngineError;
 
-/// The cognitive network, ready to serve.
+/// The blocks of the network, as [`crate::net::Cognitive`] holds them.
 #[derive(Debug)]
-pub struct Engine {
+pub struct Cognitive {
     /// QSA encoder (absent in ablation B).
     pub safety: Option<SafetyEncoder>,
     /// DBP encoder (absent in ablations A and B).
@@ -76,13 +76,25 @@ pub struct Engine {
     pub interact: bool,
     /// Decoder.
     pub decoder: Decoder,
+}
+
+/// Frames with fewer targets run on one thread: below this, waking a second one costs more
+/// than it saves.
+pub const MIN_TARGETS_PER_THREAD: usize = 8;
+
+/// The cognitive network, ready to serve.
+#[derive(Debug)]
+pub struct Engine {
+    /// The blocks.
+    pub network: Cognitive,
     /// Input standardisation from the model card.
     pub scale: InputScale,
     /// The model card's name.
     pub name: String,
     precision: Precision,
     isa: Isa,
-    scratch: Scratch,
+    /// One set of buffers per thread; the frame's targets are split evenly between them.
+    lanes: Vec<Scratch>,
 }
 
 /// Every buffer of one forward pass, kept from frame to frame.
@@ -94,7 +106,7 @@ struct Scratch {
     priority: PriorityScratch,
     leanformer: LeanformerScratch,
     decoder: DecoderScratch,
-    quant: QuantScratch,
+    work: Work,
     /// QSA, DBP and priority tokens side by side, `[rows, streams * d]`.
     streams: Vec<f32>,
     stream: Vec<f32>,
@@ -131,19 +143,29 @@ impl Engine {
         let (d, heads, sw, p) = (config.d_model, config.heads, &config.switches, precision);
         let behaviour = sw.safety_module && sw.behaviour_profiling;
         let streams = 1 + usize::from(sw.safety_module) + usize::from(behaviour);
-        Ok(Engine {
+        let network = Cognitive {
             safety: sw.safety_module.then(|| SafetyEncoder::load(&t, d, heads, p)).transpose()?,
             behaviour: behaviour.then(|| BehaviourEncoder::load(&t, d, config.d_behaviour, heads, p)).transpose()?,
             priority: PriorityEncoder::load(&t, d, config.d_priority, heads, p)?,
             interaction: Leanformer::load(&t, streams, d, heads, p)?,
             interact: sw.interaction,
             decoder: Decoder::load(&t, d, config.d_decoder, config.decoder_groups, sw.multimodal, p)?,
+        };
+        Ok(Engine {
+            network,
             scale: card.scale.clone(),
             name: card.name.clone(),
             precision,
             isa,
-            scratch: Scratch::default(),
+            lanes: vec![Scratch::default()],
         })
+    }
+
+    /// Splits each frame's targets over `threads` threads (1 or 2 here; rayon's pool runs the
+    /// others) when there are at least [`MIN_TARGETS_PER_THREAD`] per thread. By default, one.
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        self.lanes.resize_with(threads.max(1), Scratch::default);
+        self
     }
 
     /// The precision the engine computes in.
@@ -156,6 +178,12 @@ impl Engine {
         self.isa
     }
 
+    /// Multiply-accumulates of the last [`Engine::forward`], counted as the layers run (matrix
+    /// products, attention scores and sums, the graph convolution's adjacency product).
+    pub fn macs(&self) -> u64 {
+        self.lanes.iter().map(|l| l.work.macs).sum()
+    }
+
     /// Predicts the windows `samples` (one per target, ids `ids`), writing `out[i]` as offsets
     /// from target `i`'s current position (metres, road frame), like [`crate::net::to_predictions`]
     /// with zero positions.
@@ -164,11 +192,46 @@ impl Engine {
     /// If `ids` or `out` are shorter than `samples`.
     pub fn forward(&mut self, samples: &[&Sample], ids: &[u32], out: &mut [TargetPrediction]) {
         assert!(ids.len() >= samples.len() && out.len() >= samples.len(), "one id and one slot per sample");
+        let (network, scale, isa) = (&self.network, &self.scale, self.isa);
+        let n = samples.len();
+        match self.lanes.as_mut_slice() {
+            [first, second, ..] if n >= 2 * MIN_TARGETS_PER_THREAD => {
+                let half = n.div_ceil(2);
+                let (out_a, out_b) = out[..n].split_at_mut(half);
+                rayon::join(
+                    || network.forward(isa, scale, &samples[..half], &ids[..half], out_a, first),
+                    || network.forward(isa, scale, &samples[half..], &ids[half..n], out_b, second),
+                );
+                for lane in &mut self.lanes[2..] {
+                    lane.work.macs = 0;
+                }
+            }
+            lanes => {
+                network.forward(isa, scale, samples, ids, out, &mut lanes[0]);
+                for lane in &mut lanes[1..] {
+                    lane.work.macs = 0;
+                }
+            }
+        }
+    }
+}
+
+impl Cognitive {
+    /// The forward pass of one thread's share of a frame.
+    fn forward(
+        &self,
+        isa: Isa,
+        scale: &InputScale,
+        samples: &[&Sample],
+        ids: &[u32],
+        out: &mut [TargetPrediction],
+        s: &mut Scratch,
+    ) {
+        s.work.macs = 0;
         if samples.is_empty() {
             return;
         }
-        let (isa, s) = (self.isa, &mut self.scratch);
-        s.packed.fill(samples, &self.scale);
+        s.packed.fill(samples, scale);
         let input = &s.packed;
         let (rows, b, d) = (input.rows, input.windows, self.interaction.fuse.n);
         let streams = self.interaction.fuse.k / d;
@@ -187,21 +250,21 @@ impl Engine {
         };
         if let Some(safety) = &self.safety {
             let q = &mut s.tokens[..rows * d];
-            safety.forward(isa, input, q, &mut s.safety, &mut s.quant);
+            safety.forward(isa, input, q, &mut s.safety, &mut s.work);
             if let Some(behaviour) = &self.behaviour {
                 let token = &mut s.stream[..rows * d];
-                behaviour.forward(isa, input, q, token, &mut s.behaviour, &mut s.quant);
+                behaviour.forward(isa, input, q, token, &mut s.behaviour, &mut s.work);
                 place(&mut s.streams, token, &mut column);
             }
             place(&mut s.streams, q, &mut column);
         }
         let token = &mut s.stream[..rows * d];
-        self.priority.forward(isa, input, token, &mut s.priority, &mut s.quant);
+        self.priority.forward(isa, input, token, &mut s.priority, &mut s.work);
         place(&mut s.streams, token, &mut column);
         let tokens = &mut s.tokens[..rows * d];
-        self.interaction.fuse(isa, &s.streams[..rows * streams * d], tokens, &mut s.quant);
+        self.interaction.fuse(isa, &s.streams[..rows * streams * d], tokens, &mut s.work);
         let context = &mut s.context[..b * d];
-        self.interaction.forward(isa, input, tokens, self.interact, context, &mut s.leanformer, &mut s.quant);
-        self.decoder.forward(isa, context, &input.velocity[..b * 2], ids, out, &mut s.decoder, &mut s.quant);
+        self.interaction.forward(isa, input, tokens, self.interact, context, &mut s.leanformer, &mut s.work);
+        self.decoder.forward(isa, context, &input.velocity[..b * 2], ids, out, &mut s.decoder, &mut s.work);
     }
 }

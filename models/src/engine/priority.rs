@@ -4,7 +4,7 @@
 use super::attention::{AgentAttention, TailScratch, relu};
 use super::input::Packed;
 use super::kernels::Isa;
-use super::linear::{Linear, QuantScratch, grow};
+use super::linear::{Linear, Work, grow};
 use super::lstm::{Lstm, LstmScratch, Projected};
 use super::tensors::{EngineError, Tensors};
 use super::Precision;
@@ -45,7 +45,7 @@ impl PriorityEncoder {
     }
 
     /// The priority token of every packed row, `out [rows, d]`.
-    pub fn forward(&self, isa: Isa, input: &Packed, out: &mut [f32], s: &mut PriorityScratch, q: &mut QuantScratch) {
+    pub fn forward(&self, isa: Isa, input: &Packed, out: &mut [f32], s: &mut PriorityScratch, q: &mut Work) {
         let (rows, h, d) = (input.rows, self.lstm.recurrence.d_hidden, self.embed.n);
         grow(&mut s.projected, HISTORY * rows * 4 * h);
         let projected = &mut s.projected[..HISTORY * rows * 4 * h];

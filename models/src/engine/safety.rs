@@ -4,7 +4,7 @@
 use super::attention::{AgentAttention, TailScratch, relu};
 use super::input::Packed;
 use super::kernels::Isa;
-use super::linear::{Linear, QuantScratch, grow};
+use super::linear::{Linear, Work, grow};
 use super::tensors::{EngineError, Tensors};
 use super::Precision;
 use crate::data::windows::HISTORY;
@@ -44,7 +44,7 @@ impl SafetyEncoder {
     }
 
     /// The QSA token of every packed row, `out [rows, d]`.
-    pub fn forward(&self, isa: Isa, input: &Packed, out: &mut [f32], s: &mut SafetyScratch, q: &mut QuantScratch) {
+    pub fn forward(&self, isa: Isa, input: &Packed, out: &mut [f32], s: &mut SafetyScratch, q: &mut Work) {
         let (rows, d) = (input.rows, self.node.n);
         grow(&mut s.x, rows * d);
         grow(&mut s.ax, rows * d);
@@ -57,6 +57,7 @@ impl SafetyEncoder {
             let range = input.window(i);
             let a = range.len();
             let adjacency = &input.adjacency[input.adjacency_offsets[i]..input.adjacency_offsets[i] + a * a];
+            q.macs += (a * a * d) as u64;
             for r in 0..a {
                 let row = &mut ax[(range.start + r) * d..(range.start + r + 1) * d];
                 row.fill(0.0);

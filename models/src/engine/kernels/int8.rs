@@ -13,7 +13,8 @@
 //! Weights are packed `[ceil(k / 4), n16, 4]` (`n16` = `n` rounded up to 16, zero padded): four
 //! consecutive `k` of one column are one 32-bit lane.
 
-use super::Isa;
+use super::math::round;
+use super::{Isa, dispatch};
 
 /// One layer's weights in int8, packed for the kernels.
 #[derive(Debug, Clone)]
@@ -34,9 +35,24 @@ pub struct QuantWeights {
     shifted_sums: Vec<i32>,
 }
 
-/// Rounds `x / scale` into `[-127, 127]`.
+/// Rounds `x / scale` into `[-127, 127]` (to nearest, ties to even).
+#[inline(always)]
 fn quantize(x: f32, inverse_scale: f32) -> i8 {
-    (x * inverse_scale).round().clamp(-127.0, 127.0) as i8
+    round((x * inverse_scale).clamp(-127.0, 127.0)).1 as i8
+}
+
+/// The largest `|x|`, in 16 lanes so that it vectorises.
+#[inline(always)]
+fn max_abs(x: &[f32]) -> f32 {
+    let mut lanes = [0f32; 16];
+    let chunks = x.chunks_exact(16);
+    let rest = chunks.remainder();
+    for chunk in chunks {
+        for (l, v) in lanes.iter_mut().zip(chunk) {
+            *l = l.max(v.abs());
+        }
+    }
+    rest.iter().chain(&lanes).fold(0f32, |m, v| m.max(v.abs()))
 }
 
 impl QuantWeights {
@@ -68,22 +84,24 @@ impl QuantWeights {
 }
 
 /// Quantises `x [rows, k]` per row into `q [rows, k4 * 4]` (zero padded) and `scales [rows]`.
-pub fn quantize_rows(x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
-    let padded = k.div_ceil(4) * 4;
-    for ((row, qr), s) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(scales.iter_mut()) {
-        let max = row.iter().fold(0f32, |m, v| m.max(v.abs()));
-        let scale = if max > 0.0 && max.is_finite() { max / 127.0 } else { 1.0 };
-        let inverse = 1.0 / scale;
-        for (qv, &v) in qr.iter_mut().zip(row) {
-            *qv = quantize(v, inverse);
+pub fn quantize_rows(isa: Isa, x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
+    dispatch!(isa, (x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
+        let padded = k.div_ceil(4) * 4;
+        for ((row, qr), s) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(scales.iter_mut()) {
+            let max = max_abs(row);
+            let scale = if max > 0.0 && max.is_finite() { max / 127.0 } else { 1.0 };
+            let inverse = 1.0 / scale;
+            for (qv, &v) in qr.iter_mut().zip(row) {
+                *qv = quantize(v, inverse);
+            }
+            qr[k..].fill(0);
+            *s = scale;
         }
-        qr[k..].fill(0);
-        *s = scale;
-    }
+    })
 }
 
 /// `out [rows, n] = (q [rows, k4 * 4] · W) * scales_x * scales_w + bias`, from rows quantised
-/// by [`quantize_rows`]. `acc` is scratch of at least `w.n16` i32.
+/// by [`quantize_rows`]. `acc` is scratch of at least `rows * n16` i32.
 ///
 /// # Panics
 /// If the lengths do not fit.
@@ -98,10 +116,10 @@ pub fn matmul(
 ) {
     let (k4, n16, n) = (w.k4, w.n16, w.n);
     let rows = out.len() / n;
-    assert!(q.len() >= rows * k4 * 4 && row_scales.len() >= rows && acc.len() >= n16, "int8 matmul shapes");
+    assert!(q.len() >= rows * k4 * 4 && row_scales.len() >= rows && acc.len() >= rows * n16, "int8 matmul shapes");
     for r in 0..rows {
         let qr = &q[r * k4 * 4..(r + 1) * k4 * 4];
-        let acc = &mut acc[..n16];
+        let acc = &mut acc[r * n16..(r + 1) * n16];
         match isa {
             // SAFETY: `Isa::detect` chose these only where the CPU has the features.
             #[cfg(target_arch = "x86_64")]
@@ -110,12 +128,30 @@ pub fn matmul(
             Isa::Avx2 => unsafe { x86::row_avx2(qr, w, acc) },
             _ => row_portable(qr, w, acc),
         }
-        let s = row_scales[r];
-        let o = &mut out[r * n..(r + 1) * n];
-        for j in 0..n {
-            o[j] = acc[j] as f32 * (s * w.scales[j]) + bias.map_or(0.0, |b| b[j]);
-        }
     }
+    let scales = &w.scales[..n];
+    dispatch!(isa, (acc: &[i32], row_scales: &[f32], scales: &[f32], bias: Option<&[f32]>, out: &mut [f32], n16: usize) {
+        let n = scales.len();
+        for ((o, a), &s) in out.chunks_exact_mut(n).zip(acc.chunks_exact(n16)).zip(row_scales) {
+            match bias {
+                Some(b) => {
+                    for j in 0..n {
+                        o[j] = a[j] as f32 * (s * scales[j]) + b[j];
+                    }
+                }
+                None => {
+                    for j in 0..n {
+                        o[j] = a[j] as f32 * (s * scales[j]);
+                    }
+                }
+            }
+        }
+    })
+}
+
+/// `n` rounded up to the 16 columns the packed weights and each row of `acc` hold.
+pub fn padded_columns(n: usize) -> usize {
+    n.div_ceil(16) * 16
 }
 
 fn row_portable(q: &[i8], w: &QuantWeights, acc: &mut [i32]) {
@@ -218,8 +254,8 @@ mod tests {
         let qw = QuantWeights::new(&w, k, n);
         let mut q = vec![0i8; rows * qw.row_len()];
         let mut s = vec![0f32; rows];
-        quantize_rows(&x, k, &mut q, &mut s);
-        let mut acc = vec![0i32; 64];
+        quantize_rows(Isa::Portable, &x, k, &mut q, &mut s);
+        let mut acc = vec![0i32; rows * 48];
         let mut reference = vec![0f32; rows * n];
         matmul(Isa::Portable, &q, &s, &qw, Some(&b), &mut reference, &mut acc);
         for isa in Isa::available() {
@@ -239,7 +275,7 @@ mod tests {
     fn a_zero_row_gives_the_bias() {
         let qw = QuantWeights::new(&[0.5, -0.25, 1.0, 2.0], 2, 2);
         let (mut q, mut s) = (vec![0i8; 4], vec![0f32; 1]);
-        quantize_rows(&[0.0, 0.0], 2, &mut q, &mut s);
+        quantize_rows(Isa::detect(), &[0.0, 0.0], 2, &mut q, &mut s);
         let mut out = vec![0f32; 2];
         matmul(Isa::detect(), &q, &s, &qw, Some(&[3.0, 4.0]), &mut out, &mut [0i32; 16]);
         assert_eq!((s[0], out), (1.0, vec![3.0, 4.0]));

@@ -71,16 +71,19 @@ macro_rules! dispatch {
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx512f,avx512bw,avx512vl,fma")]
         fn avx512($($arg: $ty),*) {
+            #[allow(dead_code)]
             const FMA: bool = true;
             $body
         }
         #[cfg(target_arch = "x86_64")]
         #[target_feature(enable = "avx2,fma")]
         fn avx2($($arg: $ty),*) {
+            #[allow(dead_code)]
             const FMA: bool = true;
             $body
         }
         fn portable($($arg: $ty),*) {
+            #[allow(dead_code)]
             const FMA: bool = false;
             $body
         }

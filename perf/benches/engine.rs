@@ -1,0 +1,148 @@
+//! The cognitive network per frame on burn-f32, engine-f32 and engine-int8, in one run.
+//!
+//! Scenes: a synthetic 5-lane highway of 100 vehicles (for 1, 16 and 64 targets) and one of 256
+//! (for 128 and 256 targets), stepped at 5 Hz through the server's `OnlineFeatures` for 20
+//! steps; each target's window is built once, outside the timing. Timed: the network alone,
+//! from the windows to the wire form (burn: batch building, forward, conversion; engine:
+//! packing, forward), median of 25 runs after 3 of warm-up, one thread. Also: the
+//! multiply-accumulates the engine counted, the rate it achieved, and the peak of the same
+//! kernels on a large well-shaped product (`2048 x 128 x 128`), for each precision.
+//! Weights: `models/weights/cognitive` or the directory in `COGTRAJ_WEIGHTS`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use burn::tensor::Device;
+use cogtraj_client::{HighwayConfig, HighwayScene};
+use cogtraj_models::data::windows::{FUTURE, State};
+use cogtraj_models::engine::kernels::{f32 as kf32, int8};
+use cogtraj_models::engine::{Engine, Isa, Precision};
+use cogtraj_models::features::online::OnlineFeatures;
+use cogtraj_models::net::input::{Batch, Sample};
+use cogtraj_models::net::to_predictions;
+use cogtraj_models::weights;
+use cogtraj_proto::TargetPrediction;
+
+const RUNS: usize = 25;
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn time(mut f: impl FnMut()) -> f64 {
+    let mut times = Vec::with_capacity(RUNS);
+    for k in 0..RUNS + 3 {
+        let t = Instant::now();
+        f();
+        if k >= 3 {
+            times.push(t.elapsed().as_secs_f64());
+        }
+    }
+    median(times)
+}
+
+/// Every vehicle's window after 20 steps of a `vehicles`-vehicle highway.
+fn windows(vehicles: u32) -> anyhow::Result<Vec<Sample>> {
+    let config = HighwayConfig { vehicles, lanes: 5, road_length: vehicles as f32 * 3.2, ..HighwayConfig::default() };
+    let mut scene = HighwayScene::new(config);
+    let mut online = OnlineFeatures::new();
+    for step in 0..20i64 {
+        scene.step(0.2);
+        let frame: Vec<(u32, State)> = scene.agents().map(|a| (a.id, State::from(a))).collect();
+        online.observe(step, &frame)?;
+    }
+    let ids: Vec<u32> = scene.agents().map(|a| a.id).collect();
+    ids.iter().map(|&id| Ok(Sample::new(&online.window(id)?, &online.history(id), &[None; FUTURE], 0))).collect()
+}
+
+/// Multiply-accumulates per second of the kernels on a `2048 x 128 x 128` product.
+fn peak(isa: Isa, precision: Precision) -> f64 {
+    let (m, k, n) = (2048, 128, 128);
+    let x: Vec<f32> = (0..m * k).map(|i| ((i * 37 % 101) as f32 - 50.0) / 50.0).collect();
+    let w: Vec<f32> = (0..k * n).map(|i| ((i * 53 % 97) as f32 - 48.0) / 48.0).collect();
+    let mut out = vec![0f32; m * n];
+    let seconds = match precision {
+        Precision::F32 => time(|| kf32::matmul(isa, &x, k, &w, None, &mut out)),
+        Precision::Int8 => {
+            let q = int8::QuantWeights::new(&w, k, n);
+            let (mut rows, mut scales, mut acc) = (vec![0i8; m * k], vec![0f32; m], vec![0i32; m * n]);
+            time(|| {
+                int8::quantize_rows(isa, &x, k, &mut rows, &mut scales);
+                int8::matmul(isa, &rows, &scales, &q, None, &mut out, &mut acc);
+            })
+        }
+    };
+    (m * k * n) as f64 / seconds
+}
+
+fn main() -> anyhow::Result<()> {
+    let dir = std::env::var_os("COGTRAJ_WEIGHTS")
+        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/weights/cognitive"), PathBuf::from);
+    let device = Device::flex();
+    let (network, card) = weights::load(&dir, &device)?;
+    let mut f32_engine = Engine::load(&dir, Precision::F32)?;
+    let mut int8_engine = Engine::load(&dir, Precision::Int8)?;
+    let mut f32_two = Engine::load(&dir, Precision::F32)?.with_threads(2);
+    let mut int8_two = Engine::load(&dir, Precision::Int8)?.with_threads(2);
+    let isa = f32_engine.isa();
+    let (small, large) = (windows(100)?, windows(256)?);
+    println!("network {} ({}); engine kernels on {}, one thread", card.name, dir.display(), isa.name());
+    let peaks = [peak(isa, Precision::F32), peak(isa, Precision::Int8)];
+    println!("kernel peak (2048 x 128 x 128): f32 {:.1} G MAC/s, int8 {:.1} G MAC/s\n", peaks[0] / 1e9, peaks[1] / 1e9);
+    println!(
+        "| scene | targets | agents/window | burn-f32 ms | engine-f32 ms | engine-int8 ms | f32, 2 threads | int8, 2 threads | burn / int8 (2 threads) | M MAC/target | f32 G MAC/s (of peak) | int8 G MAC/s (of peak) |"
+    );
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    let cases = [(1, &small), (16, &small), (64, &small), (128, &large), (256, &large)];
+    // Each implementation over every case before the next: burn and the two-thread engine leave
+    // rayon's workers spinning for a while, which would slow a one-thread run right after them.
+    let measure = |engine: &mut Engine| -> Vec<(f64, f64)> {
+        cases
+            .iter()
+            .map(|(targets, samples)| {
+                let chunk: Vec<&Sample> = samples[..*targets].iter().collect();
+                let ids: Vec<u32> = chunk.iter().map(|s| s.vehicles[0]).collect();
+                let mut out = vec![TargetPrediction::default(); *targets];
+                let seconds = time(|| engine.forward(&chunk, &ids, &mut out));
+                (seconds, engine.macs() as f64)
+            })
+            .collect()
+    };
+    let (f32_1, int8_1) = (measure(&mut f32_engine), measure(&mut int8_engine));
+    let (f32_2, int8_2) = (measure(&mut f32_two), measure(&mut int8_two));
+    let burn: Vec<f64> = cases
+        .iter()
+        .map(|(targets, samples)| {
+            let chunk: Vec<&Sample> = samples[..*targets].iter().collect();
+            let ids: Vec<u32> = chunk.iter().map(|s| s.vehicles[0]).collect();
+            let zeros = vec![[0f32; 2]; *targets];
+            time(|| {
+                let output = network.forward(&Batch::new(&chunk, &card.scale, &device));
+                std::hint::black_box(to_predictions(&output, &zeros, &ids));
+            })
+        })
+        .collect();
+    for (k, (targets, samples)) in cases.iter().enumerate() {
+        let agents = samples[..*targets].iter().map(|s| s.agents).sum::<usize>() as f64 / *targets as f64;
+        let macs = f32_1[k].1;
+        let rate = |seconds: f64| macs / seconds;
+        let best_int8 = int8_1[k].0.min(int8_2[k].0);
+        println!(
+            "| {} agents | {targets} | {agents:.1} | {:.2} | {:.3} | {:.3} | {:.3} | {:.3} | {:.0}x | {:.2} | {:.1} ({:.0} %) | {:.1} ({:.0} %) |",
+            samples.len(),
+            burn[k] * 1e3,
+            f32_1[k].0 * 1e3,
+            int8_1[k].0 * 1e3,
+            f32_2[k].0 * 1e3,
+            int8_2[k].0 * 1e3,
+            burn[k] / best_int8,
+            macs / *targets as f64 / 1e6,
+            rate(f32_1[k].0) / 1e9,
+            100.0 * rate(f32_1[k].0) / peaks[0],
+            rate(int8_1[k].0) / 1e9,
+            100.0 * rate(int8_1[k].0) / peaks[1],
+        );
+    }
+    Ok(())
+}
