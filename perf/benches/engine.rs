@@ -65,11 +65,11 @@ fn peak(isa: Isa, precision: Precision) -> f64 {
     let seconds = match precision {
         Precision::F32 => time(|| kf32::matmul(isa, &x, k, &w, None, &mut out)),
         Precision::Int8 => {
-            let q = int8::QuantWeights::new(&w, k, n);
+            let q = int8::QuantWeights::new(&w, None, k, n);
             let (mut rows, mut scales, mut acc) = (vec![0i8; m * k], vec![0f32; m], vec![0i32; m * n]);
             time(|| {
                 int8::quantize_rows(isa, &x, k, &mut rows, &mut scales);
-                int8::matmul(isa, &rows, &scales, &q, None, &mut out, &mut acc);
+                int8::matmul(isa, &rows, &scales, &q, &mut out, &mut acc);
             })
         }
     };

@@ -5,6 +5,7 @@ use cogtraj_proto::{PredictionHeader, PredictionSetView, TargetPrediction, codec
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
+use iceoryx2::sample_mut::SampleMut;
 use zenoh::Wait;
 use zenoh::qos::CongestionControl;
 
@@ -116,27 +117,60 @@ impl Outputs {
         Ok(Self { service, publisher, notifier, zenoh })
     }
 
-    /// Publishes one prediction set: to shared memory now, to zenoh through the publishing
-    /// thread.
+    /// Loans a prediction set of `targets` slots in shared memory (default values), for the
+    /// predictor to write in place; [`Outputs::send`] publishes it.
+    ///
+    /// # Errors
+    /// [`PublishError::SharedMemory`] when no sample can be loaned (every one is held by slow
+    /// subscribers, say).
+    pub fn loan(&self, targets: usize) -> Result<PredictionLoan, PublishError> {
+        let sample = self
+            .publisher
+            .loan_slice(targets)
+            .map_err(ClientError::ipc("loan a prediction set", &self.service))?;
+        Ok(PredictionLoan(sample))
+    }
+
+    /// Publishes a loaned set, written in place: its header set, encoded for zenoh, sent over
+    /// shared memory and announced, then handed to the zenoh thread.
+    ///
+    /// # Errors
+    /// The first [`PublishError`]; shared memory failing does not keep zenoh from sending.
+    pub fn send(&self, mut loan: PredictionLoan, header: &PredictionHeader) -> Result<(), PublishError> {
+        *loan.0.user_header_mut() = *header;
+        // Encoded before sending, since the send gives the sample away.
+        let bytes = self.zenoh.as_ref().map(|_| codec::encode_prediction_set(PredictionSetView { header, targets: loan.0.payload() }));
+        let shm = loan.0.send().map_err(ClientError::ipc("send a prediction set", &self.service)).map_err(PublishError::from);
+        let shm = shm.and_then(|_| {
+            self.notifier.notify().map_err(ClientError::ipc("notify a prediction set", &self.service))?;
+            Ok(())
+        });
+        shm.and(bytes.map_or(Ok(()), |bytes| self.to_zenoh(bytes)))
+    }
+
+    /// Publishes one prediction set from the server's own buffer (when no shared-memory sample
+    /// could be loaned): to shared memory now, to zenoh through the publishing thread.
     ///
     /// # Errors
     /// The first [`PublishError`]; shared memory failing does not keep zenoh from sending.
     pub fn publish(&self, header: &PredictionHeader, targets: &[TargetPrediction]) -> Result<(), PublishError> {
         let shm = self.publish_shared_memory(header, targets);
         let remote = match &self.zenoh {
-            Some(z) => {
-                let bytes = codec::encode_prediction_set(PredictionSetView { header, targets });
-                match z.queue.as_ref().map(|q| q.try_send(bytes)) {
-                    Some(Ok(())) => Ok(()),
-                    Some(Err(std::sync::mpsc::TrySendError::Full(_))) => {
-                        Err(PublishError::ZenohBehind { key: z.key.clone() })
-                    }
-                    _ => Err(PublishError::ZenohStopped { key: z.key.clone() }),
-                }
-            }
+            Some(_) => self.to_zenoh(codec::encode_prediction_set(PredictionSetView { header, targets })),
             None => Ok(()),
         };
         shm.and(remote)
+    }
+
+    fn to_zenoh(&self, bytes: Vec<u8>) -> Result<(), PublishError> {
+        match &self.zenoh {
+            Some(z) => match z.queue.as_ref().map(|q| q.try_send(bytes)) {
+                Some(Ok(())) => Ok(()),
+                Some(Err(std::sync::mpsc::TrySendError::Full(_))) => Err(PublishError::ZenohBehind { key: z.key.clone() }),
+                _ => Err(PublishError::ZenohStopped { key: z.key.clone() }),
+            },
+            None => Ok(()),
+        }
     }
 
     fn publish_shared_memory(
@@ -153,6 +187,16 @@ impl Outputs {
         sample.send().map_err(ClientError::ipc("send a prediction set", &self.service))?;
         self.notifier.notify().map_err(ClientError::ipc("notify a prediction set", &self.service))?;
         Ok(())
+    }
+}
+
+/// A prediction set loaned in shared memory, written in place by the predictor.
+pub struct PredictionLoan(SampleMut<ipc::Service, [TargetPrediction], PredictionHeader>);
+
+impl PredictionLoan {
+    /// The target slots, `[targets]`.
+    pub fn targets(&mut self) -> &mut [TargetPrediction] {
+        self.0.payload_mut()
     }
 }
 

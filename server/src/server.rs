@@ -321,7 +321,13 @@ impl Engine {
         let features = self.predictor.update_features(&input);
         let t_features = Instant::now();
 
-        let predictions = &mut self.predictions[..targets.len()];
+        // The predictor writes straight into a loaned shared-memory sample; only when none can be
+        // loaned does it write into the server's own buffer, which is then copied out.
+        let mut loan = self.outputs.loan(targets.len());
+        let predictions = match &mut loan {
+            Ok(loan) => loan.targets(),
+            Err(_) => &mut self.predictions[..targets.len()],
+        };
         let inference = features.and_then(|()| self.predictor.predict(&input, predictions));
         if inference.is_ok() && stream.features.is_some() {
             for (prediction, id) in predictions.iter_mut().zip(targets) {
@@ -351,7 +357,15 @@ impl Engine {
                     inference_ns: nanos(t_inference - t_features),
                 },
             };
-            match self.outputs.publish(&header, &self.predictions[..targets.len()]) {
+            let published = match loan {
+                Ok(loan) => self.outputs.send(loan, &header),
+                Err(error) => {
+                    // The set still goes to zenoh; shared memory counts as failed.
+                    let _ = self.outputs.publish(&header, &self.predictions[..targets.len()]);
+                    Err(error)
+                }
+            };
+            match published {
                 Ok(()) => answered = true,
                 Err(error @ PublishError::ZenohBehind { .. }) => {
                     // Counted; logged quietly, since a slow remote side can cause it every frame.

@@ -80,7 +80,7 @@ pub struct Linear {
 impl Linear {
     /// A layer of `weight [k, n]` and `bias [n]` computing in `precision`.
     pub fn new(weight: Vec<f32>, bias: Option<Vec<f32>>, k: usize, n: usize, precision: Precision) -> Linear {
-        let quant = (precision == Precision::Int8).then(|| int8::QuantWeights::new(&weight, k, n));
+        let quant = (precision == Precision::Int8).then(|| int8::QuantWeights::new(&weight, bias.as_deref(), k, n));
         let narrow = (quant.is_none() && n < NARROW).then(|| {
             let mut w = vec![0f32; k * NARROW];
             for kk in 0..k {
@@ -114,7 +114,7 @@ impl Linear {
                 scratch.reserve(rows, self.k, self.n);
                 let (qr, qs) = (&mut scratch.rows[..rows * q.row_len()], &mut scratch.scales[..rows]);
                 int8::quantize_rows(isa, x, self.k, qr, qs);
-                int8::matmul(isa, qr, qs, q, self.bias.as_deref(), out, &mut scratch.acc);
+                int8::matmul(isa, qr, qs, q, out, &mut scratch.acc);
             }
         }
     }

@@ -10,6 +10,9 @@
 //!   saturation), `vpmaddwd` with ones sums them into i32;
 //! - portable: plain i32 loops.
 //!
+//! The sums are then scaled back in f32 (on AVX-512 with one fused multiply-add, so the last
+//! bit of an output may differ between paths).
+//!
 //! Weights are packed `[ceil(k / 4), n16, 4]` (`n16` = `n` rounded up to 16, zero padded): four
 //! consecutive `k` of one column are one 32-bit lane.
 
@@ -33,6 +36,8 @@ pub struct QuantWeights {
     scales: Vec<f32>,
     /// `128 * sum_k q[k, n]`, `[n16]`: the VNNI path's correction for its unsigned shift.
     shifted_sums: Vec<i32>,
+    /// The layer's bias, `[n16]` (zeros where it has none, and in the padding).
+    bias: Vec<f32>,
 }
 
 /// Rounds `x / scale` into `[-127, 127]` (to nearest, ties to even).
@@ -56,9 +61,9 @@ fn max_abs(x: &[f32]) -> f32 {
 }
 
 impl QuantWeights {
-    /// Quantises `w [k, n]` (row-major, `y = x w`), each column with its own scale
-    /// `max_k |w[k, n]| / 127`.
-    pub fn new(w: &[f32], k: usize, n: usize) -> QuantWeights {
+    /// Quantises `w [k, n]` (row-major, `y = x w + bias`), each column with its own scale
+    /// `max_k |w[k, n]| / 127`; the bias stays f32.
+    pub fn new(w: &[f32], bias: Option<&[f32]>, k: usize, n: usize) -> QuantWeights {
         assert_eq!(w.len(), k * n, "weights shape");
         let (k4, n16) = (k.div_ceil(4), n.div_ceil(16) * 16);
         let mut scales = vec![0f32; n16];
@@ -74,7 +79,11 @@ impl QuantWeights {
                 shifted_sums[j] += 128 * i32::from(q);
             }
         }
-        QuantWeights { k, n, k4, n16, packed, scales, shifted_sums }
+        let mut padded_bias = vec![0f32; n16];
+        if let Some(b) = bias {
+            padded_bias[..n].copy_from_slice(b);
+        }
+        QuantWeights { k, n, k4, n16, packed, scales, shifted_sums, bias: padded_bias }
     }
 
     /// The padded row length of quantised activations: `k` rounded up to 4.
@@ -101,49 +110,37 @@ pub fn quantize_rows(isa: Isa, x: &[f32], k: usize, q: &mut [i8], scales: &mut [
 }
 
 /// `out [rows, n] = (q [rows, k4 * 4] · W) * scales_x * scales_w + bias`, from rows quantised
-/// by [`quantize_rows`]. `acc` is scratch of at least `rows * n16` i32.
+/// by [`quantize_rows`]. `acc` is scratch of at least `rows * n16` i32 (unused on AVX-512 VNNI,
+/// whose kernel keeps the sums in registers and scales them as it stores).
 ///
 /// # Panics
 /// If the lengths do not fit.
-pub fn matmul(
-    isa: Isa,
-    q: &[i8],
-    row_scales: &[f32],
-    w: &QuantWeights,
-    bias: Option<&[f32]>,
-    out: &mut [f32],
-    acc: &mut [i32],
-) {
+pub fn matmul(isa: Isa, q: &[i8], row_scales: &[f32], w: &QuantWeights, out: &mut [f32], acc: &mut [i32]) {
     let (k4, n16, n) = (w.k4, w.n16, w.n);
     let rows = out.len() / n;
-    assert!(q.len() >= rows * k4 * 4 && row_scales.len() >= rows && acc.len() >= rows * n16, "int8 matmul shapes");
+    assert!(q.len() >= rows * k4 * 4 && row_scales.len() >= rows, "int8 matmul shapes");
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx512Vnni {
+        // SAFETY: `Isa::detect` chose this only where the CPU has the features.
+        return unsafe { x86::matmul_vnni(q, row_scales, w, out) };
+    }
+    assert!(acc.len() >= rows * n16, "int8 matmul scratch");
     for r in 0..rows {
         let qr = &q[r * k4 * 4..(r + 1) * k4 * 4];
         let acc = &mut acc[r * n16..(r + 1) * n16];
         match isa {
-            // SAFETY: `Isa::detect` chose these only where the CPU has the features.
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx512Vnni => unsafe { x86::row_vnni(qr, w, acc) },
+            // SAFETY: as above.
             #[cfg(target_arch = "x86_64")]
             Isa::Avx2 => unsafe { x86::row_avx2(qr, w, acc) },
             _ => row_portable(qr, w, acc),
         }
     }
-    let scales = &w.scales[..n];
-    dispatch!(isa, (acc: &[i32], row_scales: &[f32], scales: &[f32], bias: Option<&[f32]>, out: &mut [f32], n16: usize) {
+    let (scales, bias) = (&w.scales[..n], &w.bias[..n]);
+    dispatch!(isa, (acc: &[i32], row_scales: &[f32], scales: &[f32], bias: &[f32], out: &mut [f32], n16: usize) {
         let n = scales.len();
         for ((o, a), &s) in out.chunks_exact_mut(n).zip(acc.chunks_exact(n16)).zip(row_scales) {
-            match bias {
-                Some(b) => {
-                    for j in 0..n {
-                        o[j] = a[j] as f32 * (s * scales[j]) + b[j];
-                    }
-                }
-                None => {
-                    for j in 0..n {
-                        o[j] = a[j] as f32 * (s * scales[j]);
-                    }
-                }
+            for j in 0..n {
+                o[j] = a[j] as f32 * (s * scales[j]) + bias[j];
             }
         }
     })
@@ -170,36 +167,90 @@ mod x86 {
 
     use super::QuantWeights;
 
-    /// One row on AVX-512 VNNI: up to four 16-column blocks at a time, one accumulator each.
+    /// The whole product on AVX-512 VNNI: two rows at a time against up to 128 columns (16
+    /// accumulators), each weight vector loaded once for both rows, and the sums scaled, biased
+    /// and stored (masked at the edge) straight from the registers.
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
-    pub(super) fn row_vnni(q: &[i8], w: &QuantWeights, acc: &mut [i32]) {
-        let blocks = w.n16 / 16;
+    pub(super) fn matmul_vnni(q: &[i8], row_scales: &[f32], w: &QuantWeights, out: &mut [f32]) {
+        let rows = out.len() / w.n;
+        let mut r = 0;
+        while r < rows {
+            let pair = (rows - r).min(2);
+            let mut b = 0;
+            while b < w.n16 / 16 {
+                // 8, 4, 2 or 1 blocks at a time: the largest that fits in what is left.
+                let step = match w.n16 / 16 - b {
+                    8.. => 8,
+                    4..=7 => 4,
+                    2..=3 => 2,
+                    _ => 1,
+                };
+                match (pair, step) {
+                    (2, 8) => tile::<2, 8>(q, row_scales, w, out, r, b),
+                    (2, 4) => tile::<2, 4>(q, row_scales, w, out, r, b),
+                    (2, 2) => tile::<2, 2>(q, row_scales, w, out, r, b),
+                    (2, _) => tile::<2, 1>(q, row_scales, w, out, r, b),
+                    (_, 8) => tile::<1, 8>(q, row_scales, w, out, r, b),
+                    (_, 4) => tile::<1, 4>(q, row_scales, w, out, r, b),
+                    (_, 2) => tile::<1, 2>(q, row_scales, w, out, r, b),
+                    _ => tile::<1, 1>(q, row_scales, w, out, r, b),
+                }
+                b += step;
+            }
+            r += pair;
+        }
+    }
+
+    /// Rows `r0 .. r0 + R`, 16-column blocks `b0 .. b0 + NB`.
+    #[inline]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
+    fn tile<const R: usize, const NB: usize>(
+        q: &[i8],
+        row_scales: &[f32],
+        w: &QuantWeights,
+        out: &mut [f32],
+        r0: usize,
+        b0: usize,
+    ) {
+        let (row_len, n16, n) = (w.k4 * 4, w.n16, w.n);
         let flip = _mm512_set1_epi32(0x8080_8080u32 as i32);
-        let mut b = 0;
-        while b < blocks {
-            let width = (blocks - b).min(4);
-            let mut sum = [_mm512_setzero_si512(); 4];
-            for (g, x) in q.chunks_exact(4).enumerate() {
+        let mut sum = [[_mm512_setzero_si512(); NB]; R];
+        let rows: [&[i8]; R] = std::array::from_fn(|i| &q[(r0 + i) * row_len..(r0 + i + 1) * row_len]);
+        for g in 0..w.k4 {
+            let x: [__m512i; R] = std::array::from_fn(|i| {
+                let x = &rows[i][g * 4..g * 4 + 4];
                 let x = i32::from_le_bytes([x[0] as u8, x[1] as u8, x[2] as u8, x[3] as u8]);
-                let x = _mm512_xor_si512(_mm512_set1_epi32(x), flip);
-                for (i, s) in sum.iter_mut().enumerate().take(width) {
-                    let at = (g * w.n16 + (b + i) * 16) * 4;
-                    let wv: &[i8; 64] = w.packed[at..at + 64].try_into().expect("64 bytes");
-                    // SAFETY: `wv` is 64 readable bytes; unaligned loads are allowed.
-                    let wv = unsafe { _mm512_loadu_si512(wv.as_ptr().cast()) };
-                    *s = _mm512_dpbusd_epi32(*s, x, wv);
+                _mm512_xor_si512(_mm512_set1_epi32(x), flip)
+            });
+            for bb in 0..NB {
+                let at = (g * n16 + (b0 + bb) * 16) * 4;
+                let wv: &[i8; 64] = w.packed[at..at + 64].try_into().expect("64 bytes");
+                // SAFETY: `wv` is 64 readable bytes; unaligned loads are allowed.
+                let wv = unsafe { _mm512_loadu_si512(wv.as_ptr().cast()) };
+                for i in 0..R {
+                    sum[i][bb] = _mm512_dpbusd_epi32(sum[i][bb], x[i], wv);
                 }
             }
-            for (i, s) in sum.iter().enumerate().take(width) {
-                let at = (b + i) * 16;
-                let shift: &[i32; 16] = w.shifted_sums[at..at + 16].try_into().expect("16 lanes");
-                // SAFETY: `shift` is 16 readable i32.
-                let total = _mm512_sub_epi32(*s, unsafe { _mm512_loadu_si512(shift.as_ptr().cast()) });
-                let out: &mut [i32; 16] = (&mut acc[at..at + 16]).try_into().expect("16 lanes");
-                // SAFETY: `out` is 16 writable i32.
-                unsafe { _mm512_storeu_si512(out.as_mut_ptr().cast(), total) };
+        }
+        for bb in 0..NB {
+            let col = (b0 + bb) * 16;
+            let lanes = |v: &[f32]| -> __m512 {
+                let v: &[f32; 16] = v[col..col + 16].try_into().expect("16 lanes");
+                // SAFETY: 16 readable f32.
+                unsafe { _mm512_loadu_ps(v.as_ptr()) }
+            };
+            let shift: &[i32; 16] = w.shifted_sums[col..col + 16].try_into().expect("16 lanes");
+            // SAFETY: 16 readable i32.
+            let shift = unsafe { _mm512_loadu_si512(shift.as_ptr().cast()) };
+            let (scale, bias) = (lanes(&w.scales), lanes(&w.bias));
+            let mask: __mmask16 = if col + 16 <= n { 0xffff } else { (1u16 << (n - col)) - 1 };
+            for i in 0..R {
+                let total = _mm512_cvtepi32_ps(_mm512_sub_epi32(sum[i][bb], shift));
+                let y = _mm512_fmadd_ps(total, _mm512_mul_ps(_mm512_set1_ps(row_scales[r0 + i]), scale), bias);
+                let o = &mut out[(r0 + i) * n + col..(r0 + i) * n + (col + 16).min(n)];
+                // SAFETY: the mask covers exactly the `o.len()` writable lanes.
+                unsafe { _mm512_mask_storeu_ps(o.as_mut_ptr(), mask, y) };
             }
-            b += width;
         }
     }
 
@@ -239,29 +290,32 @@ mod tests {
     use super::*;
 
     fn case() -> (Vec<f32>, Vec<f32>, Vec<f32>, usize, usize, usize) {
-        let (rows, k, n) = (5, 38, 37);
+        let (rows, k, n) = (7, 38, 37 + 128);
         let x: Vec<f32> = (0..rows * k).map(|i| ((i * 37 % 101) as f32 - 50.0) / 25.0).collect();
         let w: Vec<f32> = (0..k * n).map(|i| ((i * 53 % 97) as f32 - 48.0) / 40.0).collect();
         let b: Vec<f32> = (0..n).map(|j| j as f32 * 0.01).collect();
         (x, w, b, rows, k, n)
     }
 
-    /// Every instruction set gives exactly the portable integers, and the result is within the
-    /// quantisation error of the f32 product (a relative 2 % of the output range here).
+    /// Every instruction set gives the portable integers (so the outputs agree but for the last
+    /// rounding of the scaling, fused on AVX-512), and the result is within the quantisation
+    /// error of the f32 product (a relative 2 % of the output range here).
     #[test]
     fn every_instruction_set_gives_the_same_integers_close_to_f32() {
         let (x, w, b, rows, k, n) = case();
-        let qw = QuantWeights::new(&w, k, n);
+        let qw = QuantWeights::new(&w, Some(&b), k, n);
         let mut q = vec![0i8; rows * qw.row_len()];
         let mut s = vec![0f32; rows];
         quantize_rows(Isa::Portable, &x, k, &mut q, &mut s);
-        let mut acc = vec![0i32; rows * 48];
+        let mut acc = vec![0i32; rows * padded_columns(n)];
         let mut reference = vec![0f32; rows * n];
-        matmul(Isa::Portable, &q, &s, &qw, Some(&b), &mut reference, &mut acc);
+        matmul(Isa::Portable, &q, &s, &qw, &mut reference, &mut acc);
         for isa in Isa::available() {
             let mut out = vec![0f32; rows * n];
-            matmul(isa, &q, &s, &qw, Some(&b), &mut out, &mut acc);
-            assert_eq!(out, reference, "{isa:?}");
+            matmul(isa, &q, &s, &qw, &mut out, &mut acc);
+            for (a, b) in out.iter().zip(&reference) {
+                assert!((a - b).abs() <= 1e-6 * b.abs().max(1.0), "{isa:?}: {a} against {b}");
+            }
         }
         let mut exact = vec![0f32; rows * n];
         super::super::f32::matmul(Isa::Portable, &x, k, &w, Some(&b), &mut exact);
@@ -273,11 +327,11 @@ mod tests {
     /// A zero row has scale 1 and gives the bias alone.
     #[test]
     fn a_zero_row_gives_the_bias() {
-        let qw = QuantWeights::new(&[0.5, -0.25, 1.0, 2.0], 2, 2);
+        let qw = QuantWeights::new(&[0.5, -0.25, 1.0, 2.0], Some(&[3.0, 4.0]), 2, 2);
         let (mut q, mut s) = (vec![0i8; 4], vec![0f32; 1]);
         quantize_rows(Isa::detect(), &[0.0, 0.0], 2, &mut q, &mut s);
         let mut out = vec![0f32; 2];
-        matmul(Isa::detect(), &q, &s, &qw, Some(&[3.0, 4.0]), &mut out, &mut [0i32; 16]);
+        matmul(Isa::detect(), &q, &s, &qw, &mut out, &mut [0i32; 16]);
         assert_eq!((s[0], out), (1.0, vec![3.0, 4.0]));
     }
 }
