@@ -66,9 +66,10 @@ impl Mha {
         grow(&mut s.k, rows * d);
         grow(&mut s.v, rows * d);
         grow(&mut s.context, nq * d);
-        self.query.forward(isa, queries, &mut s.q[..nq * d], qs);
         self.key.forward(isa, keys_from, &mut s.k[..rows * d], qs);
-        self.value.forward(isa, keys_from, &mut s.v[..rows * d], qs);
+        self.value.forward_again(isa, keys_from, &mut s.v[..rows * d], qs);
+        // Self-attention: the queries are the same rows.
+        self.query.forward_again(isa, queries, &mut s.q[..nq * d], qs);
         let dk = d / self.heads;
         let scale = 1.0 / (dk as f32).sqrt();
         for i in 0..nq {
@@ -178,7 +179,7 @@ impl AgentAttention {
         for (o, h) in out.iter_mut().zip(h.iter()) {
             *o += h;
         }
-        self.norm.forward(out);
+        self.norm.forward(isa, out);
     }
 }
 

@@ -138,7 +138,7 @@ impl Decoder {
         grow(&mut s.hidden, steps * n * h);
         let hidden = &mut s.hidden[..steps * n * h];
         self.recurrence.run(isa, Projected::Constant(input), n, steps, Some(&mut *hidden), &mut s.lstm, q);
-        self.norm.forward(hidden);
+        self.norm.forward(isa, hidden);
         grow(&mut s.mlp, steps * n * h);
         grow(&mut s.r, steps * n * STEP_OUTPUTS);
         let mlp = &mut s.mlp[..steps * n * h];

@@ -89,7 +89,7 @@ impl Leanformer {
         for (a, t) in a.iter_mut().zip(targets.iter()) {
             *a += t;
         }
-        self.norm_attention.forward(a);
+        self.norm_attention.forward(isa, a);
         let wide = &mut s.wide[..b * 2 * d];
         self.ffn_in.forward(isa, a, wide, q);
         relu(wide);
@@ -97,6 +97,6 @@ impl Leanformer {
         for (o, u) in out.iter_mut().zip(a.iter()) {
             *o += u;
         }
-        self.norm_ffn.forward(out);
+        self.norm_ffn.forward(isa, out);
     }
 }

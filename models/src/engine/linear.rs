@@ -35,6 +35,8 @@ pub struct Work {
     wide: Vec<f32>,
     /// Multiply-accumulates performed since the count was last reset.
     pub macs: u64,
+    /// The input whose quantised rows `rows` holds: address, length and `k`.
+    quantized: (usize, usize, usize),
 }
 
 impl Work {
@@ -97,6 +99,13 @@ impl Linear {
 
     /// `out [rows, n] = x [rows, k] W + b`.
     pub fn forward(&self, isa: Isa, x: &[f32], out: &mut [f32], scratch: &mut Work) {
+        scratch.quantized = (0, 0, 0);
+        self.forward_again(isa, x, out, scratch);
+    }
+
+    /// [`Linear::forward`] for an input that the previous layer call also read, unchanged since
+    /// (the key and value projections of self-attention): in int8 its quantised rows are reused.
+    pub fn forward_again(&self, isa: Isa, x: &[f32], out: &mut [f32], scratch: &mut Work) {
         scratch.macs += (x.len() / self.k * self.macs()) as u64;
         match (&self.quant, &self.narrow) {
             (None, Some((w, b))) => {
@@ -113,7 +122,11 @@ impl Linear {
                 let rows = x.len() / self.k;
                 scratch.reserve(rows, self.k, self.n);
                 let (qr, qs) = (&mut scratch.rows[..rows * q.row_len()], &mut scratch.scales[..rows]);
-                int8::quantize_rows(isa, x, self.k, qr, qs);
+                let input = (x.as_ptr() as usize, x.len(), self.k);
+                if scratch.quantized != input {
+                    int8::quantize_rows(isa, x, self.k, qr, qs);
+                    scratch.quantized = input;
+                }
                 int8::matmul(isa, qr, qs, q, out, &mut scratch.acc);
             }
         }

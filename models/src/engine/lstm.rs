@@ -43,6 +43,11 @@ pub enum Projected<'a> {
 
 /// The element-wise LSTM step, on the chosen instruction set.
 fn cell(isa: Isa, recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx512Vnni && h.is_multiple_of(16) {
+        // SAFETY: `Isa::detect` chose this only where the CPU has AVX-512.
+        return unsafe { math::x86::lstm_cell(recurrent, input, c, out, h) };
+    }
     dispatch!(isa, (recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
         math::lstm_cell::<FMA>(recurrent, input, c, out, h)
     })

@@ -1,8 +1,9 @@
 //! f32 matrix products `y = x W + b`, blocked so that each output tile stays in registers while
 //! the whole inner dimension streams past it.
 //!
-//! Tiles are 64, 32, 16 or 8 columns wide by 2 or 4 rows: at least eight independent
-//! accumulators, enough to hide the multiply-add latency, and at most 16 registers.
+//! Tiles are 64, 32, 16 or 8 columns wide by 2 or 4 rows (4 rows of 64 with AVX-512's 32
+//! registers): at least eight independent accumulators, enough to hide the multiply-add
+//! latency, each weight vector loaded once for all rows of the tile.
 
 use super::math::madd;
 use super::{Isa, dispatch};
@@ -20,6 +21,7 @@ pub fn matmul(isa: Isa, x: &[f32], k: usize, w: &[f32], bias: Option<&[f32]>, ou
         let mut j = 0;
         while j < n {
             j += match n - j {
+                64.. if WIDE => tile_columns::<FMA, 64, 4>(x, k, w, n, bias, out, j),
                 64.. => tile_columns::<FMA, 64, 2>(x, k, w, n, bias, out, j),
                 32.. => tile_columns::<FMA, 32, 4>(x, k, w, n, bias, out, j),
                 16.. => tile_columns::<FMA, 16, 4>(x, k, w, n, bias, out, j),
@@ -72,11 +74,12 @@ fn tile<const FMA: bool, const NB: usize, const R: usize>(
             a.copy_from_slice(&b[j0..j0 + NB]);
         }
     }
-    let x = &x[r0 * k..(r0 + R) * k];
-    for kk in 0..k {
-        let wr: &[f32; NB] = w[kk * n + j0..kk * n + j0 + NB].try_into().expect("tile width");
+    let x: [&[f32]; R] = std::array::from_fn(|i| &x[(r0 + i) * k..(r0 + i + 1) * k]);
+    for (kk, row) in w.chunks_exact(n).enumerate().take(k) {
+        // Loaded once into registers for all R rows.
+        let wr: [f32; NB] = row[j0..j0 + NB].try_into().expect("tile width");
         for i in 0..R {
-            let xv = x[i * k + kk];
+            let xv = x[i][kk];
             for j in 0..NB {
                 acc[i][j] = madd::<FMA>(acc[i][j], xv, wr[j]);
             }

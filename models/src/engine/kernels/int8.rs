@@ -94,6 +94,11 @@ impl QuantWeights {
 
 /// Quantises `x [rows, k]` per row into `q [rows, k4 * 4]` (zero padded) and `scales [rows]`.
 pub fn quantize_rows(isa: Isa, x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx512Vnni {
+        // SAFETY: `Isa::detect` chose this only where the CPU has the features.
+        return unsafe { x86::quantize_rows_avx512(x, k, q, scales) };
+    }
     dispatch!(isa, (x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
         let padded = k.div_ceil(4) * 4;
         for ((row, qr), s) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(scales.iter_mut()) {
@@ -166,6 +171,40 @@ mod x86 {
     use std::arch::x86_64::*;
 
     use super::QuantWeights;
+
+    /// [`super::quantize_rows`] on AVX-512: each row in 16-lane pieces (masked at its end), the
+    /// maximum reduced in registers, rounding to nearest even by the conversion itself and a
+    /// saturating pack to bytes. The same numbers as the portable path.
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
+    pub(super) fn quantize_rows_avx512(x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
+        let padded = k.div_ceil(4) * 4;
+        let pieces = k.div_ceil(16);
+        let mask_of = |p: usize| -> __mmask16 { if (p + 1) * 16 <= k { 0xffff } else { (1u16 << (k - p * 16)) - 1 } };
+        for ((row, qr), s) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(scales.iter_mut()) {
+            let mut max = _mm512_setzero_ps();
+            for p in 0..pieces {
+                // SAFETY: the mask reads only the row's own `k` values.
+                let v = unsafe { _mm512_maskz_loadu_ps(mask_of(p), row.as_ptr().add(p * 16)) };
+                max = _mm512_max_ps(max, _mm512_abs_ps(v));
+            }
+            let max = _mm512_reduce_max_ps(max);
+            let scale = if max > 0.0 && max.is_finite() { max / 127.0 } else { 1.0 };
+            let inverse = _mm512_set1_ps(1.0 / scale);
+            let (low, high) = (_mm512_set1_ps(-127.0), _mm512_set1_ps(127.0));
+            for p in 0..pieces {
+                let mask = mask_of(p);
+                // SAFETY: as above; the store writes the same lanes of the row's `k` bytes.
+                unsafe {
+                    let v = _mm512_maskz_loadu_ps(mask, row.as_ptr().add(p * 16));
+                    let v = _mm512_min_ps(_mm512_max_ps(_mm512_mul_ps(v, inverse), low), high);
+                    let bytes = _mm512_cvtsepi32_epi8(_mm512_cvtps_epi32(v));
+                    _mm_mask_storeu_epi8(qr.as_mut_ptr().add(p * 16), mask, bytes);
+                }
+            }
+            qr[k..].fill(0);
+            *s = scale;
+        }
+    }
 
     /// The whole product on AVX-512 VNNI: two rows at a time against up to 128 columns (16
     /// accumulators), each weight vector loaded once for both rows, and the sums scaled, biased
@@ -307,6 +346,11 @@ mod tests {
         let mut q = vec![0i8; rows * qw.row_len()];
         let mut s = vec![0f32; rows];
         quantize_rows(Isa::Portable, &x, k, &mut q, &mut s);
+        for isa in Isa::available() {
+            let (mut q2, mut s2) = (vec![0i8; q.len()], vec![0f32; s.len()]);
+            quantize_rows(isa, &x, k, &mut q2, &mut s2);
+            assert_eq!((&q2, &s2), (&q, &s), "{isa:?} quantises like the portable path");
+        }
         let mut acc = vec![0i32; rows * padded_columns(n)];
         let mut reference = vec![0f32; rows * n];
         matmul(Isa::Portable, &q, &s, &qw, &mut reference, &mut acc);

@@ -95,9 +95,135 @@ fn cell_unit<const FMA: bool>([i, f, g, o]: [f32; 4], c: f32) -> (f32, f32) {
     (cell, sigmoid::<FMA>(o) * tanh::<FMA>(cell))
 }
 
+/// AVX-512 forms of the element-wise functions, for the LSTM cell: `2^x` with `vscalefps`,
+/// and the reciprocal of `sigmoid` from `vrcp14ps` and one Newton step (a relative error near
+/// `2^-28`) instead of a division, whose throughput is a tenth of a multiply's.
+#[cfg(target_arch = "x86_64")]
+pub mod x86 {
+    use std::arch::x86_64::*;
+
+    /// `1 / (1 + e^-x)` on 16 lanes.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn sigmoid(x: __m512) -> __m512 {
+        // e^-x = 2^t with t = -x log2 e, kept within [-100, 100] so 1 + e^-x stays finite.
+        let t = _mm512_mul_ps(x, _mm512_set1_ps(-std::f32::consts::LOG2_E));
+        let t = _mm512_min_ps(_mm512_max_ps(t, _mm512_set1_ps(-100.0)), _mm512_set1_ps(100.0));
+        let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(t);
+        let r = _mm512_sub_ps(t, n);
+        // 2^r = e^(r ln 2) for |r| <= 1/2: Taylor to degree 6, (ln 2)^k / k!.
+        let mut p = _mm512_set1_ps(1.540_353e-4);
+        for c in [1.333_355_8e-3, 9.618_129e-3, 5.550_411e-2, 0.240_226_5, std::f32::consts::LN_2, 1.0] {
+            p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(c));
+        }
+        let a = _mm512_add_ps(_mm512_set1_ps(1.0), _mm512_scalef_ps(p, n));
+        let y = _mm512_rcp14_ps(a);
+        _mm512_mul_ps(y, _mm512_fnmadd_ps(a, y, _mm512_set1_ps(2.0)))
+    }
+
+    /// `tanh x = 2 sigmoid(2x) - 1` on 16 lanes.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn tanh(x: __m512) -> __m512 {
+        let two = _mm512_set1_ps(2.0);
+        _mm512_fmsub_ps(two, sigmoid(_mm512_mul_ps(two, x)), _mm512_set1_ps(1.0))
+    }
+
+    /// [`super::lstm_cell`] for hidden sizes that are a multiple of 16 (16 and 32 unrolled, so
+    /// the units of a row are computed side by side).
+    ///
+    /// # Panics
+    /// If `h` is not a multiple of 16 or the lengths do not fit.
+    #[target_feature(enable = "avx512f")]
+    pub fn lstm_cell(recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
+        assert!(h.is_multiple_of(16) && recurrent.len() >= c.len() * 4 && out.len() >= c.len(), "cell shapes");
+        match h {
+            16 => rows::<1>(recurrent, input, c, out),
+            32 => rows::<2>(recurrent, input, c, out),
+            _ => {
+                for j in (0..h).step_by(16) {
+                    // Column block j of every row, as rows of one 16-lane vector.
+                    rows_strided(recurrent, input, c, out, h, j);
+                }
+            }
+        }
+    }
+
+    /// Every row, hidden size `16 V`.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn rows<const V: usize>(recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32]) {
+        let h = 16 * V;
+        for r in 0..c.len() / h {
+            for v in 0..V {
+                unit(recurrent, input, c, out, h, r, 16 * v);
+            }
+        }
+    }
+
+    /// Column block `j` of every row, for other multiples of 16.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn rows_strided(recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize, j: usize) {
+        for r in 0..c.len() / h {
+            unit(recurrent, input, c, out, h, r, j);
+        }
+    }
+
+    /// Units `j .. j + 16` of row `r`.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn unit(recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize, r: usize, j: usize) {
+        let load = |v: &[f32], at: usize| -> __m512 {
+            let v: &[f32; 16] = v[at..at + 16].try_into().expect("16 lanes");
+            // SAFETY: 16 readable f32.
+            unsafe { _mm512_loadu_ps(v.as_ptr()) }
+        };
+        let gate = |k: usize| {
+            let at = r * 4 * h + k * h + j;
+            let g = load(recurrent, at);
+            match input {
+                Some(x) => _mm512_add_ps(g, load(x, at)),
+                None => g,
+            }
+        };
+        let (i, f, g, o) = (sigmoid(gate(0)), sigmoid(gate(1)), tanh(gate(2)), sigmoid(gate(3)));
+        let at = r * h + j;
+        let cell = _mm512_fmadd_ps(f, load(c, at), _mm512_mul_ps(i, g));
+        let hidden = _mm512_mul_ps(o, tanh(cell));
+        let c_out: &mut [f32; 16] = (&mut c[at..at + 16]).try_into().expect("16 lanes");
+        // SAFETY: 16 writable f32.
+        unsafe { _mm512_storeu_ps(c_out.as_mut_ptr(), cell) };
+        let h_out: &mut [f32; 16] = (&mut out[at..at + 16]).try_into().expect("16 lanes");
+        // SAFETY: 16 writable f32.
+        unsafe { _mm512_storeu_ps(h_out.as_mut_ptr(), hidden) };
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The AVX-512 cell gives the portable cell's numbers to 1e-6, where the CPU has AVX-512.
+    #[test]
+    fn the_avx512_cell_matches_the_portable_cell() {
+        if crate::engine::Isa::detect() != crate::engine::Isa::Avx512Vnni {
+            eprintln!("skipped: no AVX-512 here");
+            return;
+        }
+        let (rows, h) = (3, 32);
+        let gates: Vec<f32> = (0..rows * 4 * h).map(|i| ((i * 37 % 101) as f32 - 50.0) / 6.0).collect();
+        let input: Vec<f32> = (0..rows * 4 * h).map(|i| ((i * 53 % 97) as f32 - 48.0) / 9.0).collect();
+        let c0: Vec<f32> = (0..rows * h).map(|i| ((i * 29 % 31) as f32 - 15.0) / 5.0).collect();
+        let (mut c, mut out) = (c0.clone(), vec![0f32; rows * h]);
+        lstm_cell::<false>(&gates, Some(&input), &mut c, &mut out, h);
+        let (mut c2, mut out2) = (c0, vec![0f32; rows * h]);
+        // SAFETY: the CPU has AVX-512 (checked above).
+        unsafe { x86::lstm_cell(&gates, Some(&input), &mut c2, &mut out2, h) };
+        for (a, b) in c.iter().zip(&c2).chain(out.iter().zip(&out2)) {
+            assert!((a - b).abs() <= 1e-6 * a.abs().max(1.0), "{a} against {b}");
+        }
+    }
 
     #[test]
     fn exp_sigmoid_and_tanh_match_the_standard_library() {

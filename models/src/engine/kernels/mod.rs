@@ -65,7 +65,8 @@ impl Isa {
 /// Runs `$body` (code calling functions marked `#[inline(always)]`) compiled for the chosen
 /// instruction set: the x86-64 variants get their target features, so the compiler vectorises
 /// the same plain code for each. Inside `$body`, the constant `FMA` says whether fused
-/// multiply-adds are single instructions (pass it on to [`math::madd`]).
+/// multiply-adds are single instructions (pass it on to [`math::madd`]), and `WIDE` whether
+/// there are 32 vector registers of 16 lanes (AVX-512) rather than 16 of 8 or fewer.
 macro_rules! dispatch {
     ($isa:expr, ( $($arg:ident : $ty:ty),* ) $body:block) => {{
         #[cfg(target_arch = "x86_64")]
@@ -73,6 +74,8 @@ macro_rules! dispatch {
         fn avx512($($arg: $ty),*) {
             #[allow(dead_code)]
             const FMA: bool = true;
+            #[allow(dead_code)]
+            const WIDE: bool = true;
             $body
         }
         #[cfg(target_arch = "x86_64")]
@@ -80,11 +83,15 @@ macro_rules! dispatch {
         fn avx2($($arg: $ty),*) {
             #[allow(dead_code)]
             const FMA: bool = true;
+            #[allow(dead_code)]
+            const WIDE: bool = false;
             $body
         }
         fn portable($($arg: $ty),*) {
             #[allow(dead_code)]
             const FMA: bool = false;
+            #[allow(dead_code)]
+            const WIDE: bool = false;
             $body
         }
         match $isa {
