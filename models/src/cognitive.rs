@@ -106,6 +106,15 @@ impl CognitivePredictor {
         })
     }
 
+    /// Splits the engine's frames over `threads` threads (see [`Engine::with_threads`]); the
+    /// burn backend uses its own pool.
+    pub fn with_threads(mut self, threads: usize) -> Self {
+        if let Runner::Engine(engine) = &mut self.runner {
+            engine.set_threads(threads);
+        }
+        self
+    }
+
     /// Targets answered by constant velocity so far (no network answer, or one too old).
     pub fn fallbacks(&self) -> u64 {
         self.fallbacks
@@ -116,10 +125,10 @@ impl CognitivePredictor {
         if self.fresh.len() < n {
             self.fresh.resize(n, TargetPrediction::default());
         }
-        let refs: Vec<&Sample> = self.samples.iter().collect();
         match &mut self.runner {
-            Runner::Engine(engine) => engine.forward(&refs, &self.ids, &mut self.fresh[..n]),
+            Runner::Engine(engine) => engine.forward(&self.samples, &self.ids, &mut self.fresh[..n]),
             Runner::Burn { network, scale, device } => {
+                let refs: Vec<&Sample> = self.samples.iter().collect();
                 let output = network.forward(&Batch::new(&refs, scale, device));
                 let predictions = to_predictions(&output, &vec![[0.0; 2]; n], &self.ids);
                 self.fresh[..n].copy_from_slice(&predictions);

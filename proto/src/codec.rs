@@ -222,7 +222,7 @@ fn read_target(bytes: &[u8]) -> TargetPrediction {
 /// target count (u64) and the targets field by field ([`TARGET_BYTES`] each).
 pub fn encode_prediction_set_into(set: PredictionSetView<'_>, out: &mut Vec<u8>) {
     out.clear();
-    out.reserve(ENVELOPE_BYTES + 96 + set.targets.len() * TARGET_BYTES);
+    out.reserve(prediction_set_capacity(set.targets.len()));
     out.extend_from_slice(&envelope(MessageKind::PredictionSet));
     // Writing into a Vec cannot fail and the header is a few fixed-size numbers, far below the
     // size limit: the encoder has no error left to report.
@@ -233,6 +233,12 @@ pub fn encode_prediction_set_into(set: PredictionSetView<'_>, out: &mut Vec<u8>)
     for t in set.targets {
         write_target(t, out);
     }
+}
+
+/// Bytes enough for an encoded set of `targets` targets (a buffer of this capacity never grows
+/// while encoding one).
+pub fn prediction_set_capacity(targets: usize) -> usize {
+    ENVELOPE_BYTES + 96 + targets * TARGET_BYTES
 }
 
 /// Encodes a prediction set into a new buffer, envelope included.

@@ -56,6 +56,9 @@ pub struct ServeArgs {
     /// The engine's precision.
     #[arg(long, value_enum)]
     pub precision: Option<Precision>,
+    /// Threads the engine splits a frame's targets over (1 or 2).
+    #[arg(long, value_name = "N")]
+    pub engine_threads: Option<usize>,
     /// Compute the cognitive features and send each target's safety and behaviour scores.
     #[arg(long)]
     pub features: bool,
@@ -113,6 +116,7 @@ impl ServeArgs {
             weights: self.weights.clone(),
             backend: self.backend,
             precision: self.precision,
+            engine_threads: self.engine_threads,
             features: self.features.then_some(true),
             frame_period_ms: self.frame_period_ms,
             history_frames: self.history_frames,

@@ -51,6 +51,8 @@ pub struct CognitiveSpec {
     pub backend: Backend,
     /// int8 or f32 (burn: f32 only).
     pub precision: Precision,
+    /// Threads the engine splits a frame's targets over (1 or 2).
+    pub threads: usize,
 }
 
 /// The `[zenoh]` table as written.
@@ -83,6 +85,8 @@ pub struct RawConfig {
     pub backend: Option<Backend>,
     /// The cognitive model's precision.
     pub precision: Option<Precision>,
+    /// Threads of the engine.
+    pub engine_threads: Option<usize>,
     /// Compute the cognitive features and scores.
     pub features: Option<bool>,
     /// Nominal perception frame period, milliseconds.
@@ -163,6 +167,7 @@ impl RawConfig {
             weights: over.weights.or(self.weights),
             backend: over.backend.or(self.backend),
             precision: over.precision.or(self.precision),
+            engine_threads: over.engine_threads.or(self.engine_threads),
             features: over.features.or(self.features),
             frame_period_ms: over.frame_period_ms.or(self.frame_period_ms),
             history_frames: over.history_frames.or(self.history_frames),
@@ -221,6 +226,10 @@ impl RawConfig {
         if backend == Backend::Burn && precision == Precision::Int8 {
             return Err(invalid("precision", "the burn backend runs f32 only; use precision = \"f32\""));
         }
+        let threads = full.engine_threads.unwrap_or(1);
+        if !(1..=2).contains(&threads) {
+            return Err(invalid("engine_threads", "must be 1 or 2"));
+        }
         let weights = full.weights.filter(|w| !w.as_os_str().is_empty()).unwrap_or_else(|| SHIPPED_WEIGHTS.into());
         let model = full.model.unwrap_or(ModelChoice::Cognitive);
         // The cognitive model reads the features, so it turns them on.
@@ -229,7 +238,7 @@ impl RawConfig {
             namespace,
             wait: full.wait.unwrap_or(WaitMode::Waitset),
             model,
-            cognitive: CognitiveSpec { weights, backend, precision },
+            cognitive: CognitiveSpec { weights, backend, precision, threads },
             features: features.then(|| Duration::from_millis(frame_period_ms)),
             history_frames,
             evict_after: Duration::from_millis(evict_after_ms),
@@ -283,6 +292,7 @@ mod tests {
         assert_eq!(c.history_frames, 32);
         assert_eq!(c.model, ModelChoice::Cognitive);
         assert_eq!((c.cognitive.backend, c.cognitive.precision), (Backend::Engine, Precision::Int8));
+        assert_eq!(c.cognitive.threads, 2);
         assert!(c.cognitive.weights.join("model.json").is_file(), "{}", c.cognitive.weights.display());
         assert_eq!(c.features, Some(Duration::from_millis(100)), "the cognitive model turns the features on");
         assert_eq!(c.evict_after, Duration::from_secs(1));
@@ -340,6 +350,7 @@ mod tests {
             ("log_interval_s = 1e20", "log_interval_s"),
             ("[zenoh]\nlisten = [\"nonsense\"]", "zenoh"),
             ("backend = \"burn\"\nprecision = \"int8\"", "precision"),
+            ("engine_threads = 3", "engine_threads"),
         ] {
             let raw: RawConfig = toml::from_str(toml).unwrap();
             let err = raw.validate().unwrap_err();

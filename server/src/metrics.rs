@@ -21,6 +21,23 @@ pub enum Stage {
     EndToEnd,
 }
 
+thread_local! {
+    /// The stage the frame loop on this thread is in (`None` outside `serve`).
+    static CURRENT: std::cell::Cell<Option<Stage>> = const { std::cell::Cell::new(None) };
+}
+
+/// The stage the server's frame loop is in on the calling thread, `None` between frames or on
+/// any other thread. It lets a profiler or a test's counting allocator attribute work to stages;
+/// reading it never allocates.
+pub fn current_stage() -> Option<Stage> {
+    CURRENT.with(std::cell::Cell::get)
+}
+
+/// Marks the calling thread as being in `stage` (`None`: between frames).
+pub(crate) fn enter(stage: Option<Stage>) {
+    CURRENT.with(|c| c.set(stage));
+}
+
 impl Stage {
     /// Every stage, in report order.
     pub const ALL: [Stage; 5] = [Stage::Receive, Stage::Features, Stage::Inference, Stage::Publish, Stage::EndToEnd];

@@ -37,28 +37,49 @@ const ZENOH_QUEUE: usize = 4;
 
 /// The zenoh side: the frame loop encodes each set and hands it to a thread that puts it, so a
 /// put (about 180 us for a 40-target set on loopback, most of it in zenoh's transmission path)
-/// never delays the next frame.
+/// never delays the next frame. The encoding buffers go back to the frame loop once put, so after
+/// the first few sets the frame loop allocates nothing for zenoh (zenoh's copy is made on the
+/// publishing thread).
 struct ZenohOutput {
     key: String,
     queue: Option<std::sync::mpsc::SyncSender<Vec<u8>>>,
+    free: std::sync::mpsc::Receiver<Vec<u8>>,
+    /// Returns a buffer the queue refused to the pool.
+    give_back: std::sync::mpsc::SyncSender<Vec<u8>>,
     worker: Option<std::thread::JoinHandle<()>>,
 }
+
+/// Encoding buffers: one per queue slot, one being put, one being filled.
+const ZENOH_BUFFERS: usize = ZENOH_QUEUE + 2;
 
 impl ZenohOutput {
     fn spawn(key: String, publisher: zenoh::pubsub::Publisher<'static>) -> Result<Self, ServerError> {
         let (queue, sets) = std::sync::mpsc::sync_channel::<Vec<u8>>(ZENOH_QUEUE);
+        let (give_back, free) = std::sync::mpsc::sync_channel::<Vec<u8>>(ZENOH_BUFFERS);
+        for _ in 0..ZENOH_BUFFERS {
+            // Sized for the largest set, so encoding never grows them.
+            let _ = give_back.try_send(Vec::with_capacity(codec::prediction_set_capacity(services::MAX_TARGETS)));
+        }
+        let worker_give_back = give_back.clone();
         let worker_key = key.clone();
         let worker = std::thread::Builder::new()
             .name("zenoh-publish".into())
             .spawn(move || {
                 for bytes in sets {
-                    if let Err(error) = publisher.put(bytes).wait() {
+                    if let Err(error) = publisher.put(bytes.as_slice()).wait() {
                         tracing::warn!(key = %worker_key, %error, "zenoh put failed");
                     }
+                    // A full pool (or a stopped frame loop) just drops the buffer.
+                    let _ = worker_give_back.try_send(bytes);
                 }
             })
             .map_err(|e| ServerError::Wait(format!("cannot start the zenoh publishing thread: {e}")))?;
-        Ok(Self { key, queue: Some(queue), worker: Some(worker) })
+        Ok(Self { key, queue: Some(queue), free, give_back, worker: Some(worker) })
+    }
+
+    /// A buffer to encode the next set into: a returned one, or a new one while the pool fills.
+    fn buffer(&self) -> Vec<u8> {
+        self.free.try_recv().unwrap_or_default()
     }
 }
 
@@ -139,7 +160,11 @@ impl Outputs {
     pub fn send(&self, mut loan: PredictionLoan, header: &PredictionHeader) -> Result<(), PublishError> {
         *loan.0.user_header_mut() = *header;
         // Encoded before sending, since the send gives the sample away.
-        let bytes = self.zenoh.as_ref().map(|_| codec::encode_prediction_set(PredictionSetView { header, targets: loan.0.payload() }));
+        let bytes = self.zenoh.as_ref().map(|z| {
+            let mut bytes = z.buffer();
+            codec::encode_prediction_set_into(PredictionSetView { header, targets: loan.0.payload() }, &mut bytes);
+            bytes
+        });
         let shm = loan.0.send().map_err(ClientError::ipc("send a prediction set", &self.service)).map_err(PublishError::from);
         let shm = shm.and_then(|_| {
             self.notifier.notify().map_err(ClientError::ipc("notify a prediction set", &self.service))?;
@@ -156,7 +181,11 @@ impl Outputs {
     pub fn publish(&self, header: &PredictionHeader, targets: &[TargetPrediction]) -> Result<(), PublishError> {
         let shm = self.publish_shared_memory(header, targets);
         let remote = match &self.zenoh {
-            Some(_) => self.to_zenoh(codec::encode_prediction_set(PredictionSetView { header, targets })),
+            Some(z) => {
+                let mut bytes = z.buffer();
+                codec::encode_prediction_set_into(PredictionSetView { header, targets }, &mut bytes);
+                self.to_zenoh(bytes)
+            }
             None => Ok(()),
         };
         shm.and(remote)
@@ -166,7 +195,10 @@ impl Outputs {
         match &self.zenoh {
             Some(z) => match z.queue.as_ref().map(|q| q.try_send(bytes)) {
                 Some(Ok(())) => Ok(()),
-                Some(Err(std::sync::mpsc::TrySendError::Full(_))) => Err(PublishError::ZenohBehind { key: z.key.clone() }),
+                Some(Err(std::sync::mpsc::TrySendError::Full(bytes))) => {
+                    let _ = z.give_back.try_send(bytes);
+                    Err(PublishError::ZenohBehind { key: z.key.clone() })
+                }
                 _ => Err(PublishError::ZenohStopped { key: z.key.clone() }),
             },
             None => Ok(()),

@@ -23,7 +23,7 @@ use zenoh::Wait;
 use crate::ServerError;
 use crate::admission::{Admission, FrameRejection};
 use crate::config::{ModelChoice, ServerConfig, WaitMode};
-use crate::metrics::{Metrics, Stage};
+use crate::metrics::{Metrics, Stage, enter};
 use crate::outputs::{Outputs, PublishError, open_session};
 
 /// How long the loop sleeps at most before looking at the shutdown flag and housekeeping.
@@ -86,7 +86,7 @@ pub fn predictor_for(config: &ServerConfig) -> Result<Box<dyn Predictor>, Server
         ModelChoice::ConstantAcceleration => Box::new(Extrapolation::constant_acceleration()),
         ModelChoice::Cognitive => {
             let spec = &config.cognitive;
-            Box::new(CognitivePredictor::load(&spec.weights, spec.backend, spec.precision)?)
+            Box::new(CognitivePredictor::load(&spec.weights, spec.backend, spec.precision)?.with_threads(spec.threads))
         }
     })
 }
@@ -276,6 +276,12 @@ impl Engine {
 
     /// Admits one frame, updates its stream's scene, predicts and publishes.
     fn serve(&mut self, frame: &AgentFrame, received_at: Instant) {
+        enter(Some(Stage::Receive));
+        self.serve_stages(frame, received_at);
+        enter(None);
+    }
+
+    fn serve_stages(&mut self, frame: &AgentFrame, received_at: Instant) {
         let stream_count = self.streams.len();
         let stream = match self.streams.get_mut(&frame.stream_id) {
             Some(stream) => Some(stream),
@@ -304,6 +310,7 @@ impl Engine {
             debug!(stream = frame.stream_id, sequence = frame.sequence, ?dropped, "dropped part of a frame");
         }
         let t_received = Instant::now();
+        enter(Some(Stage::Features));
 
         let stream_id = frame.stream_id;
         let new_steps = match stream.features.as_mut() {
@@ -320,10 +327,14 @@ impl Engine {
         };
         let features = self.predictor.update_features(&input);
         let t_features = Instant::now();
+        enter(Some(Stage::Inference));
 
         // The predictor writes straight into a loaned shared-memory sample; only when none can be
-        // loaned does it write into the server's own buffer, which is then copied out.
+        // loaned does it write into the server's own buffer, which is then copied out. The loan is
+        // publication work (timed with inference, marked as publish).
+        enter(Some(Stage::Publish));
         let mut loan = self.outputs.loan(targets.len());
+        enter(Some(Stage::Inference));
         let predictions = match &mut loan {
             Ok(loan) => loan.targets(),
             Err(_) => &mut self.predictions[..targets.len()],
@@ -336,6 +347,7 @@ impl Engine {
             }
         }
         let t_inference = Instant::now();
+        enter(Some(Stage::Publish));
 
         // (answered on shared memory, some transport failed)
         let (mut answered, mut publish_failed) = (false, false);
@@ -380,6 +392,7 @@ impl Engine {
             }
         }
         let t_published = Instant::now();
+        enter(None);
         let end_to_end_ns = now_ns().saturating_sub(frame.timestamp_ns);
 
         let agents = self.streams.values().map(|s| s.scene.len()).sum();

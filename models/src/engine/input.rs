@@ -5,6 +5,7 @@
 //! Rows: window `i` owns rows `offsets[i] .. offsets[i + 1]`, its target first. Sequences are
 //! time-major (`[T, rows, features]`), so each recurrent step reads one contiguous block.
 
+use std::borrow::Borrow;
 use std::collections::HashMap;
 
 use super::linear::grow;
@@ -53,8 +54,8 @@ pub struct Packed {
 
 impl Packed {
     /// Packs `samples` with `scale`, reusing the buffers.
-    pub fn fill(&mut self, samples: &[&Sample], scale: &InputScale) {
-        let rows: usize = samples.iter().map(|s| s.agents).sum();
+    pub fn fill<S: Borrow<Sample>>(&mut self, samples: &[S], scale: &InputScale) {
+        let rows: usize = samples.iter().map(|s| s.borrow().agents).sum();
         let (b, t) = (samples.len(), HISTORY);
         self.windows = b;
         self.rows = rows;
@@ -71,10 +72,10 @@ impl Packed {
         self.first_of_vehicle.clear();
         self.next_same_vehicle.clear();
         self.unique = 0;
-        let adjacency_len: usize = samples.iter().map(|s| s.agents * s.agents).sum();
+        let adjacency_len: usize = samples.iter().map(|s| s.borrow().agents.pow(2)).sum();
         grow(&mut self.adjacency, adjacency_len);
         let (mut row, mut adjacency_at) = (0, 0);
-        for (i, s) in samples.iter().enumerate() {
+        for (i, s) in samples.iter().map(Borrow::borrow).enumerate() {
             self.offsets.push(row);
             self.adjacency_offsets.push(adjacency_at);
             let a = s.agents;

@@ -33,6 +33,7 @@
 pub mod attention;
 pub mod behaviour;
 pub mod decoder;
+pub mod helper;
 pub mod input;
 pub mod kernels;
 pub mod leanformer;
@@ -43,6 +44,7 @@ pub mod priority;
 pub mod safety;
 pub mod tensors;
 
+use std::borrow::Borrow;
 use std::path::Path;
 
 use cogtraj_proto::TargetPrediction;
@@ -95,6 +97,8 @@ pub struct Engine {
     isa: Isa,
     /// One set of buffers per thread; the frame's targets are split evenly between them.
     lanes: Vec<Scratch>,
+    /// The second thread, when there are two lanes.
+    helper: Option<helper::Helper>,
 }
 
 /// Every buffer of one forward pass, kept from frame to frame.
@@ -158,14 +162,35 @@ impl Engine {
             precision,
             isa,
             lanes: vec![Scratch::default()],
+            helper: None,
         })
     }
 
-    /// Splits each frame's targets over `threads` threads (1 or 2 here; rayon's pool runs the
-    /// others) when there are at least [`MIN_TARGETS_PER_THREAD`] per thread. By default, one.
+    /// Splits each frame's targets over two threads (`threads` 2: the caller's and a
+    /// [`helper::Helper`] of the engine's own) when there are at least
+    /// [`MIN_TARGETS_PER_THREAD`] per thread; 1 keeps every frame on the caller's thread. By
+    /// default, one. If the helper thread cannot be started the engine stays on one thread and
+    /// says so in the log.
     pub fn with_threads(mut self, threads: usize) -> Self {
-        self.lanes.resize_with(threads.max(1), Scratch::default);
+        self.set_threads(threads);
         self
+    }
+
+    /// See [`Engine::with_threads`].
+    pub fn set_threads(&mut self, threads: usize) {
+        self.helper = if threads >= 2 {
+            helper::Helper::new()
+                .inspect_err(|error| tracing::warn!(%error, "the engine's second thread did not start; one thread"))
+                .ok()
+        } else {
+            None
+        };
+        self.lanes.resize_with(if self.helper.is_some() { 2 } else { 1 }, Scratch::default);
+    }
+
+    /// Threads a large frame runs on: 1 or 2.
+    pub fn threads(&self) -> usize {
+        self.lanes.len()
     }
 
     /// The precision the engine computes in.
@@ -184,29 +209,27 @@ impl Engine {
         self.lanes.iter().map(|l| l.work.macs).sum()
     }
 
-    /// Predicts the windows `samples` (one per target, ids `ids`), writing `out[i]` as offsets
-    /// from target `i`'s current position (metres, road frame), like [`crate::net::to_predictions`]
-    /// with zero positions.
+    /// Predicts the windows `samples` (one per target, ids `ids`; `Sample`s or references to
+    /// them), writing `out[i]` as offsets from target `i`'s current position (metres, road
+    /// frame), like [`crate::net::to_predictions`] with zero positions.
     ///
     /// # Panics
     /// If `ids` or `out` are shorter than `samples`.
-    pub fn forward(&mut self, samples: &[&Sample], ids: &[u32], out: &mut [TargetPrediction]) {
+    pub fn forward<S: Borrow<Sample> + Sync>(&mut self, samples: &[S], ids: &[u32], out: &mut [TargetPrediction]) {
         assert!(ids.len() >= samples.len() && out.len() >= samples.len(), "one id and one slot per sample");
         let (network, scale, isa) = (&self.network, &self.scale, self.isa);
         let n = samples.len();
-        match self.lanes.as_mut_slice() {
-            [first, second, ..] if n >= 2 * MIN_TARGETS_PER_THREAD => {
+        match (self.lanes.as_mut_slice(), &self.helper) {
+            ([first, second], Some(helper)) if n >= 2 * MIN_TARGETS_PER_THREAD => {
                 let half = n.div_ceil(2);
                 let (out_a, out_b) = out[..n].split_at_mut(half);
-                rayon::join(
-                    || network.forward(isa, scale, &samples[..half], &ids[..half], out_a, first),
-                    || network.forward(isa, scale, &samples[half..], &ids[half..n], out_b, second),
+                let (ids_a, ids_b) = (&ids[..half], &ids[half..n]);
+                helper.join(
+                    || network.forward(isa, scale, &samples[..half], ids_a, out_a, first),
+                    || network.forward(isa, scale, &samples[half..], ids_b, out_b, second),
                 );
-                for lane in &mut self.lanes[2..] {
-                    lane.work.macs = 0;
-                }
             }
-            lanes => {
+            (lanes, _) => {
                 network.forward(isa, scale, samples, ids, out, &mut lanes[0]);
                 for lane in &mut lanes[1..] {
                     lane.work.macs = 0;
@@ -218,11 +241,11 @@ impl Engine {
 
 impl Cognitive {
     /// The forward pass of one thread's share of a frame.
-    fn forward(
+    fn forward<S: Borrow<Sample>>(
         &self,
         isa: Isa,
         scale: &InputScale,
-        samples: &[&Sample],
+        samples: &[S],
         ids: &[u32],
         out: &mut [TargetPrediction],
         s: &mut Scratch,

@@ -342,7 +342,11 @@ pub(crate) fn write_adjacency(s: &Sample, out: &mut [f32], a: usize) {
             out[j * a + i] = w;
         }
     }
-    let degree: Vec<f32> = (0..a).map(|i| out[i * a..(i + 1) * a].iter().sum::<f32>().sqrt().recip()).collect();
+    // A window holds at most MAX_AGENTS agents (padded batches too): no allocation per window.
+    let mut degree = [0f32; MAX_AGENTS];
+    for (i, d) in degree.iter_mut().enumerate().take(a) {
+        *d = out[i * a..(i + 1) * a].iter().sum::<f32>().sqrt().recip();
+    }
     for i in 0..a {
         for j in 0..a {
             out[i * a + j] *= degree[i] * degree[j];
