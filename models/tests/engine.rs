@@ -146,6 +146,29 @@ fn engine_matches_burn_and_int8_keeps_accuracy_on_real_maps() {
     assert_int8_accuracy(&windows, "US-101");
 }
 
+/// `net/budget.rs` counts exactly the multiply-accumulates the engine tallies as it runs, on
+/// the windows of one moment of a scene (so agents repeat between windows and the DBP LSTM is
+/// shared), in both precisions.
+#[test]
+fn the_budget_is_the_work_the_engine_performs() {
+    let dataset = Dataset::build(&[support::synthetic()], DatasetSpec { window_stride: 1, ..DatasetSpec::default() });
+    let step = dataset.windows[dataset.windows.len() / 2].step;
+    let windows: Vec<_> = dataset.windows.iter().filter(|w| w.recording == 0 && w.step == step).collect();
+    let samples = samples(&dataset, &windows, None, |_| {}).unwrap();
+    assert!(samples.len() > 20, "{} windows", samples.len());
+    let card = weights::ModelCard::read(&shipped().join("model.json")).unwrap();
+    let cogtraj_models::net::NetworkConfig::Cognitive(config) = &card.network else { panic!("the shipped model") };
+    let agents: Vec<usize> = samples.iter().map(|s| s.agents).collect();
+    let distinct = samples.iter().flat_map(|s| s.vehicles.iter()).collect::<std::collections::BTreeSet<_>>().len();
+    let budget = config.frame_macs(&agents, distinct);
+    for precision in [Precision::F32, Precision::Int8] {
+        let mut engine = Engine::load(&shipped(), precision).unwrap();
+        let ids: Vec<u32> = samples.iter().map(|s| s.vehicles[0]).collect();
+        engine.forward(&samples, &ids, &mut vec![TargetPrediction::default(); samples.len()]);
+        assert_eq!(engine.macs() as f64, budget.total(), "{precision:?}: {budget:?}");
+    }
+}
+
 /// A missing directory, a truncated tensor file and a file of other shapes are refused, each
 /// with the file named.
 #[test]

@@ -1,20 +1,26 @@
-//! Multiply-accumulates of the cognitive network, counted from its block formulas, for a
-//! serving-aware implementation (`MODEL.md`, "Serving-aware structure") and for a direct one.
+//! Multiply-accumulates of the cognitive network, counted from its block formulas as the
+//! inference engine ([`crate::engine`]) performs them; `models/tests/engine.rs` checks the count
+//! against the engine's own tally of the work it did.
 //!
-//! Serving-aware: work that depends on one agent alone (the DBP LSTM over the scene graph's
-//! behaviour indices, the newest step's input projections) runs once per scene agent per frame
-//! and is shared by every target; past steps' input projections are cached. Pair-specific work
-//! (QSA, `P`, the attention tails, the Leanformer) and the decoder run per target. The direct
-//! count runs everything per target and projects every step's input every frame.
+//! What the engine does (`MODEL.md`, "Serving-aware structure"): windows packed by their real
+//! agents (no padding); the DBP LSTM once per distinct agent of the frame; the decoder's
+//! constant input projected once per target (the context part) with the maneuver rows added per
+//! mode; LSTMs skip the recurrent product at their first step (the state is zero). Per window
+//! of `A` agents with `d` the token size: the QSA, DBP and priority tails (`10 d^2` per agent and
+//! `2 d A` per agent for attention), the QSA graph product (`A^2 d`), the Leanformer (keys and
+//! values per agent, one query), and the decoder (per mode, 24 recurrent steps and 25 MLP
+//! steps). The direct count is a per-target implementation on padded windows: every agent's DBP
+//! LSTM per window, every step's input projected, the decoder input projected at every step.
 
 use super::CognitiveConfig;
+use super::decoder::{LATERAL, LONGITUDINAL};
 use super::input::PRIORITY_INPUTS;
 use crate::data::windows::HISTORY;
 use crate::features::behaviour::BEHAVIOUR_FEATURES;
 use crate::features::safety::PAIR_FEATURES;
 use cogtraj_proto::FUTURE_STEPS;
 
-/// The scene a budget is counted for.
+/// A uniform scene a budget is counted for.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Scene {
     /// Agents in the scene (each needs its shared per-agent work once).
@@ -25,14 +31,15 @@ pub struct Scene {
     pub window_agents: usize,
 }
 
-/// Multiply-accumulates per target.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Multiply-accumulates, split by where the work lives.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Budget {
-    /// Shared per-agent work, amortised over the frame's targets.
+    /// Per distinct agent: the DBP LSTM.
     pub shared: f64,
-    /// Pair-specific work of the encoders and the Leanformer.
+    /// Per window row (target-agent pair): the encoders, their tails, the fusion and the
+    /// Leanformer.
     pub pairs: f64,
-    /// The decoder and its heads.
+    /// Per target: the decoder and its heads.
     pub decoder: f64,
 }
 
@@ -41,49 +48,71 @@ impl Budget {
     pub fn total(&self) -> f64 {
         self.shared + self.pairs + self.decoder
     }
+
+    fn scaled(self, by: f64) -> Budget {
+        Budget { shared: self.shared * by, pairs: self.pairs * by, decoder: self.decoder * by }
+    }
 }
 
-fn lstm_recurrence(steps: usize, h: usize) -> f64 {
-    (steps.saturating_sub(1) * 4 * h * h) as f64
+/// An LSTM over `steps` steps of `d_input` inputs and `h` units, `projected` of them projected:
+/// the input projection plus the recurrence (none at the first step).
+fn lstm(projected: usize, steps: usize, d_input: usize, h: usize) -> f64 {
+    (projected * d_input * 4 * h + steps.saturating_sub(1) * h * 4 * h) as f64
 }
 
 impl CognitiveConfig {
-    /// Multiply-accumulates per target in `scene`; `serving` selects the serving-aware count.
-    pub fn budget(&self, scene: Scene, serving: bool) -> Budget {
-        let (d, a, t) = (self.d_model, scene.window_agents as f64, HISTORY);
-        let sw = &self.switches;
+    /// Multiply-accumulates of one frame as the engine runs it: windows of `window_agents`
+    /// agents each (the target included), `distinct_agents` distinct agents among them.
+    pub fn frame_macs(&self, window_agents: &[usize], distinct_agents: usize) -> Budget {
+        let (d, sw) = (self.d_model, &self.switches);
         let behaviour = sw.safety_module && sw.behaviour_profiling;
-        let tail = |d: usize| a * (10 * d * d) as f64 + 2.0 * a * a * d as f64;
-        let projected_steps = if serving { 1 } else { t };
-        // One agent's own DBP work: the newest step's projection and the recurrence.
-        let dbp_agent = if behaviour {
-            (projected_steps * BEHAVIOUR_FEATURES * 4 * self.d_behaviour) as f64 + lstm_recurrence(t, self.d_behaviour)
-        } else {
-            0.0
-        };
-        let shared = if serving { dbp_agent * scene.agents as f64 / scene.targets as f64 } else { dbp_agent * a };
+        let rows: usize = window_agents.iter().sum();
+        let squares: usize = window_agents.iter().map(|a| a * a).sum();
+        let (rows_f, squares_f) = (rows as f64, squares as f64);
+        // Attention tail per row: Q, K, V, output (4 d^2), GLU (2 d^2), MLP (4 d^2); scores and
+        // the weighted sum of values, 2 d per key.
+        let tail = rows_f * (10 * d * d) as f64 + 2.0 * (d as f64) * squares_f;
+        let mut shared = 0.0;
         let mut pairs = 0.0;
         if sw.safety_module {
-            pairs += a * ((HISTORY * PAIR_FEATURES * d) as f64 + a * d as f64 + (d * d) as f64) + tail(d);
+            pairs += rows_f * ((HISTORY * PAIR_FEATURES * d) + d * d) as f64 + squares_f * d as f64 + tail;
         }
         if behaviour {
-            pairs += a * ((self.d_behaviour + d) * d) as f64 + tail(d);
+            shared += distinct_agents as f64 * lstm(HISTORY, HISTORY, BEHAVIOUR_FEATURES, self.d_behaviour);
+            pairs += rows_f * ((self.d_behaviour + d) * d) as f64 + tail;
         }
         let hp = self.d_priority;
-        pairs += a * ((projected_steps * PRIORITY_INPUTS * 4 * hp) as f64 + lstm_recurrence(t, hp) + (hp * d) as f64)
-            + tail(d);
+        pairs += rows_f * (lstm(HISTORY, HISTORY, PRIORITY_INPUTS, hp) + (hp * d) as f64) + tail;
         let streams = 1 + usize::from(sw.safety_module) + usize::from(behaviour);
-        pairs += a * (streams * d * d) as f64;
+        pairs += rows_f * (streams * d * d) as f64;
+        let windows = window_agents.len() as f64;
         if sw.interaction {
-            pairs += a * (2 * d * d) as f64 + (2 * d * d) as f64 + 2.0 * a * d as f64 + (4 * d * d) as f64;
+            // Keys and values of every row; per window the query, the output, the FFN and the
+            // attention over its agents.
+            pairs += rows_f * (2 * d * d) as f64 + windows * (6 * d * d) as f64 + 2.0 * (d as f64) * rows_f;
         }
-        let (m, h) = (if sw.multimodal { 9 } else { 1 }, self.d_decoder);
-        let decoder_input = if serving { 1 } else { FUTURE_STEPS };
-        let decoder = (m * decoder_input * (d + 6) * 4 * h) as f64
-            + m as f64 * lstm_recurrence(FUTURE_STEPS, h)
-            + (m * FUTURE_STEPS * (h * h + 5 * h)) as f64
-            + if sw.multimodal { (6 * d) as f64 } else { 0.0 };
+        let (m, h) = (if sw.multimodal { LATERAL * LONGITUDINAL } else { 1 }, self.d_decoder);
+        let per_mode = (FUTURE_STEPS - 1) * h * 4 * h + FUTURE_STEPS * (h * h + h * 5);
+        let heads = if sw.multimodal { d * (LATERAL + LONGITUDINAL) } else { 0 };
+        let decoder = windows * (d * 4 * h + heads + m * per_mode) as f64;
         Budget { shared, pairs, decoder }
+    }
+
+    /// Multiply-accumulates per target in a uniform `scene`: as the engine runs it
+    /// (`serving`), or for a direct per-target implementation on padded windows.
+    pub fn budget(&self, scene: Scene, serving: bool) -> Budget {
+        let targets = scene.targets.max(1);
+        let windows = vec![scene.window_agents; targets];
+        let engine = self.frame_macs(&windows, scene.agents.min(targets * scene.window_agents));
+        if serving {
+            return engine.scaled(1.0 / targets as f64);
+        }
+        // Direct: the DBP LSTM of every window agent, and the decoder's input projected at
+        // every step of every mode instead of once per target.
+        let direct = self.frame_macs(&windows, targets * scene.window_agents).scaled(1.0 / targets as f64);
+        let (m, h, d) = (if self.switches.multimodal { 9 } else { 1 }, self.d_decoder, self.d_model);
+        let projection = (m * FUTURE_STEPS * (d + LATERAL + LONGITUDINAL) * 4 * h) as f64;
+        Budget { decoder: direct.decoder - (d * 4 * h) as f64 + projection, ..direct }
     }
 }
 
@@ -92,15 +121,18 @@ mod tests {
     use super::*;
 
     /// Sharing can only remove work: the serving count never exceeds the direct one, and the
-    /// decoder of nine modes costs nine times its one-mode form less the heads.
+    /// decoder of nine modes costs nine times its one-mode form but for the heads and the
+    /// context projection done once.
     #[test]
     fn sharing_removes_work_and_modes_multiply_the_decoder() {
-        let scene = Scene { agents: 100, targets: 64, window_agents: 13 };
+        let scene = Scene { agents: 100, targets: 64, window_agents: 9 };
         let full = CognitiveConfig::new();
         let (serving, direct) = (full.budget(scene, true), full.budget(scene, false));
         assert!(serving.total() < direct.total());
         let single = CognitiveConfig::new().with_switches(super::super::Switches::ablation('E').unwrap());
         let one = single.budget(scene, true).decoder;
-        assert!((serving.decoder - 6.0 * 32.0 - 9.0 * one).abs() < 1e-6);
+        let (d, h) = (32.0, 32.0);
+        let once = d * 4.0 * h;
+        assert!((serving.decoder - 6.0 * d - once - 9.0 * (one - once)).abs() < 1e-6);
     }
 }
