@@ -17,10 +17,11 @@ use std::collections::HashMap;
 use std::path::Path;
 
 use burn::tensor::Device;
-use cogtraj_proto::{FUTURE_STEPS, ModelId, STEP_SECONDS, TargetPrediction};
+use cogtraj_proto::{BehaviourScores, FUTURE_STEPS, ModelId, STEP_SECONDS, SafetyScores, TargetPrediction};
 
 use crate::data::windows::FUTURE;
 use crate::engine::{Engine, EngineError, Precision};
+use crate::features::scores::target_scores;
 use crate::features::stream::STEP_NS;
 use crate::net::input::{Batch, InputScale, Sample};
 use crate::net::{Network, to_predictions};
@@ -61,6 +62,8 @@ pub struct CognitivePredictor {
     answers: HashMap<u32, HashMap<u32, Answer>>,
     samples: Vec<Sample>,
     ids: Vec<u32>,
+    /// Each sample's target scores, from the same window.
+    scores: Vec<(SafetyScores, BehaviourScores)>,
     fresh: Vec<TargetPrediction>,
     /// Whether `samples` waits for the network (built in the features stage of this frame).
     pending: bool,
@@ -99,6 +102,7 @@ impl CognitivePredictor {
             answers: HashMap::new(),
             samples: Vec::new(),
             ids: Vec::new(),
+            scores: Vec::new(),
             fresh: Vec::new(),
             pending: false,
             fallback: Extrapolation::constant_velocity(),
@@ -152,8 +156,10 @@ impl Predictor for CognitivePredictor {
         let Some(features) = frame.features.filter(|_| frame.new_steps > 0) else { return Ok(()) };
         self.samples.clear();
         self.ids.clear();
+        self.scores.clear();
         for &id in frame.targets {
             if let Ok(window) = features.window(id) {
+                self.scores.push(target_scores(&window));
                 self.samples.push(Sample::new(&window, &features.history(id), &[None; FUTURE], 0));
                 self.ids.push(id);
             }
@@ -174,7 +180,9 @@ impl Predictor for CognitivePredictor {
             }
             let answers = self.answers.entry(frame.stream_id).or_default();
             answers.clear();
-            for ((sample, &id), prediction) in self.samples.iter().zip(&self.ids).zip(&self.fresh) {
+            let fresh = self.samples.iter().zip(&self.ids).zip(&mut self.fresh).zip(&self.scores);
+            for (((sample, &id), prediction), &(safety, behaviour)) in fresh {
+                (prediction.safety, prediction.behaviour) = (safety, behaviour);
                 answers.insert(id, Answer { prediction: *prediction, velocity: sample.velocity(), at_ns: now_ns });
             }
         }

@@ -58,7 +58,8 @@ pub trait Predictor: Send {
     /// The id written into every prediction set this predictor produces.
     fn model_id(&self) -> ModelId;
 
-    /// Whether the predictor reads [`Frame::features`] (the server then computes them).
+    /// Whether the predictor reads [`Frame::features`]: the server then computes them, and the
+    /// predictor fills each target's safety and behaviour scores from the same windows.
     fn needs_features(&self) -> bool {
         false
     }

@@ -79,8 +79,14 @@ fn assert_f32_parity(samples: &[Sample], what: &str) {
     for isa in Isa::available() {
         let mut engine = Engine::load_with(&shipped(), Precision::F32, isa).expect("shipped weights");
         let worst = worst_difference(&engine_forward(&mut engine, samples), &reference);
-        eprintln!("{what}, {} windows, {isa:?}: worst mu {:.2e} m, sigma {:.2e} (relative), rho {:.2e}, p {:.2e}",
-            samples.len(), worst[0], worst[1], worst[2], worst[3]);
+        eprintln!(
+            "{what}, {} windows, {isa:?}: worst mu {:.2e} m, sigma {:.2e} (relative), rho {:.2e}, p {:.2e}",
+            samples.len(),
+            worst[0],
+            worst[1],
+            worst[2],
+            worst[3]
+        );
         assert!(worst.iter().all(|&w| w <= 1e-4), "{what} on {isa:?}: {worst:?}");
     }
 }
@@ -97,7 +103,15 @@ fn evaluate(samples: &[Sample], predictions: &[TargetPrediction]) -> Report {
             }
         }
         let future: [Option<State>; FUTURE] = std::array::from_fn(|k| {
-            s.future[k].map(|[ds, dd]| State { s: s0 + ds, d: d0 + dd, v_s: 0.0, v_d: 0.0, a_s: 0.0, a_d: 0.0, lane: 0 })
+            s.future[k].map(|[ds, dd]| State {
+                s: s0 + ds,
+                d: d0 + dd,
+                v_s: 0.0,
+                v_d: 0.0,
+                a_s: 0.0,
+                a_d: 0.0,
+                lane: 0,
+            })
         });
         acc.add(&absolute, &future);
     }
@@ -111,7 +125,13 @@ fn assert_int8_accuracy(samples: &[Sample], what: &str) {
     eprintln!("{what}: f32 RMSE {:?} minADE {:.4}; int8 RMSE {:?} minADE {:.4}", a.rmse, a.min_ade, b.rmse, b.min_ade);
     for h in 0..5 {
         let ratio = b.rmse[h] / a.rmse[h];
-        assert!((ratio - 1.0).abs() <= 0.02, "{what}: RMSE at {} s: int8 {} against f32 {}", h + 1, b.rmse[h], a.rmse[h]);
+        assert!(
+            (ratio - 1.0).abs() <= 0.02,
+            "{what}: RMSE at {} s: int8 {} against f32 {}",
+            h + 1,
+            b.rmse[h],
+            a.rmse[h]
+        );
     }
     assert!((b.min_ade / a.min_ade - 1.0).abs() <= 0.02, "{what}: minADE int8 {} f32 {}", b.min_ade, a.min_ade);
 }

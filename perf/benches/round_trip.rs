@@ -16,7 +16,7 @@ use cogtraj_client::{
 };
 use cogtraj_proto::now_ns;
 use cogtraj_server::Server;
-use cogtraj_server::config::{RawConfig, RawZenoh, WaitMode};
+use cogtraj_server::config::{ModelChoice, RawConfig, RawZenoh, WaitMode};
 use cogtraj_server::metrics::{latency_histogram, record_ns, summarize};
 
 const WARMUP: u64 = 200;
@@ -42,6 +42,8 @@ fn bench(wait: WaitMode, with_zenoh: bool) -> anyhow::Result<()> {
     let config = RawConfig {
         namespace: Some(namespace.clone()),
         wait: Some(wait),
+        // The transports are measured: the cheapest predictor, so the model does not hide them.
+        model: Some(ModelChoice::ConstantVelocity),
         log_interval_s: Some(0.0),
         zenoh: Some(RawZenoh {
             enabled: Some(with_zenoh),

@@ -37,6 +37,9 @@ pub struct DemoArgs {
     /// Vehicles on the synthetic highway (at most 256).
     #[arg(long, default_value_t = 40)]
     pub agents: u32,
+    /// Targets predicted per frame, the first vehicles of the scene (0: every vehicle).
+    #[arg(long, default_value_t = 0)]
+    pub targets: usize,
     /// How the server waits for frames.
     #[arg(long, value_enum, default_value_t = WaitMode::Waitset)]
     pub wait: WaitMode,
@@ -106,9 +109,11 @@ pub fn run_demo(args: &DemoArgs) -> anyhow::Result<()> {
         ModelChoice::Cognitive => format!("cognitive model on {backend}-{}", args.precision.name()),
         _ => model.clone(),
     };
+    let targets =
+        if args.targets == 0 { "all".to_string() } else { args.targets.min(args.agents as usize).to_string() };
     println!(
-        "cogtraj demo: {} vehicles on a synthetic highway, {} frames/s for {} s, server wait mode {:?}, \
-         model {served}, features {}",
+        "cogtraj demo: {} vehicles on a synthetic highway ({targets} targets), {} frames/s for {} s, server wait \
+         mode {:?}, model {served}, features {}",
         args.agents,
         args.rate_hz,
         args.seconds,
@@ -193,6 +198,10 @@ fn replay(namespace: &str, args: &DemoArgs) -> anyhow::Result<(u64, Duration)> {
         let mut frame = perception.loan()?;
         for agent in scene.agents() {
             frame.push(*agent)?;
+        }
+        if args.targets > 0 {
+            let ids: Vec<u32> = scene.agents().take(args.targets).map(|a| a.id).collect();
+            frame.select_targets(&ids)?;
         }
         frame.send()?;
     }

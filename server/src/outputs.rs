@@ -145,10 +145,8 @@ impl Outputs {
     /// [`PublishError::SharedMemory`] when no sample can be loaned (every one is held by slow
     /// subscribers, say).
     pub fn loan(&self, targets: usize) -> Result<PredictionLoan, PublishError> {
-        let sample = self
-            .publisher
-            .loan_slice(targets)
-            .map_err(ClientError::ipc("loan a prediction set", &self.service))?;
+        let sample =
+            self.publisher.loan_slice(targets).map_err(ClientError::ipc("loan a prediction set", &self.service))?;
         Ok(PredictionLoan(sample))
     }
 
@@ -165,7 +163,8 @@ impl Outputs {
             codec::encode_prediction_set_into(PredictionSetView { header, targets: loan.0.payload() }, &mut bytes);
             bytes
         });
-        let shm = loan.0.send().map_err(ClientError::ipc("send a prediction set", &self.service)).map_err(PublishError::from);
+        let shm =
+            loan.0.send().map_err(ClientError::ipc("send a prediction set", &self.service)).map_err(PublishError::from);
         let shm = shm.and_then(|_| {
             self.notifier.notify().map_err(ClientError::ipc("notify a prediction set", &self.service))?;
             Ok(())

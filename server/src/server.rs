@@ -55,6 +55,8 @@ struct Engine {
     features: Option<Duration>,
     /// Reused buffer of the admitted agents as feature states.
     feature_states: Vec<(u32, State)>,
+    /// Whether the predictor reads the features and fills the targets' scores itself.
+    predictor_scores: bool,
 }
 
 /// The cogtraj server: subscribes to agent frames, answers each with a prediction set.
@@ -129,6 +131,7 @@ impl Server {
             max_streams: config.max_streams,
             features: config.features.or(predictor_needs_features.then(|| Duration::from_millis(100))),
             feature_states: Vec::with_capacity(services::MAX_TARGETS),
+            predictor_scores: predictor_needs_features,
         };
         info!(namespace = %config.namespace, model = model.as_str(), wait = ?config.wait,
               zenoh = ?config.zenoh, "server ready");
@@ -313,8 +316,10 @@ impl Engine {
         enter(Some(Stage::Features));
 
         let stream_id = frame.stream_id;
+        // A predictor that reads the features scores its targets from the same windows.
+        let scores = (!self.predictor_scores).then_some(&mut stream.scores);
         let new_steps = match stream.features.as_mut() {
-            Some(cache) => update_scores(cache, &mut stream.scores, frame, &self.admission, &mut self.feature_states),
+            Some(cache) => update_features(cache, scores, frame, &self.admission, &mut self.feature_states),
             None => 0,
         };
         let targets = self.admission.targets();
@@ -340,7 +345,7 @@ impl Engine {
             Err(_) => &mut self.predictions[..targets.len()],
         };
         let inference = features.and_then(|()| self.predictor.predict(&input, predictions));
-        if inference.is_ok() && stream.features.is_some() {
+        if inference.is_ok() && stream.features.is_some() && !self.predictor_scores {
             for (prediction, id) in predictions.iter_mut().zip(targets) {
                 let (safety, behaviour) = stream.scores.get(id).copied().unwrap_or_default();
                 (prediction.safety, prediction.behaviour) = (safety, behaviour);
@@ -420,11 +425,11 @@ impl Engine {
 }
 
 /// Feeds the admitted agents of `frame` to the stream's feature cache and, when that completes a
-/// 5 Hz step, recomputes every target's scores; between steps the scores of the last step stay.
-/// Returns the 5 Hz steps the frame completed.
-fn update_scores(
+/// 5 Hz step and `scores` is given, recomputes every target's scores; between steps the scores
+/// of the last step stay. Returns the 5 Hz steps the frame completed.
+fn update_features(
     cache: &mut StreamFeatures,
-    scores: &mut HashMap<u32, (SafetyScores, BehaviourScores)>,
+    scores: Option<&mut HashMap<u32, (SafetyScores, BehaviourScores)>>,
     frame: &AgentFrame,
     admission: &Admission,
     states: &mut Vec<(u32, State)>,
@@ -434,6 +439,7 @@ fn update_scores(
     match cache.observe(frame.timestamp_ns, states) {
         Ok(0) => 0,
         Ok(steps) => {
+            let Some(scores) = scores else { return steps };
             scores.clear();
             for &id in admission.targets() {
                 if let Ok(window) = cache.features().window(id) {

@@ -56,7 +56,10 @@ fn count() {
         Some(Stage::Publish) => 3,
         _ => return,
     };
-    if COUNTS[slot].fetch_add(1, Ordering::Relaxed) == 0 && slot >= 2 && std::env::var_os("COGTRAJ_ALLOC_TRACE").is_some() {
+    if COUNTS[slot].fetch_add(1, Ordering::Relaxed) == 0
+        && slot >= 2
+        && std::env::var_os("COGTRAJ_ALLOC_TRACE").is_some()
+    {
         COUNTING.store(false, Ordering::Relaxed);
         eprintln!("first allocation in stage {slot}:\n{}", std::backtrace::Backtrace::force_capture());
         COUNTING.store(true, Ordering::Relaxed);
@@ -95,7 +98,8 @@ fn inference_and_publish_allocate_nothing_after_warm_up() {
     ready_rx.recv_timeout(Duration::from_secs(30)).expect("server ready");
     let planner = PlannerSubscriber::new(&namespace).unwrap();
     let mut perception = PerceptionPublisher::new(&namespace, 0).unwrap();
-    let mut scene = HighwayScene::new(HighwayConfig { vehicles: 100, lanes: 5, road_length: 320.0, ..Default::default() });
+    let mut scene =
+        HighwayScene::new(HighwayConfig { vehicles: 100, lanes: 5, road_length: 320.0, ..Default::default() });
     let (warm_up, frames) = (100, 1000);
     // Frames 100 ms apart in their own time (as a 10 Hz replay), ending now: every other frame
     // completes a 5 Hz feature step and runs the network.

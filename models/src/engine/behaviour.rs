@@ -2,13 +2,13 @@
 //! agent's 18 behaviour indices, run once per distinct agent of the frame and shared by every
 //! window that holds the agent, then `relu([e, q] W_j)` per row and the attention tail.
 
+use super::Precision;
 use super::attention::{AgentAttention, TailScratch, relu};
 use super::input::Packed;
 use super::kernels::Isa;
 use super::linear::{Linear, Work, grow};
 use super::lstm::{Lstm, LstmScratch, Projected};
 use super::tensors::{EngineError, Tensors};
-use super::Precision;
 use crate::data::windows::HISTORY;
 use crate::features::behaviour::BEHAVIOUR_FEATURES;
 

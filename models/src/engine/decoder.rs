@@ -9,13 +9,13 @@
 
 use cogtraj_proto::{FUTURE_STEPS, GaussianStep, STEP_SECONDS, TargetPrediction};
 
+use super::Precision;
 use super::attention::relu;
 use super::kernels::{Isa, math};
 use super::linear::{Linear, Work, grow};
 use super::lstm::{LstmScratch, Projected, Recurrence};
 use super::norm::GroupNorm;
 use super::tensors::{EngineError, Tensors};
-use super::Precision;
 use crate::net::decoder::{LATERAL, LONGITUDINAL, MODES};
 
 /// Numbers per step: mu_s, mu_d, sigma_s, sigma_d, rho.

@@ -2,13 +2,13 @@
 //! fused, `z = [b, q, p] W_z`; then only the target asks: `u = LayerNorm(z_0 + MHA(z_0, Z, Z))`,
 //! `c = LayerNorm(u + FFN(u))`, linear in the agents of a window.
 
+use super::Precision;
 use super::attention::{Mha, MhaScratch, relu};
 use super::input::Packed;
 use super::kernels::Isa;
 use super::linear::{Linear, Work, grow};
 use super::norm::LayerNorm;
 use super::tensors::{EngineError, Tensors};
-use super::Precision;
 
 /// The Leanformer.
 #[derive(Debug, Clone)]

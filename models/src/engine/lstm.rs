@@ -2,10 +2,10 @@
 //! projection kept apart from the recurrence, and every sequence of a frame stepped together,
 //! so each step is one `[n, h] x [h, 4h]` product.
 
+use super::Precision;
 use super::kernels::{Isa, dispatch, math};
 use super::linear::{Linear, Work, grow};
 use super::tensors::{EngineError, Tensors};
-use super::Precision;
 
 /// A single-layer LSTM: the input projection and the recurrence.
 #[derive(Debug, Clone)]
@@ -72,7 +72,10 @@ impl Recurrence {
     /// # Errors
     /// As [`Tensors::get`].
     pub fn load(t: &Tensors, name: &str, d_hidden: usize, p: Precision) -> Result<Recurrence, EngineError> {
-        Ok(Recurrence { recurrent: t.linear(&format!("{name}.recurrent"), d_hidden, 4 * d_hidden, false, p)?, d_hidden })
+        Ok(Recurrence {
+            recurrent: t.linear(&format!("{name}.recurrent"), d_hidden, 4 * d_hidden, false, p)?,
+            d_hidden,
+        })
     }
 
     /// Runs `steps` steps of `n` sequences from a zero state. Every hidden state goes to

@@ -1,13 +1,13 @@
 //! Priority-Aware encoder, as [`crate::net::priority`]: the LSTM over each row's `S` and `P`
 //! (pair-specific, so one sequence per packed row), `relu(e W_e)`, then the attention tail.
 
+use super::Precision;
 use super::attention::{AgentAttention, TailScratch, relu};
 use super::input::Packed;
 use super::kernels::Isa;
 use super::linear::{Linear, Work, grow};
 use super::lstm::{Lstm, LstmScratch, Projected};
 use super::tensors::{EngineError, Tensors};
-use super::Precision;
 use crate::data::windows::HISTORY;
 use crate::net::input::PRIORITY_INPUTS;
 

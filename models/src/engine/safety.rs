@@ -1,12 +1,12 @@
 //! Quantitative Safety Assessment encoder, as [`crate::net::safety`]: `X = relu(q W_q)`,
 //! `H = relu(Â X W_g)` with each window's normalised adjacency `Â`, then the attention tail.
 
+use super::Precision;
 use super::attention::{AgentAttention, TailScratch, relu};
 use super::input::Packed;
 use super::kernels::Isa;
 use super::linear::{Linear, Work, grow};
 use super::tensors::{EngineError, Tensors};
-use super::Precision;
 use crate::data::windows::HISTORY;
 use crate::features::safety::PAIR_FEATURES;
 

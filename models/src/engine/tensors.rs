@@ -102,7 +102,14 @@ impl Tensors {
     ///
     /// # Errors
     /// As [`Tensors::get`].
-    pub fn linear(&self, name: &str, k: usize, n: usize, bias: bool, precision: Precision) -> Result<Linear, EngineError> {
+    pub fn linear(
+        &self,
+        name: &str,
+        k: usize,
+        n: usize,
+        bias: bool,
+        precision: Precision,
+    ) -> Result<Linear, EngineError> {
         let weight = self.get(&format!("{name}.weight"), &[k, n])?;
         let bias = if bias { Some(self.get(&format!("{name}.bias"), &[n])?) } else { None };
         Ok(Linear::new(weight, bias, k, n, precision))
