@@ -51,3 +51,26 @@ fn an_invalid_namespace_flag_is_refused_before_anything_starts() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("namespace"));
 }
+
+/// The cognitive model is the default: weights that are missing, or a tensor file cut short,
+/// stop the server at start with the file named (and before any service exists).
+#[test]
+fn bad_weights_stop_the_server_naming_the_file() {
+    let namespace = format!("cli-weights-{}", std::process::id());
+    let out = server(&["serve", "--weights", "/nonexistent/weights", "--no-zenoh", "--namespace", &namespace]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("/nonexistent/weights/model.json"), "{err}");
+
+    let dir = std::env::temp_dir().join(format!("cogtraj-cli-weights-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let shipped = std::path::Path::new(cogtraj_server::config::SHIPPED_WEIGHTS);
+    std::fs::copy(shipped.join("model.json"), dir.join("model.json")).unwrap();
+    let bytes = std::fs::read(shipped.join("model.safetensors")).unwrap();
+    std::fs::write(dir.join("model.safetensors"), &bytes[..1000]).unwrap();
+    let out = server(&["serve", "--weights", dir.to_str().unwrap(), "--no-zenoh", "--namespace", &namespace]);
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("model.safetensors") && err.contains("not a safetensors file"), "{err}");
+}
