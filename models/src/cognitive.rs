@@ -40,6 +40,8 @@ pub enum Backend {
     Burn,
 }
 
+// One predictor lives per server, so the variants' size difference costs nothing.
+#[allow(clippy::large_enum_variant)]
 enum Runner {
     Engine(Box<Engine>),
     Burn { network: Network, scale: InputScale, device: Device },

@@ -13,14 +13,12 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use burn::tensor::Device;
-use cogtraj_client::{HighwayConfig, HighwayScene};
-use cogtraj_models::data::windows::{FUTURE, State};
 use cogtraj_models::engine::kernels::{f32 as kf32, int8};
 use cogtraj_models::engine::{Engine, Isa, Precision};
-use cogtraj_models::features::online::OnlineFeatures;
 use cogtraj_models::net::input::{Batch, Sample};
 use cogtraj_models::net::to_predictions;
 use cogtraj_models::weights;
+use cogtraj_perf::highway_windows;
 use cogtraj_proto::TargetPrediction;
 
 const RUNS: usize = 25;
@@ -40,20 +38,6 @@ fn time(mut f: impl FnMut()) -> f64 {
         }
     }
     median(times)
-}
-
-/// Every vehicle's window after 20 steps of a `vehicles`-vehicle highway.
-fn windows(vehicles: u32) -> anyhow::Result<Vec<Sample>> {
-    let config = HighwayConfig { vehicles, lanes: 5, road_length: vehicles as f32 * 3.2, ..HighwayConfig::default() };
-    let mut scene = HighwayScene::new(config);
-    let mut online = OnlineFeatures::new();
-    for step in 0..20i64 {
-        scene.step(0.2);
-        let frame: Vec<(u32, State)> = scene.agents().map(|a| (a.id, State::from(a))).collect();
-        online.observe(step, &frame)?;
-    }
-    let ids: Vec<u32> = scene.agents().map(|a| a.id).collect();
-    ids.iter().map(|&id| Ok(Sample::new(&online.window(id)?, &online.history(id), &[None; FUTURE], 0))).collect()
 }
 
 /// Multiply-accumulates per second of the kernels on a `2048 x 128 x 128` product.
@@ -86,7 +70,7 @@ fn main() -> anyhow::Result<()> {
     let mut f32_two = Engine::load(&dir, Precision::F32)?.with_threads(2);
     let mut int8_two = Engine::load(&dir, Precision::Int8)?.with_threads(2);
     let isa = f32_engine.isa();
-    let (small, large) = (windows(100)?, windows(256)?);
+    let (small, large) = (highway_windows(100, 320.0)?, highway_windows(256, 820.0)?);
     println!("network {} ({}); engine kernels on {}, one thread", card.name, dir.display(), isa.name());
     let peaks = [peak(isa, Precision::F32), peak(isa, Precision::Int8)];
     println!("kernel peak (2048 x 128 x 128): f32 {:.1} G MAC/s, int8 {:.1} G MAC/s\n", peaks[0] / 1e9, peaks[1] / 1e9);

@@ -13,14 +13,12 @@ use std::time::Instant;
 
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::Device;
-use cogtraj_client::{HighwayConfig, HighwayScene};
-use cogtraj_models::data::windows::{FUTURE, State};
-use cogtraj_models::features::online::OnlineFeatures;
 use cogtraj_models::net::budget::Scene;
 use cogtraj_models::net::input::{Batch, Sample};
 use cogtraj_models::net::{NetworkConfig, to_predictions};
 use cogtraj_models::train::loss::{Objective, TaskWeights, Terms};
 use cogtraj_models::weights;
+use cogtraj_perf::highway_windows;
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -32,19 +30,8 @@ fn main() -> anyhow::Result<()> {
         .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/weights/cognitive"), PathBuf::from);
     let device = Device::flex();
     let (network, card) = weights::load(&dir, &device)?;
-    let mut scene =
-        HighwayScene::new(HighwayConfig { vehicles: 128, lanes: 5, road_length: 400.0, ..HighwayConfig::default() });
-    let mut online = OnlineFeatures::new();
-    for step in 0..20i64 {
-        scene.step(0.2);
-        let frame: Vec<(u32, State)> = scene.agents().map(|a| (a.id, State::from(a))).collect();
-        online.observe(step, &frame)?;
-    }
-    let ids: Vec<u32> = scene.agents().map(|a| a.id).collect();
-    let mut samples = Vec::with_capacity(ids.len());
-    for &id in &ids {
-        samples.push(Sample::new(&online.window(id)?, &online.history(id), &[None; FUTURE], 0));
-    }
+    let samples = highway_windows(128, 400.0)?;
+    let ids: Vec<u32> = samples.iter().map(|s| s.vehicles[0]).collect();
     let mean_agents = samples.iter().map(|s| s.agents).sum::<usize>() as f64 / samples.len() as f64;
     println!("network {} ({}), f32 on the flex backend; {mean_agents:.1} agents per window", card.name, dir.display());
     println!("{:>8} {:>12} {:>14}", "targets", "forward ms", "us per target");

@@ -7,11 +7,9 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use cogtraj_client::{HighwayConfig, HighwayScene};
-use cogtraj_models::data::windows::{FUTURE, State};
 use cogtraj_models::engine::{Engine, Precision};
-use cogtraj_models::features::online::OnlineFeatures;
 use cogtraj_models::net::input::Sample;
+use cogtraj_perf::highway_windows;
 use cogtraj_proto::TargetPrediction;
 
 fn main() -> anyhow::Result<()> {
@@ -22,23 +20,9 @@ fn main() -> anyhow::Result<()> {
     let pause = Duration::from_millis(args.get(3).map_or(Ok(0), |a| a.parse())?);
     let threads: usize = args.get(4).map_or(Ok(1), |a| a.parse())?;
     let vehicles = targets.max(100) as u32;
-    let mut scene = HighwayScene::new(HighwayConfig {
-        vehicles,
-        lanes: 5,
-        road_length: vehicles as f32 * 3.2,
-        ..HighwayConfig::default()
-    });
-    let mut online = OnlineFeatures::new();
-    for step in 0..20i64 {
-        scene.step(0.2);
-        let frame: Vec<(u32, State)> = scene.agents().map(|a| (a.id, State::from(a))).collect();
-        online.observe(step, &frame)?;
-    }
-    let ids: Vec<u32> = scene.agents().map(|a| a.id).take(targets).collect();
-    let samples: Vec<Sample> = ids
-        .iter()
-        .map(|&id| Ok(Sample::new(&online.window(id)?, &online.history(id), &[None; FUTURE], 0)))
-        .collect::<anyhow::Result<_>>()?;
+    let samples = highway_windows(vehicles, vehicles as f32 * 3.2)?;
+    let samples = &samples[..targets];
+    let ids: Vec<u32> = samples.iter().map(|s| s.vehicles[0]).collect();
     let refs: Vec<&Sample> = samples.iter().collect();
     let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/weights/cognitive");
     let mut engine = Engine::load(&dir, precision)?.with_threads(threads);

@@ -2,4 +2,30 @@
 //!
 //! - `round_trip`: perception -> server -> planner over shared memory and over zenoh, ping-pong
 //!   (one frame in flight), for both server wait modes; p50 / p99 / p99.9 / max in microseconds.
+//! - `codec`, `windows`, `features`, `network`, `engine`: see each file's docs.
+//!
+//! This library holds what several benchmarks share: [`highway_windows`].
 #![deny(missing_docs)]
+
+use cogtraj_client::{HighwayConfig, HighwayScene};
+use cogtraj_models::data::windows::{FUTURE, State};
+use cogtraj_models::features::online::OnlineFeatures;
+use cogtraj_models::net::input::Sample;
+
+/// Every vehicle's window (as the network reads it, no future) after 20 steps at 5 Hz of a
+/// synthetic 5-lane highway of `vehicles` vehicles on `road_length` metres, through the server's
+/// own feature path (`OnlineFeatures`).
+///
+/// # Errors
+/// When the feature engine refuses a state (it never should on the synthetic scene).
+pub fn highway_windows(vehicles: u32, road_length: f32) -> anyhow::Result<Vec<Sample>> {
+    let mut scene = HighwayScene::new(HighwayConfig { vehicles, lanes: 5, road_length, ..HighwayConfig::default() });
+    let mut online = OnlineFeatures::new();
+    for step in 0..20i64 {
+        scene.step(0.2);
+        let frame: Vec<(u32, State)> = scene.agents().map(|a| (a.id, State::from(a))).collect();
+        online.observe(step, &frame)?;
+    }
+    let ids: Vec<u32> = scene.agents().map(|a| a.id).collect();
+    ids.iter().map(|&id| Ok(Sample::new(&online.window(id)?, &online.history(id), &[None; FUTURE], 0))).collect()
+}

@@ -241,6 +241,8 @@ mod x86 {
     }
 
     /// Rows `r0 .. r0 + R`, 16-column blocks `b0 .. b0 + NB`.
+    // The block index addresses the weights, the sums and the outputs alike.
+    #[allow(clippy::needless_range_loop)]
     #[inline]
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
     fn tile<const R: usize, const NB: usize>(

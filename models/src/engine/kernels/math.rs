@@ -134,6 +134,9 @@ pub mod x86 {
     ///
     /// # Panics
     /// If `h` is not a multiple of 16 or the lengths do not fit.
+    ///
+    /// # Safety
+    /// Call only where the CPU has AVX-512F (`Isa::detect` gave `Avx512Vnni`).
     #[target_feature(enable = "avx512f")]
     pub fn lstm_cell(recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
         assert!(h.is_multiple_of(16) && recurrent.len() >= c.len() * 4 && out.len() >= c.len(), "cell shapes");
