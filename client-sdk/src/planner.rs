@@ -3,7 +3,8 @@
 use std::time::{Duration, Instant};
 
 use cogtraj_proto::{PredictionHeader, TargetPrediction, names};
-use iceoryx2::port::listener::Listener;
+use iceoryx2::node::NodeWaitFailure;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
@@ -62,8 +63,13 @@ impl PlannerSubscriber {
         Ok(sample.map(PredictionSample))
     }
 
+    /// Whether the process was asked to stop (SIGINT or SIGTERM, as iceoryx2 records them).
+    fn termination_requested(&self) -> bool {
+        matches!(self._node.wait(Duration::ZERO), Err(NodeWaitFailure::TerminationRequest))
+    }
+
     /// The oldest unread prediction set, waiting up to `timeout` for one to arrive; `None` when
-    /// none came.
+    /// none came. Signals other than SIGINT and SIGTERM do not end the wait.
     ///
     /// # Errors
     /// [`ClientError::Ipc`] when receiving or waiting fails.
@@ -77,7 +83,13 @@ impl PlannerSubscriber {
             if left.is_zero() {
                 return Ok(None);
             }
-            self.listener.timed_wait(|_| {}, left).map_err(ClientError::ipc("wait for predictions", &self.service))?;
+            match self.listener.timed_wait(|_| {}, left) {
+                Ok(_) => {}
+                // A signal other than SIGINT or SIGTERM (SIGCONT, SIGCHLD, ...) cut the wait
+                // short: wait again. A termination request ends it with the error.
+                Err(ListenerWaitError::InterruptSignal) if !self.termination_requested() => {}
+                Err(error) => return Err(ClientError::ipc("wait for predictions", &self.service)(error)),
+            }
         }
     }
 }

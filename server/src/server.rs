@@ -13,6 +13,7 @@ use cogtraj_models::{CognitivePredictor, Extrapolation, Frame, Predictor, Scene}
 use cogtraj_proto::{
     AgentFrame, BehaviourScores, ModelId, PredictionHeader, SafetyScores, StageTimings, TargetPrediction, names, now_ns,
 };
+use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -197,7 +198,9 @@ impl Server {
             // Drain also on a timeout: a frame whose notification was lost is still served.
             drain(&self.subscriber, &mut self.engine)?;
             self.engine.housekeeping(&mut self.last_log, self.config.log_interval);
-            if matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+            // Only SIGINT and SIGTERM stop the server; any other signal (SIGCONT after a
+            // debugger's SIGSTOP, SIGCHLD, SIGWINCH) interrupts the wait, which simply resumes.
+            if matches!(result, WaitSetRunResult::TerminationRequest) {
                 break;
             }
         }
@@ -212,8 +215,10 @@ impl Server {
             }
             if last_check.elapsed() >= Duration::from_millis(1) {
                 last_check = Instant::now();
-                // Relaxed: see run_waitset. `node.wait(ZERO)` reports SIGINT / SIGTERM.
-                if shutdown.load(Ordering::Relaxed) || self.node.wait(Duration::ZERO).is_err() {
+                // Relaxed: see run_waitset. `node.wait(ZERO)` reports SIGINT / SIGTERM (other
+                // signals come back as `Interrupt`, which is no reason to stop).
+                let terminate = matches!(self.node.wait(Duration::ZERO), Err(NodeWaitFailure::TerminationRequest));
+                if shutdown.load(Ordering::Relaxed) || terminate {
                     return Ok(());
                 }
                 self.engine.housekeeping(&mut self.last_log, self.config.log_interval);
