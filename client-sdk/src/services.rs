@@ -17,8 +17,13 @@ pub type AgentsService = publish_subscribe::PortFactory<ipc::Service, AgentFrame
 /// The publish-subscribe service of prediction sets: header as user header, targets as slice.
 pub type PredictionsService = publish_subscribe::PortFactory<ipc::Service, [TargetPrediction], PredictionHeader>;
 
-/// Frames a subscriber of either service buffers before the oldest is overwritten.
+/// Prediction sets a subscriber of `cogtraj/<ns>/predictions` buffers before the oldest is
+/// overwritten.
 pub const SUBSCRIBER_BUFFER: usize = 4;
+
+/// Most agent frames a subscriber of `cogtraj/<ns>/agents` can hold per perception publisher
+/// between two reads (the server's own buffer is its `frame_buffer` key, at most this).
+pub const MAX_FRAME_BUFFER: usize = 32;
 
 /// Most subscribers per service (planners, recorders, the server).
 pub const MAX_SUBSCRIBERS: usize = 8;
@@ -48,7 +53,7 @@ pub fn agents(node: &Node<ipc::Service>, namespace: &str) -> Result<AgentsServic
     node.service_builder(&service_name(&name)?)
         .publish_subscribe::<AgentFrame>()
         .enable_safe_overflow(true)
-        .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+        .subscriber_max_buffer_size(MAX_FRAME_BUFFER)
         .history_size(0)
         .max_publishers(MAX_PUBLISHERS)
         .max_subscribers(MAX_SUBSCRIBERS)

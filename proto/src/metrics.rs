@@ -27,6 +27,11 @@ pub struct StageSummary {
 pub struct Counters {
     /// Frames taken from shared memory.
     pub frames_received: u64,
+    /// Frames that never reached the server: gaps in a stream's sequence numbers (a frame
+    /// overwritten in a full shared-memory buffer, or lost before it). A sequence that goes back
+    /// (a restarted perception process) starts the count again from there.
+    #[serde(default)]
+    pub frames_missed: u64,
     /// Prediction sets published to shared memory.
     pub frames_answered: u64,
     /// Frames refused whole because their agent or target count exceeds the capacity.

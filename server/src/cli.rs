@@ -74,6 +74,9 @@ pub struct ServeArgs {
     /// Most perception streams served at once.
     #[arg(long, value_name = "N")]
     pub max_streams: Option<usize>,
+    /// Frames buffered per perception publisher before the oldest is overwritten (1 to 32).
+    #[arg(long, value_name = "FRAMES")]
+    pub frame_buffer: Option<usize>,
     /// Seconds between latency summaries in the log; 0 turns them off.
     #[arg(long, value_name = "SECONDS")]
     pub log_interval_s: Option<f64>,
@@ -122,6 +125,7 @@ impl ServeArgs {
             history_frames: self.history_frames,
             evict_after_ms: self.evict_after_ms,
             max_streams: self.max_streams,
+            frame_buffer: self.frame_buffer,
             log_interval_s: self.log_interval_s,
             zenoh: Some(zenoh),
         };

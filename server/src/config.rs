@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use cogtraj_client::ZenohEndpoints;
+use cogtraj_client::{ZenohEndpoints, services};
 pub use cogtraj_models::cognitive::Backend;
 pub use cogtraj_models::engine::Precision;
 use cogtraj_proto::names;
@@ -97,6 +97,8 @@ pub struct RawConfig {
     pub evict_after_ms: Option<u64>,
     /// Most streams.
     pub max_streams: Option<usize>,
+    /// Frames buffered per perception publisher.
+    pub frame_buffer: Option<usize>,
     /// Log summary interval, seconds.
     pub log_interval_s: Option<f64>,
     /// The `[zenoh]` table.
@@ -173,6 +175,7 @@ impl RawConfig {
             history_frames: over.history_frames.or(self.history_frames),
             evict_after_ms: over.evict_after_ms.or(self.evict_after_ms),
             max_streams: over.max_streams.or(self.max_streams),
+            frame_buffer: over.frame_buffer.or(self.frame_buffer),
             log_interval_s: over.log_interval_s.or(self.log_interval_s),
             zenoh,
         }
@@ -206,6 +209,13 @@ impl RawConfig {
         let max_streams = full.max_streams.unwrap_or_default();
         if !(1..=1024).contains(&max_streams) {
             return Err(invalid("max_streams", "must be between 1 and 1024"));
+        }
+        let frame_buffer = full.frame_buffer.unwrap_or_default();
+        if !(1..=services::MAX_FRAME_BUFFER).contains(&frame_buffer) {
+            return Err(ConfigError::Invalid {
+                key: "frame_buffer",
+                reason: format!("must be between 1 and {}", services::MAX_FRAME_BUFFER),
+            });
         }
         let log_interval_s = full.log_interval_s.unwrap_or_default();
         if !(0.0..=86_400.0).contains(&log_interval_s) {
@@ -243,6 +253,7 @@ impl RawConfig {
             history_frames,
             evict_after: Duration::from_millis(evict_after_ms),
             max_streams,
+            frame_buffer,
             log_interval: (log_interval_s > 0.0).then(|| Duration::from_secs_f64(log_interval_s)),
             zenoh: zenoh_enabled.then_some(endpoints),
         })
@@ -268,6 +279,9 @@ pub struct ServerConfig {
     pub evict_after: Duration,
     /// Most streams served at once.
     pub max_streams: usize,
+    /// Frames the server's subscriber holds per perception publisher before the oldest is
+    /// overwritten (and counted as missed).
+    pub frame_buffer: usize,
     /// Interval of the log summary; `None`: no summary.
     pub log_interval: Option<Duration>,
     /// zenoh endpoints; `None`: zenoh off.
@@ -351,6 +365,8 @@ mod tests {
             ("[zenoh]\nlisten = [\"nonsense\"]", "zenoh"),
             ("backend = \"burn\"\nprecision = \"int8\"", "precision"),
             ("engine_threads = 3", "engine_threads"),
+            ("frame_buffer = 0", "frame_buffer"),
+            ("frame_buffer = 33", "frame_buffer"),
         ] {
             let raw: RawConfig = toml::from_str(toml).unwrap();
             let err = raw.validate().unwrap_err();

@@ -38,6 +38,8 @@ struct Stream {
     /// The cognitive features, when configured, and each target's scores at the last 5 Hz step.
     features: Option<StreamFeatures>,
     scores: HashMap<u32, (SafetyScores, BehaviourScores)>,
+    /// The sequence number of the stream's last frame that reached the server (admitted or not).
+    last_sequence: u64,
 }
 
 /// Everything the loop needs per frame, apart from the input ports.
@@ -108,6 +110,7 @@ impl Server {
         let agents = names::agents_service(&config.namespace);
         let subscriber = services::agents(&node, &config.namespace)?
             .subscriber_builder()
+            .buffer_size(config.frame_buffer)
             .create()
             .map_err(ClientError::ipc("create a subscriber", &agents))?;
         let listener = services::listener(&node, &agents)?;
@@ -271,6 +274,7 @@ impl Engine {
         let e2e = report.stage("end_to_end");
         info!(
             received = c.frames_received,
+            missed = c.frames_missed,
             answered = c.frames_answered,
             refused_frames =
                 c.frames_over_capacity + c.frames_time_backwards + c.frames_bad_target_mode + c.frames_too_many_streams,
@@ -291,15 +295,24 @@ impl Engine {
 
     fn serve_stages(&mut self, frame: &AgentFrame, received_at: Instant) {
         let stream_count = self.streams.len();
-        let stream = match self.streams.get_mut(&frame.stream_id) {
+        let mut stream = match self.streams.get_mut(&frame.stream_id) {
             Some(stream) => Some(stream),
             None if stream_count < self.max_streams => None,
-            None => return self.refuse(frame, FrameRejection::TooManyStreams(self.max_streams)),
+            None => return self.refuse(frame, FrameRejection::TooManyStreams(self.max_streams), 0),
         };
+        // Frames between this one and the stream's last one never arrived.
+        let missed = stream.as_deref_mut().map_or(0, |s| {
+            let gap = frame.sequence.saturating_sub(s.last_sequence.saturating_add(1));
+            s.last_sequence = frame.sequence;
+            gap
+        });
+        if missed > 0 {
+            debug!(stream = frame.stream_id, sequence = frame.sequence, missed, "frames missed before this one");
+        }
         let previous_ns = stream.as_ref().map(|s| s.last_timestamp_ns);
         let dropped = match self.admission.check(frame, previous_ns) {
             Ok(dropped) => dropped,
-            Err(rejection) => return self.refuse(frame, rejection),
+            Err(rejection) => return self.refuse(frame, rejection, missed),
         };
         let history_frames = self.history_frames;
         let features = self.features;
@@ -309,6 +322,7 @@ impl Engine {
             last_frame_at: received_at,
             features: features.map(|period| StreamFeatures::new(nanos(period))),
             scores: HashMap::new(),
+            last_sequence: frame.sequence,
         });
         stream.last_timestamp_ns = frame.timestamp_ns;
         stream.last_frame_at = received_at;
@@ -408,6 +422,7 @@ impl Engine {
         let agents = self.streams.values().map(|s| s.scene.len()).sum();
         let mut m = lock(&self.metrics);
         m.counters.frames_received += 1;
+        m.counters.frames_missed += missed;
         dropped.count(&mut m.counters);
         m.counters.agents_evicted += evicted as u64;
         m.counters.publish_failures += u64::from(publish_failed);
@@ -421,10 +436,11 @@ impl Engine {
         m.record(Stage::EndToEnd, Duration::from_nanos(end_to_end_ns));
     }
 
-    fn refuse(&mut self, frame: &AgentFrame, rejection: FrameRejection) {
+    fn refuse(&mut self, frame: &AgentFrame, rejection: FrameRejection, missed: u64) {
         warn!(stream = frame.stream_id, sequence = frame.sequence, %rejection, "frame refused");
         let mut m = lock(&self.metrics);
         m.counters.frames_received += 1;
+        m.counters.frames_missed += missed;
         rejection.count(&mut m.counters);
     }
 }
