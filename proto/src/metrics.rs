@@ -38,6 +38,13 @@ pub struct Counters {
     pub frames_over_capacity: u64,
     /// Frames refused whole because their timestamp is not after the stream's previous frame.
     pub frames_time_backwards: u64,
+    /// Frames refused whole because their timestamp is more than 5 s ahead of the server's clock.
+    #[serde(default)]
+    pub frames_clock_ahead: u64,
+    /// Streams started afresh because several frames in a row came behind their last time (the
+    /// stream's clock was set back, or another sender uses its id): see the server's docs.
+    #[serde(default)]
+    pub streams_reset: u64,
     /// Frames refused whole because their target mode is unknown.
     pub frames_bad_target_mode: u64,
     /// Frames refused whole because the server already tracks its maximum number of streams.

@@ -33,7 +33,20 @@ pub enum FrameRejection {
     /// The server already serves its maximum number of streams.
     #[error("stream limit of {0} reached")]
     TooManyStreams(usize),
+    /// The timestamp is further ahead of the server's clock than [`MAX_AHEAD_NS`] (perception
+    /// shares the machine's clock, so this is a clock glitch or a foreign sender).
+    #[error("frame time {got_ns} ns is {ahead_ms} ms ahead of the server's clock")]
+    ClockAhead {
+        /// Timestamp of this frame.
+        got_ns: u64,
+        /// How far ahead, milliseconds.
+        ahead_ms: u64,
+    },
 }
+
+/// The furthest a frame's timestamp may be ahead of the server's clock: 5 s, nanoseconds.
+/// (Behind is allowed without limit: recordings are replayed with their own past times.)
+pub const MAX_AHEAD_NS: u64 = 5_000_000_000;
 
 impl FrameRejection {
     /// Adds this rejection to the counters.
@@ -43,6 +56,7 @@ impl FrameRejection {
             Self::BadTargetMode(_) => counters.frames_bad_target_mode += 1,
             Self::TimeBackwards { .. } => counters.frames_time_backwards += 1,
             Self::TooManyStreams(_) => counters.frames_too_many_streams += 1,
+            Self::ClockAhead { .. } => counters.frames_clock_ahead += 1,
         }
     }
 }
@@ -116,6 +130,10 @@ impl Admission {
             }
             None => return Err(over()),
         };
+        let ahead_ns = frame.timestamp_ns.saturating_sub(cogtraj_proto::now_ns());
+        if ahead_ns > MAX_AHEAD_NS {
+            return Err(FrameRejection::ClockAhead { got_ns: frame.timestamp_ns, ahead_ms: ahead_ns / 1_000_000 });
+        }
         if let Some(previous_ns) = previous_ns.filter(|&p| frame.timestamp_ns <= p) {
             return Err(FrameRejection::TimeBackwards { previous_ns, got_ns: frame.timestamp_ns });
         }

@@ -31,7 +31,7 @@ pub mod process;
 mod server;
 
 pub use outputs::PublishError;
-pub use server::{Server, predictor_for};
+pub use server::{RESET_AFTER_BEHIND, Server, predictor_for};
 
 /// Why the server could not start or stopped with an error.
 #[derive(Debug, thiserror::Error)]

@@ -40,7 +40,14 @@ struct Stream {
     scores: HashMap<u32, (SafetyScores, BehaviourScores)>,
     /// The sequence number of the stream's last frame that reached the server (admitted or not).
     last_sequence: u64,
+    /// Frames in a row refused as behind the stream's last time.
+    behind_in_a_row: u32,
 }
+
+/// Frames in a row behind a stream's last time after which the stream starts afresh from the
+/// last of them: one glitched timestamp (or a second sender on the same id) costs at most this
+/// many frames instead of locking the stream out until it is evicted.
+pub const RESET_AFTER_BEHIND: u32 = 3;
 
 /// Everything the loop needs per frame, apart from the input ports.
 struct Engine {
@@ -276,8 +283,12 @@ impl Engine {
             received = c.frames_received,
             missed = c.frames_missed,
             answered = c.frames_answered,
-            refused_frames =
-                c.frames_over_capacity + c.frames_time_backwards + c.frames_bad_target_mode + c.frames_too_many_streams,
+            refused_frames = c.frames_over_capacity
+                + c.frames_time_backwards
+                + c.frames_clock_ahead
+                + c.frames_bad_target_mode
+                + c.frames_too_many_streams,
+            streams_reset = c.streams_reset,
             dropped_agents = c.agents_non_finite + c.agents_duplicate_id + c.agents_unknown_kind,
             e2e_p50_us = e2e.map(|s| s.p50_us),
             e2e_p99_us = e2e.map(|s| s.p99_us),
@@ -310,9 +321,30 @@ impl Engine {
             debug!(stream = frame.stream_id, sequence = frame.sequence, missed, "frames missed before this one");
         }
         let previous_ns = stream.as_ref().map(|s| s.last_timestamp_ns);
+        let mut reset = false;
         let dropped = match self.admission.check(frame, previous_ns) {
             Ok(dropped) => dropped,
-            Err(rejection) => return self.refuse(frame, rejection, missed),
+            Err(FrameRejection::TimeBackwards { .. })
+                if stream.as_ref().is_some_and(|s| s.behind_in_a_row + 1 >= RESET_AFTER_BEHIND) =>
+            {
+                // The stream's time went back for good: start it afresh from this frame.
+                warn!(stream = frame.stream_id, sequence = frame.sequence, "stream time went back; stream reset");
+                self.predictor.forget_stream(frame.stream_id);
+                self.streams.remove(&frame.stream_id);
+                reset = true;
+                match self.admission.check(frame, None) {
+                    Ok(dropped) => dropped,
+                    Err(rejection) => return self.refuse(frame, rejection, missed),
+                }
+            }
+            Err(rejection) => {
+                if let (Some(s), FrameRejection::TimeBackwards { .. }) =
+                    (self.streams.get_mut(&frame.stream_id), &rejection)
+                {
+                    s.behind_in_a_row += 1;
+                }
+                return self.refuse(frame, rejection, missed);
+            }
         };
         let history_frames = self.history_frames;
         let features = self.features;
@@ -323,9 +355,11 @@ impl Engine {
             features: features.map(|period| StreamFeatures::new(nanos(period))),
             scores: HashMap::new(),
             last_sequence: frame.sequence,
+            behind_in_a_row: 0,
         });
         stream.last_timestamp_ns = frame.timestamp_ns;
         stream.last_frame_at = received_at;
+        stream.behind_in_a_row = 0;
         stream.scene.observe(frame.timestamp_ns, self.admission.agents());
         let evicted = stream.scene.evict_unseen(u64::try_from(self.evict_after.as_nanos()).unwrap_or(u64::MAX));
         if !dropped.is_empty() {
@@ -423,6 +457,7 @@ impl Engine {
         let mut m = lock(&self.metrics);
         m.counters.frames_received += 1;
         m.counters.frames_missed += missed;
+        m.counters.streams_reset += u64::from(reset);
         dropped.count(&mut m.counters);
         m.counters.agents_evicted += evicted as u64;
         m.counters.publish_failures += u64::from(publish_failed);
