@@ -11,7 +11,7 @@
 //! and velocity. At a step frame this is exactly the network's output. An answer older than
 //! [`MAX_REANCHOR_NS`] is not re-anchored; a target without one (it appeared since the last
 //! step, or its window cannot be built) is answered by constant velocity, and both are counted
-//! ([`CognitivePredictor::fallbacks`]).
+//! ([`Predictor::fallbacks`], the server's `targets_fallback` counter).
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -121,11 +121,6 @@ impl CognitivePredictor {
         self
     }
 
-    /// Targets answered by constant velocity so far (no network answer, or one too old).
-    pub fn fallbacks(&self) -> u64 {
-        self.fallbacks
-    }
-
     fn run_network(&mut self) {
         let n = self.samples.len();
         if self.fresh.len() < n {
@@ -211,7 +206,94 @@ impl Predictor for CognitivePredictor {
         Ok(())
     }
 
+    /// Targets answered by constant velocity so far (no network answer, or one too old).
+    fn fallbacks(&self) -> u64 {
+        self.fallbacks
+    }
+
     fn forget_stream(&mut self, stream_id: u32) {
         self.answers.remove(&stream_id);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Scene;
+    use crate::data::State;
+    use crate::features::online::OnlineFeatures;
+    use cogtraj_proto::{AgentKind, AgentState};
+
+    fn shipped() -> std::path::PathBuf {
+        std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights/cognitive")
+    }
+
+    /// Six cars on three lanes at 20 to 25 m/s, at time `t` seconds, shifted by `ds` metres and
+    /// `dv` m/s.
+    fn cars(t: f32, ds: f32, dv: f32) -> Vec<AgentState> {
+        (0..6u32)
+            .map(|i| {
+                let v = 20.0 + i as f32;
+                AgentState::new(i + 1, AgentKind::Human)
+                    .with_position(15.0 * i as f32 + v * t + ds, 3.66 * (i % 3) as f32)
+                    .with_velocity(v + dv, 0.0)
+                    .with_lane((i % 3) as i32)
+            })
+            .collect()
+    }
+
+    /// At a step frame the answer is the network's (offsets from the target's position); a frame
+    /// 0.1 s later, with the target 2 m further and 1 m/s faster than the step said, moves every
+    /// mean by 2 m + 1 m/s times the horizon and keeps spreads and probabilities; a target the
+    /// features do not know, and an answer older than 0.4 s, fall back to constant velocity and
+    /// are counted.
+    #[test]
+    fn frames_between_steps_reanchor_the_last_answer_and_fallbacks_are_counted() {
+        let mut predictor = CognitivePredictor::load(&shipped(), Backend::Engine, Precision::F32).unwrap();
+        let (mut scene, mut online) = (Scene::new(32), OnlineFeatures::new());
+        let step_ns = |k: i64| k as u64 * STEP_NS;
+        for k in 0..20i64 {
+            let states = cars(k as f32 * 0.2, 0.0, 0.0);
+            scene.observe(step_ns(k), &states);
+            let frame: Vec<(u32, State)> = states.iter().map(|a| (a.id, State::from(a))).collect();
+            online.observe(k, &frame).unwrap();
+        }
+        fn frame<'a>(scene: &'a Scene, targets: &'a [u32], online: &'a OnlineFeatures, new_steps: usize) -> Frame<'a> {
+            Frame { stream_id: 0, scene, targets, features: Some(online), new_steps }
+        }
+        let mut out = [TargetPrediction::default()];
+        predictor.update_features(&frame(&scene, &[3], &online, 1)).unwrap();
+        predictor.predict(&frame(&scene, &[3], &online, 1), &mut out).unwrap();
+        assert_eq!((out[0].mode_count, predictor.fallbacks()), (9, 0));
+        let target = scene.track(3).unwrap().latest().state;
+        let mut engine = Engine::load(&shipped(), Precision::F32).unwrap();
+        let sample = Sample::new(&online.window(3).unwrap(), &online.history(3), &[None; FUTURE], 0);
+        let mut direct = [TargetPrediction::default()];
+        engine.forward(&[&sample], &[3], &mut direct);
+        for (a, b) in out[0].modes.iter().flatten().zip(direct[0].modes.iter().flatten()).take(9 * FUTURE_STEPS) {
+            assert!((a.mu_s - target.s - b.mu_s).abs() < 1e-3 && (a.sigma_d - b.sigma_d).abs() < 1e-6);
+        }
+
+        let t = 19.0 * 0.2 + 0.1;
+        scene.observe(step_ns(19) + STEP_NS / 2, &cars(t, 0.5, 1.0));
+        let mut later = [TargetPrediction::default()];
+        predictor.update_features(&frame(&scene, &[3], &online, 0)).unwrap();
+        predictor.predict(&frame(&scene, &[3], &online, 0), &mut later).unwrap();
+        let now = scene.track(3).unwrap().latest().state;
+        for (k, (a, b)) in later[0].modes[0].iter().zip(&out[0].modes[0]).enumerate() {
+            let horizon = (k + 1) as f32 * STEP_SECONDS;
+            let expected = (now.s - target.s) + (now.v_s - target.v_s) * horizon;
+            assert!((a.mu_s - b.mu_s - expected).abs() < 1e-3, "step {k}: {} against {expected}", a.mu_s - b.mu_s);
+            assert_eq!((a.sigma_s, a.rho), (b.sigma_s, b.rho));
+        }
+        assert_eq!(later[0].probabilities, out[0].probabilities);
+
+        scene.observe(step_ns(19) + STEP_NS / 2 + 1, &[AgentState::new(99, AgentKind::Human).with_velocity(20.0, 0.0)]);
+        predictor.predict(&frame(&scene, &[99], &online, 0), &mut later).unwrap();
+        assert_eq!((later[0].mode_count, predictor.fallbacks()), (1, 1));
+
+        scene.observe(step_ns(22), &cars(22.0 * 0.2, 0.0, 0.0));
+        predictor.predict(&frame(&scene, &[3], &online, 0), &mut out).unwrap();
+        assert_eq!((out[0].mode_count, predictor.fallbacks()), (1, 2), "an answer 0.6 s old is not re-anchored");
     }
 }

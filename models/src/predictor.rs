@@ -85,6 +85,11 @@ pub trait Predictor: Send {
     /// [`PredictError::UnknownTarget`] when a target has no track.
     fn predict(&mut self, frame: &Frame<'_>, out: &mut [TargetPrediction]) -> Result<(), PredictError>;
 
+    /// Targets answered so far by a simpler model than this one (the default: none).
+    fn fallbacks(&self) -> u64 {
+        0
+    }
+
     /// Drops any cache kept for a stream that no longer exists. The default does nothing.
     fn forget_stream(&mut self, stream_id: u32) {
         let _ = stream_id;

@@ -61,6 +61,11 @@ pub struct Counters {
     pub targets_repeated: u64,
     /// Agents evicted after being unseen for longer than the eviction time.
     pub agents_evicted: u64,
+    /// Targets the model could not answer itself, answered by constant velocity instead (for
+    /// the cognitive model: a target new since the last 5 Hz step, or whose window could not be
+    /// built).
+    #[serde(default)]
+    pub targets_fallback: u64,
     /// Frames whose set could not be sent on some transport: prediction failed, shared memory
     /// refused it, or the zenoh side was behind or stopped.
     pub publish_failures: u64,

@@ -460,6 +460,7 @@ impl Engine {
         m.counters.streams_reset += u64::from(reset);
         dropped.count(&mut m.counters);
         m.counters.agents_evicted += evicted as u64;
+        m.counters.targets_fallback = self.predictor.fallbacks();
         m.counters.publish_failures += u64::from(publish_failed);
         m.counters.frames_answered += u64::from(answered);
         m.streams = self.streams.len();
