@@ -21,7 +21,8 @@ use cogtraj_proto::{BehaviourScores, FUTURE_STEPS, ModelId, STEP_SECONDS, Safety
 
 use crate::data::windows::FUTURE;
 use crate::engine::{Engine, EngineError, Precision};
-use crate::features::scores::target_scores;
+use crate::features::SlotFeatures;
+use crate::features::scores::slot_scores;
 use crate::features::stream::STEP_NS;
 use crate::net::input::{Batch, InputScale, Sample};
 use crate::net::{Network, to_predictions};
@@ -66,6 +67,8 @@ pub struct CognitivePredictor {
     ids: Vec<u32>,
     /// Each sample's target scores, from the same window.
     scores: Vec<(SafetyScores, BehaviourScores)>,
+    /// The occupied slots of the window being built.
+    slots: Vec<(u32, SlotFeatures)>,
     fresh: Vec<TargetPrediction>,
     /// Whether `samples` waits for the network (built in the features stage of this frame).
     pending: bool,
@@ -105,6 +108,7 @@ impl CognitivePredictor {
             samples: Vec::new(),
             ids: Vec::new(),
             scores: Vec::new(),
+            slots: Vec::new(),
             fresh: Vec::new(),
             pending: false,
             fallback: Extrapolation::constant_velocity(),
@@ -155,9 +159,9 @@ impl Predictor for CognitivePredictor {
         self.ids.clear();
         self.scores.clear();
         for &id in frame.targets {
-            if let Ok(window) = features.window(id) {
-                self.scores.push(target_scores(&window));
-                self.samples.push(Sample::new(&window, &features.history(id), &[None; FUTURE], 0));
+            if features.slot_features(id, &mut self.slots).is_ok() {
+                self.scores.push(slot_scores(&self.slots));
+                self.samples.push(Sample::from_slots(&self.slots, &features.history(id), &[None; FUTURE], 0));
                 self.ids.push(id);
             }
         }

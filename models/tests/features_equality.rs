@@ -6,6 +6,9 @@ mod support;
 
 use cogtraj_models::data::windows::{Dataset, DatasetSpec, Drop};
 use cogtraj_models::data::{State, read_path};
+use cogtraj_models::features::online::OnlineFeatures;
+use cogtraj_models::features::scores::{slot_scores, target_scores};
+use cogtraj_models::net::input::Sample;
 use support::synthetic;
 
 const TOLERANCE: f32 = 1e-5;
@@ -16,6 +19,35 @@ fn online_equals_offline_on_synthetic_traffic() {
     let c = support::replay(&dataset, None);
     assert_eq!(c.windows, dataset.windows.len(), "every window compared");
     assert!(c.max_abs_diff <= TOLERANCE, "max difference {}", c.max_abs_diff);
+}
+
+/// The server builds each target's network input and scores from the window's occupied slots
+/// alone (`OnlineFeatures::slot_features`, `Sample::from_slots`, `slot_scores`): the same
+/// numbers, to the bit, as from the assembled 40-slot window.
+#[test]
+fn samples_and_scores_from_slots_equal_those_from_the_window() {
+    let dataset = Dataset::build(&[synthetic()], DatasetSpec::default());
+    let scenes = &dataset.scenes[0];
+    let mut online = OnlineFeatures::new();
+    let (mut compared, mut slots) = (0, Vec::new());
+    for step in 0..400 {
+        let frame: Vec<(u32, State)> =
+            scenes.agents.iter().filter_map(|a| a.at(step).map(|s| (a.vehicle, *s))).collect();
+        if frame.is_empty() {
+            continue;
+        }
+        online.observe(step, &frame).unwrap();
+        for (id, _) in frame.iter().step_by(5) {
+            let window = online.window(*id).unwrap();
+            let history = online.history(*id);
+            online.slot_features(*id, &mut slots).unwrap();
+            let future = [None; cogtraj_models::data::windows::FUTURE];
+            assert_eq!(Sample::from_slots(&slots, &history, &future, 0), Sample::new(&window, &history, &future, 0));
+            assert_eq!(slot_scores(&slots), target_scores(&window));
+            compared += 1;
+        }
+    }
+    assert!(compared > 500, "{compared} windows");
 }
 
 #[test]

@@ -109,6 +109,40 @@ impl WindowFeatures {
     }
 }
 
+/// One agent's features over the 16 history steps of a window, against the window's target:
+/// what [`assemble`] writes into the agent's slot, and what a server reads to build the
+/// network's input without the 40-slot window.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SlotFeatures {
+    /// 1 where the agent is in the scene at the step.
+    pub present: [f32; HISTORY],
+    /// Against the target: 1/TTC, TET, TIT, SPR, DRV (zero for the target itself).
+    pub safety: [[f32; PAIR_FEATURES]; HISTORY],
+    /// BMI, BTI, BCI of the six centralities.
+    pub behaviour: [[f32; BEHAVIOUR_FEATURES]; HISTORY],
+    /// S: the agent's own step deltas.
+    pub deltas: [[f32; PRIORITY_FEATURES]; HISTORY],
+    /// P: the agent minus the target.
+    pub relative: [[f32; PRIORITY_FEATURES]; HISTORY],
+}
+
+impl SlotFeatures {
+    /// The features of `agent` in the window of `target` (`is_target`: the agent is the target,
+    /// which has no pair values against itself).
+    pub fn new(target: &AgentSteps, agent: &AgentSteps, is_target: bool) -> SlotFeatures {
+        let (target_window, window) = (&target.states[2..], &agent.states[2..]);
+        let behaviour = behaviour_window(&agent.centralities);
+        let pairs = (!is_target).then(|| pair_window(target_window, window));
+        SlotFeatures {
+            present: std::array::from_fn(|k| f32::from(u8::from(window[k].is_some()))),
+            safety: std::array::from_fn(|k| pairs.as_ref().map_or([0.0; PAIR_FEATURES], |p| p[k])),
+            behaviour: std::array::from_fn(|k| behaviour[k]),
+            deltas: std::array::from_fn(|k| step_delta(agent.states[k + 2].as_ref(), agent.states[k + 1].as_ref())),
+            relative: std::array::from_fn(|k| relative(window[k].as_ref(), target_window[k].as_ref())),
+        }
+    }
+}
+
 /// Assembles a window from the steps of its target (slot 0) and its grid neighbours.
 pub fn assemble(slots: &[Option<AgentSteps>; SLOTS]) -> WindowFeatures {
     let h = HISTORY;
@@ -121,23 +155,16 @@ pub fn assemble(slots: &[Option<AgentSteps>; SLOTS]) -> WindowFeatures {
         relative: vec![0.0; SLOTS * h * PRIORITY_FEATURES],
     };
     let Some(target) = &slots[0] else { return f };
-    let target_window = &target.states[2..];
     for (slot, agent) in slots.iter().enumerate() {
         let Some(agent) = agent else { continue };
-        let window = &agent.states[2..];
-        let behaviour = behaviour_window(&agent.centralities);
-        let pairs = (slot > 0).then(|| pair_window(target_window, window));
+        let a = SlotFeatures::new(target, agent, slot == 0);
         for k in 0..h {
             let at = slot * h + k;
-            f.present[at] = f32::from(u8::from(window[k].is_some()));
-            f.behaviour[at * BEHAVIOUR_FEATURES..(at + 1) * BEHAVIOUR_FEATURES].copy_from_slice(&behaviour[k]);
-            let delta = step_delta(agent.states[k + 2].as_ref(), agent.states[k + 1].as_ref());
-            f.deltas[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES].copy_from_slice(&delta);
-            let rel = relative(window[k].as_ref(), target_window[k].as_ref());
-            f.relative[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES].copy_from_slice(&rel);
-            if let Some(pairs) = &pairs {
-                f.safety[at * PAIR_FEATURES..(at + 1) * PAIR_FEATURES].copy_from_slice(&pairs[k]);
-            }
+            f.present[at] = a.present[k];
+            f.behaviour[at * BEHAVIOUR_FEATURES..(at + 1) * BEHAVIOUR_FEATURES].copy_from_slice(&a.behaviour[k]);
+            f.deltas[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES].copy_from_slice(&a.deltas[k]);
+            f.relative[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES].copy_from_slice(&a.relative[k]);
+            f.safety[at * PAIR_FEATURES..(at + 1) * PAIR_FEATURES].copy_from_slice(&a.safety[k]);
         }
     }
     f

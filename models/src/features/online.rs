@@ -14,7 +14,7 @@ use std::collections::{HashMap, VecDeque};
 
 use super::behaviour::{Centralities, step_centralities};
 use super::safety::check_finite;
-use super::{AgentSteps, FeatureError, SLOTS, STEPS_KEPT, WindowFeatures, assemble};
+use super::{AgentSteps, FeatureError, SLOTS, STEPS_KEPT, SlotFeatures, WindowFeatures, assemble};
 use crate::data::windows::{GRID_COLUMNS, HISTORY, State, neighbour_grid};
 
 /// The longest run of missed steps filled by interpolation (1.6 s at 5 Hz).
@@ -139,6 +139,34 @@ impl OnlineFeatures {
     /// # Errors
     /// [`FeatureError::UnknownTarget`] when the target is not in the last scene.
     pub fn window(&self, target: u32) -> Result<WindowFeatures, FeatureError> {
+        Ok(assemble(&self.slots(target)?))
+    }
+
+    /// The features of every occupied slot of the window of `target`, in slot order (the
+    /// target first), with each agent's vehicle id, into `out` (cleared first; its capacity is
+    /// reused): the window without its 40-slot arrays.
+    ///
+    /// # Errors
+    /// [`FeatureError::UnknownTarget`] when the target is not in the last scene or has no steps.
+    pub fn slot_features(&self, target: u32, out: &mut Vec<(u32, SlotFeatures)>) -> Result<(), FeatureError> {
+        out.clear();
+        let slots = self.slots(target)?;
+        let step = self.last_step.unwrap_or(0);
+        let me = slots[0].as_ref().ok_or(FeatureError::UnknownTarget { target, step })?;
+        for (slot, agent) in slots.iter().enumerate() {
+            if let Some(agent) = agent {
+                out.push((agent.vehicle, SlotFeatures::new(me, agent, slot == 0)));
+            }
+        }
+        Ok(())
+    }
+
+    /// The steps of the window of `target` at the last observed step, slot by slot (slot 0 the
+    /// target, then the 39 grid cells): what [`OnlineFeatures::window`] assembles.
+    ///
+    /// # Errors
+    /// [`FeatureError::UnknownTarget`] when the target is not in the last scene.
+    pub fn slots(&self, target: u32) -> Result<[Option<AgentSteps>; SLOTS], FeatureError> {
         let step = self.last_step.ok_or(FeatureError::UnknownTarget { target, step: 0 })?;
         let at = self.current.binary_search_by_key(&target, |(id, _)| *id);
         let me = at.map(|i| self.current[i].1).map_err(|_| FeatureError::UnknownTarget { target, step })?;
@@ -153,6 +181,6 @@ impl OnlineFeatures {
                 }
             }
         }
-        Ok(assemble(&slots))
+        Ok(slots)
     }
 }

@@ -11,24 +11,44 @@ use cogtraj_proto::{BehaviourScores, SafetyScores};
 
 use super::behaviour::{BEHAVIOUR_FEATURES, CENTRALITIES};
 use super::safety::PAIR_FEATURES;
-use super::{SLOTS, WindowFeatures};
+use super::{SLOTS, SlotFeatures, WindowFeatures};
 use crate::data::windows::HISTORY;
 
 /// The scores of a window's target at its current step.
 pub fn target_scores(f: &WindowFeatures) -> (SafetyScores, BehaviourScores) {
     let now = HISTORY - 1;
-    let mut safety = SafetyScores::default();
-    for slot in 1..SLOTS {
+    let pairs = (1..SLOTS).map(|slot| {
         let at = (slot * HISTORY + now) * PAIR_FEATURES;
-        let [inv, tet, tit, spr, _] = [0, 1, 2, 3, 4].map(|k| f.safety[at + k]);
+        std::array::from_fn(|k| f.safety[at + k])
+    });
+    let at = now * BEHAVIOUR_FEATURES;
+    scores(pairs, f.behaviour[at..at + BEHAVIOUR_FEATURES].try_into().expect("18 indices"))
+}
+
+/// The scores from the per-slot features of a window's agents with their vehicle ids (slot 0,
+/// the target, first; [`super::online::OnlineFeatures::slot_features`]): the same numbers as
+/// [`target_scores`] on the assembled window.
+pub fn slot_scores(slots: &[(u32, SlotFeatures)]) -> (SafetyScores, BehaviourScores) {
+    let now = HISTORY - 1;
+    let behaviour = slots.first().map_or([0.0; BEHAVIOUR_FEATURES], |(_, target)| target.behaviour[now]);
+    scores(slots.iter().skip(1).map(|(_, s)| s.safety[now]), &behaviour)
+}
+
+/// The largest of each pair value over the neighbours at the current step, and the target's
+/// indices at the current step averaged over the centralities.
+fn scores(
+    pairs_now: impl Iterator<Item = [f32; PAIR_FEATURES]>,
+    behaviour_now: &[f32; BEHAVIOUR_FEATURES],
+) -> (SafetyScores, BehaviourScores) {
+    let mut safety = SafetyScores::default();
+    for [inv, tet, tit, spr, _] in pairs_now {
         safety.inverse_ttc = safety.inverse_ttc.max(inv);
         safety.tet_s = safety.tet_s.max(tet);
         safety.tit_s2 = safety.tit_s2.max(tit);
         safety.rti = safety.rti.max(spr);
     }
-    let at = now * BEHAVIOUR_FEATURES;
     let mean = |index: usize| {
-        (1..CENTRALITIES).map(|m| f.behaviour[at + index * CENTRALITIES + m]).sum::<f32>() / (CENTRALITIES - 1) as f32
+        (1..CENTRALITIES).map(|m| behaviour_now[index * CENTRALITIES + m]).sum::<f32>() / (CENTRALITIES - 1) as f32
     };
     (safety, BehaviourScores { bmi: mean(0), bti: mean(1), bci: mean(2) })
 }

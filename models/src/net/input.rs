@@ -17,7 +17,7 @@ use crate::features::behaviour::{BEHAVIOUR_FEATURES, tie_strength};
 use crate::features::offline::OfflineFeatures;
 use crate::features::priority::PRIORITY_FEATURES;
 use crate::features::safety::PAIR_FEATURES;
-use crate::features::{FeatureError, SLOTS, WindowFeatures};
+use crate::features::{FeatureError, SLOTS, SlotFeatures, WindowFeatures};
 
 /// Neighbours kept per window: the nearest at the current step.
 pub const MAX_NEIGHBOURS: usize = 12;
@@ -83,11 +83,39 @@ impl Sample {
                 steps.extend_from_slice(&features.relative[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES]);
             }
         }
-        let fields = |s: &State| [s.s, s.d, s.v_s, s.v_d, s.a_s, s.a_d];
-        let target_history = std::array::from_fn(|k| target_history[k].as_ref().map_or([0.0; 6], fields));
-        let current: [f32; 6] = target_history[now];
-        let future = std::array::from_fn(|k| future[k].as_ref().map(|s| [s.s - current[0], s.d - current[1]]));
+        let (target_history, future) = history_and_future(target_history, future);
         Sample { agents: slots.len(), vehicles, steps, target_history, future, maneuver }
+    }
+
+    /// The same sample from the features of the window's occupied slots, in slot order (the
+    /// target first, with its vehicle id each): what a server has without assembling the 40-slot
+    /// window ([`crate::features::online::OnlineFeatures::slots`], [`SlotFeatures::new`]).
+    pub fn from_slots(
+        slots: &[(u32, SlotFeatures)],
+        target_history: &[Option<State>; HISTORY],
+        future: &[Option<State>; FUTURE],
+        maneuver: usize,
+    ) -> Sample {
+        let now = HISTORY - 1;
+        let distance = |i: usize| slots[i].1.relative[now][0].hypot(slots[i].1.relative[now][1]);
+        let mut neighbours: Vec<usize> = (1..slots.len()).collect();
+        neighbours.sort_by(|&a, &b| distance(a).total_cmp(&distance(b)));
+        neighbours.truncate(MAX_NEIGHBOURS);
+        let chosen: Vec<usize> = std::iter::once(0).chain(neighbours).collect();
+        let mut steps = Vec::with_capacity(chosen.len() * HISTORY * STEP_VALUES);
+        for &i in &chosen {
+            let f = &slots[i].1;
+            for k in 0..HISTORY {
+                steps.push(f.present[k]);
+                steps.extend_from_slice(&f.safety[k]);
+                steps.extend_from_slice(&f.behaviour[k]);
+                steps.extend_from_slice(&f.deltas[k]);
+                steps.extend_from_slice(&f.relative[k]);
+            }
+        }
+        let vehicles = chosen.iter().map(|&i| slots[i].0).collect();
+        let (target_history, future) = history_and_future(target_history, future);
+        Sample { agents: chosen.len(), vehicles, steps, target_history, future, maneuver }
     }
 
     pub(crate) fn value(&self, agent: usize, step: usize, at: usize) -> f32 {
@@ -121,6 +149,20 @@ impl Sample {
         }
         out
     }
+}
+
+/// The target's own states over the history (zero where unknown) and its future as offsets
+/// from its current position, as a [`Sample`] keeps them.
+#[allow(clippy::type_complexity)]
+fn history_and_future(
+    target_history: &[Option<State>; HISTORY],
+    future: &[Option<State>; FUTURE],
+) -> ([[f32; PRIORITY_FEATURES]; HISTORY], [Option<[f32; 2]>; FUTURE]) {
+    let fields = |s: &State| [s.s, s.d, s.v_s, s.v_d, s.a_s, s.a_d];
+    let history: [[f32; PRIORITY_FEATURES]; HISTORY] =
+        std::array::from_fn(|k| target_history[k].as_ref().map_or([0.0; 6], fields));
+    let current = history[HISTORY - 1];
+    (history, std::array::from_fn(|k| future[k].as_ref().map(|s| [s.s - current[0], s.d - current[1]])))
 }
 
 /// The features of `windows` as samples, computed in parallel from the dataset's recordings,
