@@ -199,6 +199,7 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
         epochs: Vec::new(),
         train_seconds: 0.0,
         setup_seconds: 0.0,
+        digests: Default::default(),
     };
     let multi = MultiProgress::new();
     let bars = Bars {

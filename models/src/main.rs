@@ -7,6 +7,7 @@ use clap::{Args, Parser, Subcommand};
 use cogtraj_models::data::sumo::{self, SumoSpec};
 use cogtraj_models::data::windows::{Dataset, DatasetSpec};
 use cogtraj_models::data::{cache, read_path, stats::Stats};
+use cogtraj_models::weights;
 use indicatif::{ProgressBar, ProgressStyle};
 
 mod cli;
@@ -32,6 +33,12 @@ enum Command {
     Eval(EvalCommand),
     /// Train the cognitive network (or an ablation, or the LSTM baseline) on a dataset cache.
     Train(Box<cli::TrainArgs>),
+    /// Record the SHA-256 of a weights directory's files in its model card (training does it
+    /// itself; this is for weights made before, or copied by hand).
+    Digest {
+        /// The weights directory.
+        dir: PathBuf,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -157,6 +164,16 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Command::Train(args) => cli::train(&args),
+        Command::Digest { dir } => {
+            let path = dir.join(weights::CARD_FILE);
+            let mut card = weights::ModelCard::read(&path)?;
+            card.record_digests(&dir)?;
+            card.write(&path)?;
+            for (file, digest) in &card.digests {
+                println!("{digest}  {}", dir.join(file).display());
+            }
+            Ok(())
+        }
         Command::Eval(EvalCommand::Models(args)) => cli::eval_models(&args),
         Command::Eval(EvalCommand::Baselines { datasets }) => {
             for path in &datasets {

@@ -43,6 +43,17 @@ pub enum WeightsError {
         /// The cause.
         source: serde_json::Error,
     },
+    /// A weights file's SHA-256 digest is not the one its model card records (the file was
+    /// changed, cut short or replaced).
+    #[error("{path}: SHA-256 {found} does not match the model card's {expected}")]
+    Digest {
+        /// The file.
+        path: PathBuf,
+        /// The card's digest, hex.
+        expected: String,
+        /// The file's digest, hex.
+        found: String,
+    },
     /// A weights record could not be written or does not fit the network.
     #[error("{path}: {message}")]
     Record {
@@ -90,6 +101,10 @@ pub struct ModelCard {
     pub train_seconds: f64,
     /// Seconds spent before the first epoch (features).
     pub setup_seconds: f64,
+    /// SHA-256 of each weights file of the directory, hex, by file name: checked before the
+    /// file is used (`cogtraj digest DIR` records them for a directory).
+    #[serde(default)]
+    pub digests: std::collections::BTreeMap<String, String>,
 }
 
 impl ModelCard {
@@ -113,17 +128,61 @@ impl ModelCard {
     }
 }
 
-/// Writes `network` and `card` into `dir` (created if missing).
+/// The SHA-256 of a file, hex.
+///
+/// # Errors
+/// [`WeightsError::Io`] when it cannot be read.
+pub fn digest_of(path: &Path) -> Result<String, WeightsError> {
+    use sha2::Digest;
+    let bytes = std::fs::read(path).map_err(|e| WeightsError::io(path, e))?;
+    Ok(sha2::Sha256::digest(&bytes).iter().map(|b| format!("{b:02x}")).collect())
+}
+
+impl ModelCard {
+    /// Records the digests of the weights files in `dir`.
+    ///
+    /// # Errors
+    /// [`WeightsError::Io`] when a file cannot be read.
+    pub fn record_digests(&mut self, dir: &Path) -> Result<(), WeightsError> {
+        self.digests.clear();
+        for file in [WEIGHTS_FILE, SAFETENSORS_FILE] {
+            self.digests.insert(file.to_string(), digest_of(&dir.join(file))?);
+        }
+        Ok(())
+    }
+
+    /// Checks `dir/file` against the digest this card records for it. A card without one (from
+    /// before digests were recorded) passes, with a warning in the log.
+    ///
+    /// # Errors
+    /// [`WeightsError::Digest`] on a mismatch, [`WeightsError::Io`] when the file cannot be read.
+    pub fn verify(&self, dir: &Path, file: &str) -> Result<(), WeightsError> {
+        let path = dir.join(file);
+        let Some(expected) = self.digests.get(file) else {
+            tracing::warn!(file = %path.display(), "the model card records no digest for this file; not checked");
+            return Ok(());
+        };
+        let found = digest_of(&path)?;
+        if &found != expected {
+            return Err(WeightsError::Digest { path, expected: expected.clone(), found });
+        }
+        Ok(())
+    }
+}
+
+/// Writes `network` and `card` into `dir` (created if missing), recording the new files'
+/// digests in `card`.
 ///
 /// # Errors
 /// [`WeightsError`] when a file cannot be written.
-pub fn save(network: &Network, card: &ModelCard, dir: &Path) -> Result<(), WeightsError> {
+pub fn save(network: &Network, card: &mut ModelCard, dir: &Path) -> Result<(), WeightsError> {
     std::fs::create_dir_all(dir).map_err(|e| WeightsError::io(dir, e))?;
     let weights = dir.join(WEIGHTS_FILE);
     network.clone().save_file(&weights).map_err(|e| WeightsError::record(&weights, e))?;
     let tensors = dir.join(SAFETENSORS_FILE);
     let mut store = SafetensorsStore::from_file(&tensors).metadata("model", card.name.clone()).overwrite(true);
     network.save_into(&mut store).map_err(|e| WeightsError::record(&tensors, e))?;
+    card.record_digests(dir)?;
     card.write(&dir.join(CARD_FILE))
 }
 
@@ -138,6 +197,7 @@ pub fn load(dir: &Path, device: &Device) -> Result<(Network, ModelCard), Weights
     if !weights.exists() {
         return Err(WeightsError::io(&weights, std::io::Error::from(std::io::ErrorKind::NotFound)));
     }
+    card.verify(dir, WEIGHTS_FILE)?;
     let network = card.network.init(device).try_load_file(&weights).map_err(|e| WeightsError::record(&weights, e))?;
     Ok((network, card))
 }

@@ -189,7 +189,8 @@ fn the_budget_is_the_work_the_engine_performs() {
     }
 }
 
-/// A missing directory, a truncated tensor file and a file of other shapes are refused, each
+/// A missing directory, a changed or truncated tensor file (its digest no longer the card's), a
+/// truncated file under a card without digests, and a card of other sizes are refused, each
 /// with the file named.
 #[test]
 fn bad_weights_are_refused_naming_the_file() {
@@ -202,16 +203,50 @@ fn bad_weights_are_refused_naming_the_file() {
     }
     let tensors = dir.path().join("model.safetensors");
     let bytes = std::fs::read(&tensors).unwrap();
-    std::fs::write(&tensors, &bytes[..bytes.len() / 2]).unwrap();
+    let mut changed = bytes.clone();
+    let middle = changed.len() / 2;
+    changed[middle] ^= 1;
+    for (what, content) in [("one bit changed", changed), ("truncated", bytes[..bytes.len() / 2].to_vec())] {
+        std::fs::write(&tensors, &content).unwrap();
+        let err = Engine::load(dir.path(), Precision::F32).unwrap_err();
+        let text = err.to_string();
+        assert!(text.contains("model.safetensors") && text.contains("SHA-256"), "{what}: {text}");
+    }
+
+    // Without digests in the card, the parser refuses the truncated file.
+    let card_path = dir.path().join("model.json");
+    let mut card = weights::ModelCard::read(&card_path).unwrap();
+    card.digests.clear();
+    card.write(&card_path).unwrap();
     let err = Engine::load(dir.path(), Precision::F32).unwrap_err();
     assert!(matches!(err, EngineError::Format { .. }) && err.to_string().contains("model.safetensors"), "{err}");
 
     // The card says d_model 48: every tensor has the wrong shape for it.
     std::fs::write(&tensors, &bytes).unwrap();
-    let card = std::fs::read_to_string(dir.path().join("model.json")).unwrap();
+    let card = std::fs::read_to_string(&card_path).unwrap();
     let resized = card.replacen("\"d_model\": 32", "\"d_model\": 48", 1);
     assert_ne!(card, resized, "the card names d_model");
-    std::fs::write(dir.path().join("model.json"), resized).unwrap();
+    std::fs::write(&card_path, resized).unwrap();
     let err = Engine::load(dir.path(), Precision::F32).unwrap_err();
     assert!(matches!(err, EngineError::Tensor { .. }) && err.to_string().contains("shape"), "{err}");
+}
+
+/// The shipped card's digests are those of the shipped files, and burn's loader checks them too.
+#[test]
+fn the_shipped_digests_hold_and_burn_checks_them() {
+    let card = weights::ModelCard::read(&shipped().join("model.json")).unwrap();
+    for file in ["model.bpk", "model.safetensors"] {
+        assert_eq!(card.digests.get(file), Some(&weights::digest_of(&shipped().join(file)).unwrap()), "{file}");
+    }
+    let dir = tempfile::tempdir().unwrap();
+    for file in ["model.json", "model.bpk"] {
+        std::fs::copy(shipped().join(file), dir.path().join(file)).unwrap();
+    }
+    let record = dir.path().join("model.bpk");
+    let mut bytes = std::fs::read(&record).unwrap();
+    let last = bytes.len() - 1;
+    bytes[last] ^= 1;
+    std::fs::write(&record, bytes).unwrap();
+    let err = weights::load(dir.path(), &Device::flex()).unwrap_err().to_string();
+    assert!(err.contains("model.bpk") && err.contains("SHA-256"), "{err}");
 }

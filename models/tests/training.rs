@@ -66,6 +66,7 @@ fn run<'a>(network: NetworkConfig, train: TrainConfig, out: &'a Path, resume: bo
         epochs: Vec::new(),
         train_seconds: 0.0,
         setup_seconds: 0.0,
+        digests: Default::default(),
     };
     Run { network, train, out, resume, card, start: None }
 }

@@ -72,5 +72,5 @@ fn bad_weights_stop_the_server_naming_the_file() {
     std::fs::remove_dir_all(&dir).unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("model.safetensors") && err.contains("not a safetensors file"), "{err}");
+    assert!(err.contains("model.safetensors") && err.contains("does not match the model card"), "{err}");
 }

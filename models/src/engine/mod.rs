@@ -124,8 +124,9 @@ impl Engine {
     /// instruction set of this CPU.
     ///
     /// # Errors
-    /// [`EngineError`] naming the file and the problem: missing, truncated or foreign files,
-    /// a tensor missing or of the wrong shape, a card that is not the cognitive network.
+    /// [`EngineError`] naming the file and the problem: missing, truncated or foreign files, a
+    /// digest other than the model card's, a tensor missing or of the wrong shape, a card that
+    /// is not the cognitive network.
     pub fn load(dir: &Path, precision: Precision) -> Result<Engine, EngineError> {
         Self::load_with(dir, precision, Isa::detect())
     }
@@ -143,6 +144,7 @@ impl Engine {
                 problem: "the engine serves the cognitive network, this card holds the LSTM baseline".into(),
             });
         };
+        card.verify(dir, SAFETENSORS_FILE)?;
         let t = tensors::Tensors::read(&dir.join(SAFETENSORS_FILE), "Cognitive")?;
         let (d, heads, sw, p) = (config.d_model, config.heads, &config.switches, precision);
         let behaviour = sw.safety_module && sw.behaviour_profiling;

@@ -271,7 +271,7 @@ pub fn train(dataset: &Dataset, mut run: Run<'_>, progress: &dyn Progress) -> Re
         if best.is_none_or(|b| score(&report.rmse) < b) {
             best = Some(score(&report.rmse));
             run.card.best_epoch = Some(epoch);
-            crate::weights::save(&network, &run.card, run.out)?;
+            crate::weights::save(&network, &mut run.card, run.out)?;
         }
         trainee
             .clone()
