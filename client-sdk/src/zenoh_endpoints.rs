@@ -46,11 +46,32 @@ impl ZenohEndpoints {
         Ok(config)
     }
 
+    /// The listen endpoints other hosts can reach: any whose address is not loopback
+    /// (`127.0.0.0/8`, `::1`, `localhost`), `0.0.0.0` and `[::]` included.
+    pub fn beyond_loopback(&self) -> Vec<&str> {
+        self.listen
+            .iter()
+            .filter(|endpoint| {
+                let address = endpoint.split_once('/').map_or(endpoint.as_str(), |(_, a)| a);
+                let host = address.rsplit_once(':').map_or(address, |(h, _)| h).trim_matches(['[', ']']);
+                !(host == "localhost" || host == "::1" || host.starts_with("127."))
+            })
+            .map(String::as_str)
+            .collect()
+    }
+
     /// Opens a zenoh session with these endpoints.
     ///
     /// # Errors
     /// [`ClientError::Zenoh`] when the configuration is invalid or a listen endpoint is taken.
     pub fn open(&self) -> Result<zenoh::Session, ClientError> {
+        for endpoint in self.beyond_loopback() {
+            tracing::warn!(
+                endpoint,
+                "zenoh listens beyond loopback without access control: any host that reaches it can subscribe \
+                 to and publish on this deployment's keys"
+            );
+        }
         use zenoh::Wait;
         let config = self.to_config()?;
         zenoh::open(config).wait().map_err(ClientError::zenoh("open a session", &self.describe()))
@@ -64,4 +85,29 @@ impl ZenohEndpoints {
 fn json_list(items: &[String]) -> String {
     let quoted: Vec<String> = items.iter().map(|s| format!("{s:?}")).collect();
     format!("[{}]", quoted.join(","))
+}
+
+#[cfg(test)]
+mod loopback_tests {
+    use super::*;
+
+    /// Loopback listeners stay quiet; every address another host can reach is named.
+    #[test]
+    fn endpoints_beyond_loopback_are_found() {
+        let endpoints = ZenohEndpoints {
+            listen: [
+                "tcp/127.0.0.1:7447",
+                "tcp/localhost:1",
+                "tcp/[::1]:2",
+                "tcp/0.0.0.0:7447",
+                "tcp/[::]:3",
+                "tcp/10.0.0.5:4",
+            ]
+            .map(String::from)
+            .to_vec(),
+            connect: vec![],
+            multicast_scouting: false,
+        };
+        assert_eq!(endpoints.beyond_loopback(), ["tcp/0.0.0.0:7447", "tcp/[::]:3", "tcp/10.0.0.5:4"]);
+    }
 }
