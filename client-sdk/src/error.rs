@@ -21,6 +21,18 @@ pub enum ClientError {
         /// iceoryx2's error.
         source: Cause,
     },
+    /// A shared-memory service already has as many ports of a kind as it allows.
+    #[error("service {service:?} allows at most {limit} {ports} (cogtraj_client::services::{constant}); all are taken")]
+    Limit {
+        /// The service's name.
+        service: String,
+        /// Which ports: "perception publishers", "planner subscribers".
+        ports: &'static str,
+        /// How many it allows.
+        limit: usize,
+        /// The constant that sets it.
+        constant: &'static str,
+    },
     /// A zenoh operation failed.
     #[error("zenoh could not {op} on {key:?}: {source}")]
     Zenoh {

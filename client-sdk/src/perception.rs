@@ -5,6 +5,7 @@ use std::ops::{Deref, DerefMut};
 use cogtraj_proto::{AgentFrame, names, now_ns};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::publisher::PublisherCreateError;
 use iceoryx2::prelude::*;
 use iceoryx2::sample_mut::SampleMut;
 
@@ -29,16 +30,22 @@ impl PerceptionPublisher {
     /// A publisher for stream `stream_id` of a namespace.
     ///
     /// # Errors
-    /// [`ClientError::InvalidNamespace`], or [`ClientError::Ipc`] when the services cannot be
-    /// opened.
+    /// [`ClientError::InvalidNamespace`]; [`ClientError::Limit`] when the namespace already has
+    /// [`services::MAX_PUBLISHERS`] perception publishers; [`ClientError::Ipc`] when the services
+    /// cannot be opened.
     pub fn new(namespace: &str, stream_id: u32) -> Result<Self, ClientError> {
         let namespace = checked_namespace(namespace)?;
         let node = services::node("cogtraj-perception")?;
         let service = names::agents_service(namespace);
-        let publisher = services::agents(&node, namespace)?
-            .publisher_builder()
-            .create()
-            .map_err(ClientError::ipc("create a publisher", &service))?;
+        let publisher = services::agents(&node, namespace)?.publisher_builder().create().map_err(|e| match e {
+            PublisherCreateError::ExceedsMaxSupportedPublishers => ClientError::Limit {
+                service: service.clone(),
+                ports: "perception publishers",
+                limit: services::MAX_PUBLISHERS,
+                constant: "MAX_PUBLISHERS",
+            },
+            other => ClientError::ipc("create a publisher", &service)(other),
+        })?;
         let notifier = services::notifier(&node, &service)?;
         Ok(Self { service, stream_id, next_sequence: 0, publisher, notifier, _node: node })
     }

@@ -5,7 +5,7 @@ use std::time::{Duration, Instant};
 use cogtraj_proto::{PredictionHeader, TargetPrediction, names};
 use iceoryx2::node::NodeWaitFailure;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
-use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::subscriber::{Subscriber, SubscriberCreateError};
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 
@@ -40,16 +40,23 @@ impl PlannerSubscriber {
     /// received.
     ///
     /// # Errors
-    /// [`ClientError::InvalidNamespace`], or [`ClientError::Ipc`] when the services cannot be
-    /// opened.
+    /// [`ClientError::InvalidNamespace`]; [`ClientError::Limit`] when the namespace already has
+    /// [`services::MAX_SUBSCRIBERS`] subscribers; [`ClientError::Ipc`] when the services cannot
+    /// be opened.
     pub fn new(namespace: &str) -> Result<Self, ClientError> {
         let namespace = checked_namespace(namespace)?;
         let node = services::node("cogtraj-planner")?;
         let service = names::predictions_service(namespace);
-        let subscriber = services::predictions(&node, namespace)?
-            .subscriber_builder()
-            .create()
-            .map_err(ClientError::ipc("create a subscriber", &service))?;
+        let subscriber =
+            services::predictions(&node, namespace)?.subscriber_builder().create().map_err(|e| match e {
+                SubscriberCreateError::ExceedsMaxSupportedSubscribers => ClientError::Limit {
+                    service: service.clone(),
+                    ports: "subscribers (planners and the like)",
+                    limit: services::MAX_SUBSCRIBERS,
+                    constant: "MAX_SUBSCRIBERS",
+                },
+                other => ClientError::ipc("create a subscriber", &service)(other),
+            })?;
         let listener = services::listener(&node, &service)?;
         Ok(Self { service, subscriber, listener, _node: node })
     }

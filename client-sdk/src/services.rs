@@ -29,7 +29,7 @@ pub const MAX_FRAME_BUFFER: usize = 32;
 pub const MAX_SUBSCRIBERS: usize = 8;
 
 /// Most publishers per service (perception processes per namespace).
-pub const MAX_PUBLISHERS: usize = 4;
+pub const MAX_PUBLISHERS: usize = 8;
 
 /// A node for one participant, named after its role for `iox2 node list`.
 ///
