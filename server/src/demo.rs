@@ -65,6 +65,28 @@ pub struct DemoArgs {
 struct PathResult {
     received: u64,
     latency: Histogram<u64>,
+    /// The same latencies per minute of the run.
+    minutes: Vec<Histogram<u64>>,
+}
+
+/// Length of one interval of [`PathResult::minutes`].
+const MINUTE: Duration = Duration::from_secs(60);
+
+impl PathResult {
+    fn new() -> Self {
+        Self { received: 0, latency: latency_histogram(), minutes: Vec::new() }
+    }
+
+    /// Records one set's latency, `elapsed` into the run.
+    fn record(&mut self, latency_ns: u64, elapsed: Duration) {
+        record_ns(&mut self.latency, latency_ns);
+        let minute = (elapsed.as_secs() / MINUTE.as_secs()) as usize;
+        while self.minutes.len() <= minute {
+            self.minutes.push(latency_histogram());
+        }
+        record_ns(&mut self.minutes[minute], latency_ns);
+        self.received += 1;
+    }
 }
 
 /// Runs the demo.
@@ -151,11 +173,10 @@ fn spawn_planner(
         // iceoryx2 ports stay on the thread that made them.
         let planner = PlannerSubscriber::new(&namespace)?;
         let _ = ready_tx.send(());
-        let mut result = PathResult { received: 0, latency: latency_histogram() };
+        let (mut result, start) = (PathResult::new(), Instant::now());
         while !stop.load(Ordering::Relaxed) {
             if let Some(set) = planner.receive_timeout(Duration::from_millis(50))? {
-                record_ns(&mut result.latency, now_ns().saturating_sub(set.header().frame_timestamp_ns));
-                result.received += 1;
+                result.record(now_ns().saturating_sub(set.header().frame_timestamp_ns), start.elapsed());
             }
         }
         Ok(result)
@@ -169,11 +190,10 @@ fn spawn_listener(
     stop: Arc<AtomicBool>,
 ) -> thread::JoinHandle<anyhow::Result<PathResult>> {
     thread::spawn(move || {
-        let mut result = PathResult { received: 0, latency: latency_histogram() };
+        let (mut result, start) = (PathResult::new(), Instant::now());
         while !stop.load(Ordering::Relaxed) {
             if let Some(set) = remote.recv_timeout(Duration::from_millis(50))? {
-                record_ns(&mut result.latency, now_ns().saturating_sub(set.header.frame_timestamp_ns));
-                result.received += 1;
+                result.record(now_ns().saturating_sub(set.header.frame_timestamp_ns), start.elapsed());
             }
         }
         Ok(result)
@@ -219,6 +239,28 @@ fn print_results(sent: u64, elapsed: Duration, planner: &PathResult, listener: &
     print_header("path");
     print_row(&summarize("shared memory", &planner.latency));
     print_row(&summarize("zenoh", &listener.latency));
+    if planner.minutes.len() > 1 {
+        println!("\nshared memory latency per minute of the run, microseconds:");
+        print_header("minute");
+        for (k, minute) in planner.minutes.iter().enumerate() {
+            print_row(&summarize(&format!("{}", k + 1), minute));
+        }
+    }
+    let c = &report.counters;
+    println!(
+        "\nserver counters: received {}, missed {}, answered {}, refused {}, publish failures {}, \
+         targets by constant velocity {}",
+        c.frames_received,
+        c.frames_missed,
+        c.frames_answered,
+        c.frames_over_capacity
+            + c.frames_time_backwards
+            + c.frames_clock_ahead
+            + c.frames_bad_target_mode
+            + c.frames_too_many_streams,
+        c.publish_failures,
+        c.targets_fallback
+    );
     println!("\nserver stages ({}), microseconds:", report.model);
     print_header("stage");
     for stage in &report.stages {
