@@ -158,11 +158,7 @@ impl Outputs {
     pub fn send(&self, mut loan: PredictionLoan, header: &PredictionHeader) -> Result<(), PublishError> {
         *loan.0.user_header_mut() = *header;
         // Encoded before sending, since the send gives the sample away.
-        let bytes = self.zenoh.as_ref().map(|z| {
-            let mut bytes = z.buffer();
-            codec::encode_prediction_set_into(PredictionSetView { header, targets: loan.0.payload() }, &mut bytes);
-            bytes
-        });
+        let bytes = self.encoded(header, loan.0.payload());
         let shm =
             loan.0.send().map_err(ClientError::ipc("send a prediction set", &self.service)).map_err(PublishError::from);
         let shm = shm.and_then(|_| {
@@ -172,22 +168,21 @@ impl Outputs {
         shm.and(bytes.map_or(Ok(()), |bytes| self.to_zenoh(bytes)))
     }
 
-    /// Publishes one prediction set from the server's own buffer (when no shared-memory sample
-    /// could be loaned): to shared memory now, to zenoh through the publishing thread.
+    /// Sends one prediction set from the server's own buffer to zenoh alone: what goes out
+    /// when no shared-memory sample could be loaned for it.
     ///
     /// # Errors
-    /// The first [`PublishError`]; shared memory failing does not keep zenoh from sending.
-    pub fn publish(&self, header: &PredictionHeader, targets: &[TargetPrediction]) -> Result<(), PublishError> {
-        let shm = self.publish_shared_memory(header, targets);
-        let remote = match &self.zenoh {
-            Some(z) => {
-                let mut bytes = z.buffer();
-                codec::encode_prediction_set_into(PredictionSetView { header, targets }, &mut bytes);
-                self.to_zenoh(bytes)
-            }
-            None => Ok(()),
-        };
-        shm.and(remote)
+    /// [`PublishError::ZenohBehind`] or [`PublishError::ZenohStopped`].
+    pub fn publish_remote(&self, header: &PredictionHeader, targets: &[TargetPrediction]) -> Result<(), PublishError> {
+        self.encoded(header, targets).map_or(Ok(()), |bytes| self.to_zenoh(bytes))
+    }
+
+    /// The set encoded for zenoh into a pooled buffer; `None` with zenoh off.
+    fn encoded(&self, header: &PredictionHeader, targets: &[TargetPrediction]) -> Option<Vec<u8>> {
+        let z = self.zenoh.as_ref()?;
+        let mut bytes = z.buffer();
+        codec::encode_prediction_set_into(PredictionSetView { header, targets }, &mut bytes);
+        Some(bytes)
     }
 
     fn to_zenoh(&self, bytes: Vec<u8>) -> Result<(), PublishError> {
@@ -202,22 +197,6 @@ impl Outputs {
             },
             None => Ok(()),
         }
-    }
-
-    fn publish_shared_memory(
-        &self,
-        header: &PredictionHeader,
-        targets: &[TargetPrediction],
-    ) -> Result<(), PublishError> {
-        let mut sample = self
-            .publisher
-            .loan_slice_uninit(targets.len())
-            .map_err(ClientError::ipc("loan a prediction set", &self.service))?;
-        *sample.user_header_mut() = *header;
-        let sample = sample.write_from_slice(targets);
-        sample.send().map_err(ClientError::ipc("send a prediction set", &self.service))?;
-        self.notifier.notify().map_err(ClientError::ipc("notify a prediction set", &self.service))?;
-        Ok(())
     }
 }
 

@@ -431,7 +431,7 @@ impl Engine {
                 Ok(loan) => self.outputs.send(loan, &header),
                 Err(error) => {
                     // The set still goes to zenoh; shared memory counts as failed.
-                    let _ = self.outputs.publish(&header, &self.predictions[..targets.len()]);
+                    let _ = self.outputs.publish_remote(&header, &self.predictions[..targets.len()]);
                     Err(error)
                 }
             };
