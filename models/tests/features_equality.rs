@@ -60,13 +60,48 @@ fn filled_gaps_equal_the_drop_test_sets_on_synthetic_traffic() {
     }
 }
 
+/// Perception loses single detections: one vehicle missing from one frame while the others
+/// are seen. Resampling splits such a track into two segments; the offline windows must still
+/// see the vehicle's steps before the gap (looked up by vehicle, as the online cache keys it),
+/// with the gap step unknown in both paths.
 #[test]
-fn online_equals_offline_on_the_commonroad_files() {
-    let Some(dir) = support::shared_commonroad() else { return };
-    let dataset = Dataset::build(&read_path(&dir).unwrap(), DatasetSpec::default());
+fn tracks_with_gaps_give_the_same_features_online_and_offline() {
+    let mut recording = synthetic();
+    let mut gaps = 0;
+    for (n, track) in recording.tracks.iter_mut().enumerate() {
+        // One lost detection at a grid time, at a different time for each third vehicle.
+        if n % 3 == 0 {
+            let k = 100 + 2 * (n % 40);
+            track.points.remove(k);
+            gaps += 1;
+        }
+    }
+    let dataset = Dataset::build(&[recording], DatasetSpec { window_stride: 1, ..DatasetSpec::default() });
+    let segments = dataset.scenes[0].agents.len();
+    assert_eq!(segments, 36 + gaps, "each gap splits a track");
     let c = support::replay(&dataset, None);
     assert_eq!(c.windows, dataset.windows.len());
     assert!(c.max_abs_diff <= TOLERANCE, "max difference {}", c.max_abs_diff);
+}
+
+#[test]
+fn online_equals_offline_on_the_commonroad_files() {
+    let Some(dir) = support::shared_commonroad() else { return };
+    let mut recordings = read_path(&dir).unwrap();
+    let dataset = Dataset::build(&recordings, DatasetSpec::default());
+    let c = support::replay(&dataset, None);
+    assert_eq!(c.windows, dataset.windows.len());
+    assert!(c.max_abs_diff <= TOLERANCE, "max difference {}", c.max_abs_diff);
+    // One `<state>` of one vehicle deleted in every file: a gapped track.
+    for r in &mut recordings {
+        let track = r.tracks.iter_mut().max_by_key(|t| t.points.len()).unwrap();
+        let middle = track.points.len() / 2;
+        track.points.remove(middle);
+    }
+    let gapped = Dataset::build(&recordings, DatasetSpec::default());
+    let c = support::replay(&gapped, None);
+    assert_eq!(c.windows, gapped.windows.len());
+    assert!(c.max_abs_diff <= TOLERANCE, "gapped tracks: max difference {}", c.max_abs_diff);
     let c = support::replay(&dataset, Some((Drop::new(5).unwrap(), 10)));
     assert!(c.windows > 100 && c.max_abs_diff <= TOLERANCE, "drop-5: {c:?}");
 }

@@ -203,38 +203,30 @@ impl Analysis {
         (closeness, betweenness)
     }
 
-    /// Eigenvector centrality per component: the principal eigenvector of the tie strengths `W`
-    /// (power iteration on `W + I`, which has the same eigenvectors and converges on bipartite
-    /// graphs too), scaled so the component's most central node is 1; 0 for an isolated node.
+    /// Eigenvector centrality per component: the principal eigenvector of the tie strengths `W`,
+    /// scaled so the component's most central node is 1; 0 for an isolated node.
+    ///
+    /// Solved per component by Lanczos with full reorthogonalisation ([`principal_eigenvector`]),
+    /// which converges to a residual tolerance and is exact once its Krylov space spans the
+    /// component. A fixed number of power iterations is not enough: on a lane whose ties weaken
+    /// slowly the two largest eigenvalues are `O(1 / n^2)` apart, and 300 iterations left errors
+    /// of 0.1 at 40 vehicles.
     pub fn eigenvector(&self) -> Vec<f64> {
         let n = self.nodes();
         let mut out = vec![0.0; n];
-        let mut x: Vec<f64> = vec![1.0; n];
-        let mut y = vec![0.0; n];
+        let mut local = vec![usize::MAX; n];
         for c in self.components.iter().filter(|c| c.len() > 1) {
-            for _ in 0..MAX_ITERATIONS {
-                for &v in c {
-                    y[v] = x[v];
-                    for e in self.edges(v) {
-                        y[v] += self.weight[e] * x[self.target[e]];
-                    }
-                }
-                let max = c.iter().map(|&v| y[v]).fold(0.0, f64::max);
-                if max <= 0.0 {
-                    break;
-                }
-                let mut change = 0.0f64;
-                for &v in c {
-                    y[v] /= max;
-                    change = change.max((y[v] - x[v]).abs());
-                    x[v] = y[v];
-                }
-                if change < TOLERANCE {
-                    break;
-                }
+            for (k, &v) in c.iter().enumerate() {
+                local[v] = k;
             }
-            for &v in c {
-                out[v] = x[v];
+            let product = |x: &[f64], y: &mut [f64]| {
+                for (k, &v) in c.iter().enumerate() {
+                    y[k] = self.edges(v).map(|e| self.weight[e] * x[local[self.target[e]]]).sum();
+                }
+            };
+            let x = principal_eigenvector(c.len(), product);
+            for (k, &v) in c.iter().enumerate() {
+                out[v] = x[k];
             }
         }
         out
@@ -348,6 +340,127 @@ impl Analysis {
     }
 }
 
+/// The principal eigenvector of a symmetric `n x n` matrix with non-negative entries whose
+/// graph is connected (its Perron vector, unique and positive), given as the product
+/// `product(x, y)`: `y = W x`. Scaled so its largest entry is 1.
+///
+/// Lanczos from the uniform vector (which overlaps the Perron vector, as every positive vector
+/// does), reorthogonalised twice against every earlier basis vector so the basis stays
+/// orthonormal in floating point. After each step the tridiagonal `T` of the basis gives the
+/// Ritz value `theta` (its largest eigenvalue, by bisection on Sturm counts) and its Ritz
+/// vector `s` (by the three-term recurrence run from the last row up, the direction in which it
+/// is stable for an extreme eigenvalue); the residual `||W x - theta x||` of `x = Q s` is
+/// `beta |s_last|`. It stops when that residual is below [`EIGEN_TOLERANCE`] times `theta`, or
+/// when the Krylov space is invariant (`beta` vanishes), at the latest after `n` steps, where
+/// the space is the whole component and the answer exact.
+fn principal_eigenvector(n: usize, product: impl Fn(&[f64], &mut [f64])) -> Vec<f64> {
+    let mut basis: Vec<f64> = Vec::with_capacity(n * n.min(64));
+    let mut alpha: Vec<f64> = Vec::new();
+    let mut beta: Vec<f64> = Vec::new();
+    let mut w = vec![0.0; n];
+    basis.extend(std::iter::repeat_n(1.0 / (n as f64).sqrt(), n));
+    let mut ritz = vec![1.0];
+    for j in 0..n {
+        product(&basis[j * n..(j + 1) * n], &mut w);
+        alpha.push(dot(&w, &basis[j * n..(j + 1) * n]));
+        for _ in 0..2 {
+            for i in 0..=j {
+                let q = &basis[i * n..(i + 1) * n];
+                let c = dot(&w, q);
+                w.iter_mut().zip(q).for_each(|(w, q)| *w -= c * q);
+            }
+        }
+        let b = dot(&w, &w).sqrt();
+        let theta = largest_eigenvalue(&alpha, &beta);
+        ritz = ritz_vector(&alpha, &beta, theta);
+        let scale = alpha.iter().chain(&beta).fold(theta.abs(), |m, v| m.max(v.abs()));
+        let residual = b * ritz[j].abs();
+        if j + 1 == n || b <= f64::EPSILON * scale || residual <= EIGEN_TOLERANCE * scale {
+            break;
+        }
+        beta.push(b);
+        basis.extend(w.iter().map(|w| w / b));
+    }
+    let mut x = vec![0.0; n];
+    for (i, s) in ritz.iter().enumerate() {
+        x.iter_mut().zip(&basis[i * n..(i + 1) * n]).for_each(|(x, q)| *x += s * q);
+    }
+    // The Perron vector has one sign; rounding may leave entries near zero on the other side.
+    let sign = if x.iter().sum::<f64>() < 0.0 { -1.0 } else { 1.0 };
+    x.iter_mut().for_each(|v| *v = (*v * sign).max(0.0));
+    let max = x.iter().copied().fold(0.0, f64::max);
+    if max > 0.0 {
+        x.iter_mut().for_each(|v| *v /= max);
+    }
+    x
+}
+
+/// Relative residual at which the principal eigenvector is taken as converged: the eigenvector's
+/// error is about the residual over the spectral gap, far below the f32 the features keep.
+const EIGEN_TOLERANCE: f64 = 1e-13;
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(a, b)| a * b).sum()
+}
+
+/// How many eigenvalues of the symmetric tridiagonal (diagonal `alpha`, off-diagonal `beta`)
+/// are below `x`: the negative pivots of the LDL^T factorisation of `T - x I` (Sturm).
+fn eigenvalues_below(alpha: &[f64], beta: &[f64], x: f64) -> usize {
+    let mut count = 0;
+    let mut d = 1.0;
+    for (k, a) in alpha.iter().enumerate() {
+        let b2 = if k == 0 { 0.0 } else { beta[k - 1] * beta[k - 1] };
+        d = a - x - b2 / d;
+        if d == 0.0 {
+            d = f64::MIN_POSITIVE;
+        }
+        if d < 0.0 {
+            count += 1;
+        }
+    }
+    count
+}
+
+/// The largest eigenvalue of the symmetric tridiagonal, by bisection inside its Gershgorin
+/// interval, to the resolution of f64.
+fn largest_eigenvalue(alpha: &[f64], beta: &[f64]) -> f64 {
+    let off = |k: usize| beta.get(k).map_or(0.0, |b| b.abs()) + if k > 0 { beta[k - 1].abs() } else { 0.0 };
+    let mut lo = (0..alpha.len()).map(|k| alpha[k] - off(k)).fold(f64::INFINITY, f64::min);
+    let mut hi = (0..alpha.len()).map(|k| alpha[k] + off(k)).fold(f64::NEG_INFINITY, f64::max);
+    let all = alpha.len();
+    while hi - lo > 2.0 * f64::EPSILON * hi.abs().max(lo.abs()) + f64::MIN_POSITIVE {
+        let mid = 0.5 * (lo + hi);
+        if mid <= lo || mid >= hi {
+            break;
+        }
+        if eigenvalues_below(alpha, beta, mid) == all {
+            hi = mid;
+        } else {
+            lo = mid;
+        }
+    }
+    0.5 * (lo + hi)
+}
+
+/// The unit eigenvector of the symmetric tridiagonal for its eigenvalue `theta`, from the last
+/// row up: `s_last = 1`, then each row `beta_{k-1} s_{k-1} + alpha_k s_k + beta_k s_{k+1} =
+/// theta s_k` gives `s_{k-1}`. Rescaled as it grows so it cannot overflow.
+fn ritz_vector(alpha: &[f64], beta: &[f64], theta: f64) -> Vec<f64> {
+    let m = alpha.len();
+    let mut s = vec![0.0; m];
+    s[m - 1] = 1.0;
+    for k in (1..m).rev() {
+        let next = if k + 1 < m { beta[k] * s[k + 1] } else { 0.0 };
+        s[k - 1] = ((theta - alpha[k]) * s[k] - next) / beta[k - 1];
+        if s[k - 1].abs() > 1e150 {
+            s.iter_mut().for_each(|v| *v *= 1e-150);
+        }
+    }
+    let norm = dot(&s, &s).sqrt();
+    s.iter_mut().for_each(|v| *v /= norm);
+    s
+}
+
 /// A total order on finite f64 for the heap.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Ordered(f64);
@@ -448,6 +561,100 @@ mod tests {
         assert!(close(Analysis::new(&g).normalised_lambda_max(), 1.0));
         for alpha in [1.0, 1.5] {
             assert!(matches!(Analysis::new(&g).katz(alpha), Err(CentralityError::KatzDiverges { .. })));
+        }
+    }
+
+    /// A uniform path of `n` nodes has the closed-form principal eigenvector
+    /// `x_k = sin(pi k / (n + 1))`, k = 1..n, with the gap between its two largest eigenvalues
+    /// shrinking as `1 / n^2`: at n = 60 a fixed 300 power iterations stop far from it.
+    #[test]
+    fn a_long_uniform_path_has_the_closed_form_eigenvector() {
+        for n in [40usize, 60, 120] {
+            let edges: Vec<(usize, usize, f64)> = (0..n - 1).map(|k| (k, k + 1, 20.0)).collect();
+            let mut g = graph(n, &edges);
+            g.edge_weights_mut().for_each(|l| l.weight = 1.0 / 3.0);
+            let e = Analysis::new(&g).eigenvector();
+            let peak = (1..=n).map(|k| (std::f64::consts::PI * k as f64 / (n + 1) as f64).sin()).fold(0.0, f64::max);
+            for (k, x) in e.iter().enumerate() {
+                let exact = (std::f64::consts::PI * (k + 1) as f64 / (n + 1) as f64).sin() / peak;
+                assert!((x - exact).abs() < 1e-6, "n {n}, node {k}: {x} against {exact}");
+            }
+        }
+    }
+
+    /// The dominant eigenvector of a dense symmetric matrix by cyclic Jacobi rotations: an
+    /// independent method (no Krylov space, no power iteration) to check against.
+    fn jacobi_principal(mut a: Vec<Vec<f64>>) -> Vec<f64> {
+        let n = a.len();
+        let mut v: Vec<Vec<f64>> = (0..n).map(|i| (0..n).map(|j| f64::from(u8::from(i == j))).collect()).collect();
+        for _ in 0..100 {
+            let off: f64 = (0..n)
+                .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
+                .map(|(i, j)| a[i][j] * a[i][j])
+                .sum();
+            if off < 1e-28 {
+                break;
+            }
+            for p in 0..n {
+                for q in p + 1..n {
+                    if a[p][q].abs() < 1e-300 {
+                        continue;
+                    }
+                    let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+                    let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                    let t = if theta == 0.0 { 1.0 } else { t };
+                    let (c, s) = (1.0 / (t * t + 1.0).sqrt(), t / (t * t + 1.0).sqrt());
+                    for k in 0..n {
+                        let (akp, akq) = (a[k][p], a[k][q]);
+                        a[k][p] = c * akp - s * akq;
+                        a[k][q] = s * akp + c * akq;
+                    }
+                    for k in 0..n {
+                        let (apk, aqk) = (a[p][k], a[q][k]);
+                        a[p][k] = c * apk - s * aqk;
+                        a[q][k] = s * apk + c * aqk;
+                    }
+                    for row in v.iter_mut() {
+                        let (vp, vq) = (row[p], row[q]);
+                        row[p] = c * vp - s * vq;
+                        row[q] = s * vp + c * vq;
+                    }
+                }
+            }
+        }
+        let top = (0..n).max_by(|&i, &j| a[i][i].total_cmp(&a[j][j])).unwrap_or(0);
+        let x: Vec<f64> = v.iter().map(|row| row[top].abs()).collect();
+        let max = x.iter().copied().fold(0.0, f64::max);
+        x.into_iter().map(|x| x / max).collect()
+    }
+
+    /// The case found by an independent implementation: one lane of `n` vehicles at
+    /// `s_k = 20 k + 0.002 k^2` m, ties weakening along it. A fixed 300 power iterations were
+    /// 0.10 off at n = 40 and 0.24 at n = 60.
+    #[test]
+    fn a_lane_with_weakening_ties_matches_an_independent_eigensolver() {
+        for n in [40usize, 60] {
+            let s: Vec<f64> = (0..n).map(|k| 20.0 * k as f64 + 0.002 * (k * k) as f64).collect();
+            let mut g = SceneGraph::new_undirected();
+            let mut dense = vec![vec![0.0; n]; n];
+            for _ in 0..n {
+                g.add_node(());
+            }
+            for a in 0..n {
+                for b in a + 1..n {
+                    let d = s[b] - s[a];
+                    if d < 30.0 {
+                        let w = 1.0 - d / 30.0;
+                        g.add_edge(NodeIndex::new(a), NodeIndex::new(b), Link { length: d, weight: w });
+                        dense[a][b] = w;
+                        dense[b][a] = w;
+                    }
+                }
+            }
+            let got = Analysis::new(&g).eigenvector();
+            let want = jacobi_principal(dense);
+            let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+            assert!(worst < 1e-6, "n {n}: worst difference {worst}");
         }
     }
 

@@ -86,11 +86,15 @@ impl<'a> OfflineFeatures<'a> {
             let dropped = drop.filter(|d| in_drop(step, window.step, *d)).map(|d| (window.step, d));
             by_step.push(self.scene(SceneKey { recording: r, step, dropped })?);
         }
+        // By vehicle, not by segment: a vehicle whose track has a gap keeps its steps before
+        // the gap, as the online cache (keyed by perception id) does; the gap steps are unknown.
         let steps_of = |i: u32| -> AgentSteps {
+            let vehicle = scenes.agents[i as usize].vehicle;
+            let at = |k: usize| by_step[k].binary_search_by_key(&vehicle, |e| e.0).ok().map(|j| &by_step[k][j]);
             AgentSteps {
-                vehicle: scenes.agents[i as usize].vehicle,
-                states: std::array::from_fn(|k| by_step[k].iter().find(|e| e.1 == i).map(|e| e.2)),
-                centralities: std::array::from_fn(|k| by_step[k].iter().find(|e| e.1 == i).map(|e| e.3)),
+                vehicle,
+                states: std::array::from_fn(|k| at(k).map(|e| e.2)),
+                centralities: std::array::from_fn(|k| at(k).map(|e| e.3)),
             }
         };
         let mut slots: [Option<AgentSteps>; SLOTS] = std::array::from_fn(|_| None);
@@ -115,8 +119,8 @@ fn with_centralities(here: Vec<(u32, u32, State)>) -> Result<Vec<(u32, u32, Stat
     Ok(here.into_iter().zip(c).map(|((v, i, s), c)| (v, i, s, c)).collect())
 }
 
-/// The scene at a dropped step: every agent present at both kept steps around the drop,
-/// interpolated.
+/// The scene at a dropped step: every vehicle present at both kept steps around the drop (in
+/// the same segment or not, as online), interpolated.
 fn interpolated_scene(
     present: &HashMap<i64, Vec<u32>>,
     scenes: &Scenes,
@@ -134,7 +138,9 @@ fn interpolated_scene(
         .flatten()
         .filter_map(|&i| {
             let a = &scenes.agents[i as usize];
-            Some((a.vehicle, i, a.at(before)?.lerp(a.at(after)?, w)))
+            let later =
+                present.get(&after)?.iter().map(|&j| &scenes.agents[j as usize]).find(|b| b.vehicle == a.vehicle)?;
+            Some((a.vehicle, i, a.at(before)?.lerp(later.at(after)?, w)))
         })
         .collect()
 }
