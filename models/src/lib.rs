@@ -30,6 +30,7 @@ pub mod engine;
 pub mod eval;
 pub mod features;
 pub mod net;
+#[cfg(feature = "plot")]
 pub mod plot;
 mod predictor;
 mod scene;

@@ -48,6 +48,7 @@ pub enum DataError {
 }
 
 impl DataError {
+    #[cfg(feature = "datasets")]
     pub(crate) fn malformed(path: &std::path::Path, line: u64, problem: impl Into<String>) -> Self {
         Self::Malformed { path: path.to_owned(), line, problem: problem.into() }
     }

@@ -8,25 +8,34 @@
 //! vehicles to train / validation / test; [`cache`] stores a [`windows::Dataset`] in a compact
 //! versioned file; [`stats`] summarises it.
 
+#[cfg(feature = "datasets")]
 mod assemble;
 pub mod cache;
+#[cfg(feature = "datasets")]
 pub mod commonroad;
 mod error;
+#[cfg(feature = "datasets")]
 pub mod fcd;
+#[cfg(feature = "datasets")]
 pub mod highd;
+#[cfg(feature = "datasets")]
 pub mod ngsim;
 pub mod split;
 pub mod stats;
+#[cfg(feature = "datasets")]
 pub mod sumo;
 mod track;
 pub mod windows;
 
 pub use error::DataError;
 
+#[cfg(feature = "datasets")]
 use std::path::{Path, PathBuf};
 
+#[cfg(feature = "datasets")]
 use rayon::prelude::*;
 
+#[cfg(feature = "datasets")]
 /// Reads whatever `path` is: a CommonRoad `.xml` file or a directory of them, an NGSIM `.csv`
 /// file, or a HighD directory (every `XX_tracks.csv` with its meta files). Files of a directory
 /// are read in parallel and returned in file-name order.
