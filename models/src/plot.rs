@@ -37,7 +37,12 @@ pub enum PlotError {
     },
 }
 
-fn register_font() -> Result<(), PlotError> {
+/// Registers [`FONT`] as plotters' `sans-serif`, once per process: every plot of the project
+/// (here and in the load-test report) draws its text with it.
+///
+/// # Errors
+/// [`PlotError::Font`] when the font file cannot be read or is not a font.
+pub fn register_font() -> Result<(), PlotError> {
     static REGISTERED: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
     REGISTERED
         .get_or_init(|| {

@@ -4,8 +4,13 @@
 //!   (one frame in flight), for both server wait modes; p50 / p99 / p99.9 / max in microseconds.
 //! - `codec`, `windows`, `features`, `network`, `engine`: see each file's docs.
 //!
-//! This library holds what several benchmarks share: [`highway_windows`].
+//! The load-test harness, binary `cogtraj-perf`, is [`load`]: recorded or synthetic traffic at a
+//! fixed schedule into a real server, sweeps, a capacity search and a report with plots.
+//!
+//! This library also holds what several benchmarks share: [`highway_windows`].
 #![deny(missing_docs)]
+
+pub mod load;
 
 use cogtraj_client::{HighwayConfig, HighwayScene};
 use cogtraj_models::data::windows::{FUTURE, State};

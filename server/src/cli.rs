@@ -145,7 +145,16 @@ fn init_tracing() {
 /// # Errors
 /// Whatever stopped the command, with context.
 pub fn main() -> anyhow::Result<()> {
-    let cli = Cli::parse();
+    main_with_args(std::env::args().skip(1))
+}
+
+/// Runs the command line of `cogtraj-server` on `args` (without the program name): what a
+/// binary that carries the server (the load-test harness) calls to be one.
+///
+/// # Errors
+/// Whatever stopped the command, with context.
+pub fn main_with_args(args: impl IntoIterator<Item = String>) -> anyhow::Result<()> {
+    let cli = Cli::parse_from(std::iter::once("cogtraj-server".to_owned()).chain(args));
     init_tracing();
     match cli.command {
         Command::Serve(args) => serve(&args),
