@@ -59,6 +59,13 @@ pub struct DemoArgs {
     /// The cognitive engine's precision.
     #[arg(long, value_enum, default_value_t = Precision::Int8)]
     pub precision: Precision,
+    /// The namespace the demo's server serves (default: `demo-<pid>`, a fresh one), so other
+    /// clients can join the demo.
+    #[arg(long)]
+    pub namespace: Option<String>,
+    /// The server's zenoh listen endpoint (default: a free loopback port).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub zenoh_listen: Option<String>,
 }
 
 /// What one subscriber saw.
@@ -100,9 +107,11 @@ pub fn run_demo(args: &DemoArgs) -> anyhow::Result<()> {
     {
         bail!("--seconds must be within 0.1 to 3600, --rate-hz within 0.1 to 10000 and --agents within 1 to 256");
     }
-    let namespace = format!("demo-{}", std::process::id());
-    let port = free_port()?;
-    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let namespace = args.namespace.clone().unwrap_or_else(|| format!("demo-{}", std::process::id()));
+    let endpoint = match &args.zenoh_listen {
+        Some(endpoint) => endpoint.clone(),
+        None => format!("tcp/127.0.0.1:{}", free_port()?),
+    };
 
     let mut command = Command::new(std::env::current_exe().context("locating this binary")?);
     command.args(["serve", "--namespace", &namespace, "--zenoh-listen", &endpoint, "--log-interval-s", "0"]);
@@ -142,6 +151,7 @@ pub fn run_demo(args: &DemoArgs) -> anyhow::Result<()> {
         args.wait,
         if features { "on" } else { "off" }
     );
+    println!("namespace {namespace}, zenoh {endpoint}: other clients can join while it runs");
     let (sent, elapsed) = replay(&namespace, args)?;
     thread::sleep(Duration::from_millis(300));
     let report = remote.metrics(Duration::from_secs(2)).context("querying the server's metrics")?;

@@ -55,8 +55,8 @@ enum Command {
     /// the given scene, and the comparisons (WaitSet / busy-poll, cognitive / constant velocity,
     /// int8 / f32, features on / off), all from one base load.
     Report {
-        /// Seconds per run of the sweeps and comparisons.
-        #[arg(long, default_value_t = 5.0)]
+        /// Seconds measured per run of the sweeps, probes and comparisons.
+        #[arg(long, default_value_t = 10.0)]
         seconds: f64,
         /// Agents per frame of the base load.
         #[arg(long, default_value_t = 100)]
@@ -245,7 +245,7 @@ fn main() -> anyhow::Result<()> {
     if let Command::Serve { .. } = cli.command {
         return cogtraj_server::cli::main_with_args(std::env::args().skip(1));
     }
-    tracing_subscriber::fmt().with_writer(std::io::stderr).with_env_filter("warn").init();
+    tracing_subscriber::fmt().with_writer(std::io::stderr).with_env_filter("warn,zenoh=error").init();
     let mut runner = Runner::new()?;
     let mut report = Report {
         command: std::env::args().collect::<Vec<_>>().join(" "),
@@ -298,8 +298,7 @@ fn standard_report(runner: &mut Runner, base: &LoadConfig, goal: &GoalArgs, repo
     report.sweeps.push(runner.sweep(base, Dimension::Streams, &[1.0, 2.0, 4.0, 8.0, 16.0])?);
     report.sweeps.push(runner.sweep(base, Dimension::Subscribers, &[0.0, 1.0, 2.0, 4.0])?);
     let [low, high] = goal.range_hz[..] else { bail!("--range-hz takes two rates") };
-    let probe = LoadConfig { seconds: base.seconds.min(5.0), ..base.clone() };
-    report.capacity = Some(capacity(&probe, goal.goal(), (low, high), goal.probes, |c| runner.run(c))?);
+    report.capacity = Some(capacity(base, goal.goal(), (low, high), goal.probes, |c| runner.run(c))?);
     let with = |f: &dyn Fn(&mut LoadConfig)| {
         let mut c = base.clone();
         f(&mut c);
@@ -322,7 +321,13 @@ fn standard_report(runner: &mut Runner, base: &LoadConfig, goal: &GoalArgs, repo
     )?);
     report.comparisons.push(runner.compare(
         "features (constant velocity)",
-        ("features off", with(&|c| c.model = "constant-velocity".into())),
+        (
+            "features off",
+            with(&|c| {
+                c.model = "constant-velocity".into();
+                c.features = false;
+            }),
+        ),
         (
             "features on",
             with(&|c| {

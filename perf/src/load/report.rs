@@ -359,7 +359,8 @@ fn plot_sweep(s: &Sweep, path: &Path) -> anyhow::Result<()> {
         .label_style(("sans-serif", 15))
         .draw()
         .map_err(|e| err(e.to_string()))?;
-    let series: [(&str, RGBColor, fn(&RunResult) -> f64); 4] = [
+    type Series = (&'static str, RGBColor, fn(&RunResult) -> f64);
+    let series: [Series; 4] = [
         ("shared memory p50", BLUE, |r| r.planner().latency.p50_us),
         ("shared memory p99", RED, |r| r.planner().latency.p99_us),
         ("shared memory p99.9", MAGENTA, |r| r.planner().latency.p999_us),

@@ -259,8 +259,11 @@ pub fn run(
     let planner_arrivals: Arrivals = Arc::default();
     arrivals.push(Arc::clone(&planner_arrivals));
     threads.push(spawn_planner(&namespace, planner_arrivals, Arc::clone(&stop))?);
-    let metrics_session = RemoteSubscriber::new(&namespace, &ZenohEndpoints::connect_to(&endpoint))?;
-    metrics_session.wait_for_server(Duration::from_secs(10)).context("the server's zenoh side did not answer")?;
+    // A session to see the server's zenoh side up; closed again, so that it adds no subscriber to
+    // the measured run (another asks for the metrics at the end).
+    RemoteSubscriber::new(&namespace, &ZenohEndpoints::connect_to(&endpoint))?
+        .wait_for_server(Duration::from_secs(10))
+        .context("the server's zenoh side did not answer")?;
     for _ in 0..config.subscribers {
         let remote = RemoteSubscriber::new(&namespace, &ZenohEndpoints::connect_to(&endpoint))?;
         remote.wait_for_server(Duration::from_secs(10)).context("a zenoh subscriber did not reach the server")?;
@@ -293,13 +296,14 @@ pub fn run(
         (Some(a), Some(b)) => (b - a) / elapsed,
         _ => f64::NAN,
     };
-    let server_report = metrics_session.metrics(Duration::from_secs(2)).ok();
+    let server_report = RemoteSubscriber::new(&namespace, &ZenohEndpoints::connect_to(&endpoint))
+        .ok()
+        .and_then(|m| m.wait_for_server(Duration::from_secs(5)).ok());
     // Relaxed: the flag only tells the threads to return.
     stop.store(true, Ordering::Relaxed);
     for t in threads {
         t.join().map_err(|_| anyhow::anyhow!("a subscriber thread panicked"))??;
     }
-    drop(metrics_session);
     child.stop();
 
     let mut paths = Vec::new();
