@@ -1,4 +1,4 @@
-//! The feature engine per frame, incremental against from scratch, for 50, 100 and 200 agents.
+//! The feature engine per frame, incremental against from scratch, for 50, 100, 200 and 256 agents.
 //!
 //! A synthetic 5-lane highway (about 40 m between vehicles of a lane, so 5 to 8 neighbours
 //! within the 30 m radius) is stepped at 5 Hz. Per frame, measured over 40 frames after 20 of
@@ -27,7 +27,7 @@ fn frame(scene: &HighwayScene) -> Vec<(u32, State)> {
 fn main() {
     println!("feature engine per frame, microseconds (median of 40 frames)");
     println!("{:>7} {:>10} {:>10} {:>8} {:>10}", "agents", "update", "rebuild", "ratio", "windows");
-    for agents in [50u32, 100, 200] {
+    for agents in [50u32, 100, 200, 256] {
         let mut scene = HighwayScene::new(HighwayConfig {
             vehicles: agents,
             lanes: 5,

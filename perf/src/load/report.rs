@@ -399,7 +399,7 @@ fn plot_trace(label: &str, r: &RunResult, path: &Path) -> anyhow::Result<()> {
     let t_max = r.trace.iter().map(|p| p.0).fold(1.0f32, f32::max);
     let y_max = r.trace.iter().map(|p| p.1 / 1e3).fold(0.1f32, f32::max);
     let mut chart = ChartBuilder::on(&root)
-        .caption(format!("latency over time at the planner: {label}"), ("sans-serif", 18))
+        .caption(format!("latency over time at the planner: {label}"), ("sans-serif", 13))
         .margin(15)
         .x_label_area_size(45)
         .y_label_area_size(65)
