@@ -165,7 +165,7 @@ struct GoalArgs {
     #[arg(long, num_args = 2, value_names = ["LOW", "HIGH"], default_values_t = [10.0, 1000.0])]
     range_hz: Vec<f64>,
     /// Most runs of the search.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 12)]
     probes: usize,
 }
 

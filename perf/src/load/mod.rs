@@ -15,46 +15,25 @@ pub mod traffic;
 use std::net::TcpListener;
 
 use anyhow::Context;
-use serde::{Deserialize, Serialize};
+pub use cogtraj_proto::metrics::StageSummary;
 
-/// Percentiles of one latency series, microseconds.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct LatencySummary {
-    /// What was measured.
-    pub name: String,
-    /// Values in the series.
-    pub count: u64,
-    /// Median, µs.
-    pub p50_us: f64,
-    /// 90th percentile, µs.
-    pub p90_us: f64,
-    /// 99th percentile, µs.
-    pub p99_us: f64,
-    /// 99.9th percentile, µs.
-    pub p999_us: f64,
-    /// Largest value, µs.
-    pub max_us: f64,
-}
-
-impl LatencySummary {
-    /// The percentiles of `values_ns` (nanoseconds), by an HdrHistogram of 3 significant
-    /// digits; all zero for an empty series.
-    pub fn of_ns(name: &str, values_ns: &[u64]) -> Self {
-        let mut h: hdrhistogram::Histogram<u64> =
-            hdrhistogram::Histogram::new_with_bounds(1, 600_000_000_000, 3).expect("valid bounds");
-        for &v in values_ns {
-            h.saturating_record(v.max(1));
-        }
-        let at = |q: f64| if h.is_empty() { 0.0 } else { h.value_at_quantile(q) as f64 * 1e-3 };
-        Self {
-            name: name.to_owned(),
-            count: h.len(),
-            p50_us: at(0.5),
-            p90_us: at(0.9),
-            p99_us: at(0.99),
-            p999_us: at(0.999),
-            max_us: if h.is_empty() { 0.0 } else { h.max() as f64 * 1e-3 },
-        }
+/// The percentiles of `values_ns` (nanoseconds) as a [`StageSummary`] named `name`
+/// (microseconds), by an HdrHistogram of 3 significant digits; all zero for an empty series.
+pub fn summary_ns(name: &str, values_ns: &[u64]) -> StageSummary {
+    let mut h: hdrhistogram::Histogram<u64> =
+        hdrhistogram::Histogram::new_with_bounds(1, 600_000_000_000, 3).expect("valid bounds");
+    for &v in values_ns {
+        h.saturating_record(v.max(1));
+    }
+    let at = |q: f64| if h.is_empty() { 0.0 } else { h.value_at_quantile(q) as f64 * 1e-3 };
+    StageSummary {
+        stage: name.to_owned(),
+        count: h.len(),
+        p50_us: at(0.5),
+        p90_us: at(0.9),
+        p99_us: at(0.99),
+        p999_us: at(0.999),
+        max_us: if h.is_empty() { 0.0 } else { h.max() as f64 * 1e-3 },
     }
 }
 
@@ -98,10 +77,10 @@ mod tests {
     #[test]
     fn percentiles_of_a_known_series() {
         let values: Vec<u64> = (1..=1000).map(|k| k * 1000).collect();
-        let s = LatencySummary::of_ns("x", &values);
+        let s = summary_ns("x", &values);
         assert_eq!(s.count, 1000);
         assert!((s.p50_us - 500.0).abs() <= 1.0 && (s.p99_us - 990.0).abs() <= 1.0, "{s:?}");
-        assert_eq!(LatencySummary::of_ns("empty", &[]).p99_us, 0.0);
+        assert_eq!(summary_ns("empty", &[]).p99_us, 0.0);
     }
 
     #[test]

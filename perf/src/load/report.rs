@@ -9,7 +9,7 @@ use anyhow::Context;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::LatencySummary;
+use super::StageSummary;
 use super::run::RunResult;
 use super::search::{Capacity, Sweep};
 
@@ -232,7 +232,7 @@ fn sweep_cells(r: &RunResult) -> String {
     let shm = r.planner();
     let worst_zenoh = r.paths.iter().skip(1).map(|p| p.lost).max();
     let zenoh_p99 = r.paths.iter().skip(1).map(|p| p.latency.p99_us).fold(f64::NAN, f64::max);
-    let stage = |name: &str| r.stages.iter().find(|s| s.name == name).map_or(f64::NAN, |s| s.p99_us);
+    let stage = |name: &str| r.stages.iter().find(|s| s.stage == name).map_or(f64::NAN, |s| s.p99_us);
     let latency = |v: f64| if r.valid { us(v) } else { "-".into() };
     format!(
         "{} | {} | {} / {} | {} | {} | {} | {} | {} | {} | {:.2} | {:.2}",
@@ -296,7 +296,7 @@ fn run_section(m: &mut String, label: &str, r: &RunResult) {
         let _ = writeln!(
             m,
             "| {} | {} | {} | {} | {} | {} |",
-            s.name,
+            s.stage,
             us(s.p50_us),
             us(s.p90_us),
             us(s.p99_us),
@@ -425,7 +425,7 @@ fn plot_stages(runs: &[(String, &RunResult)], path: &Path) -> anyhow::Result<()>
     let root = BitMapBackend::new(path, (1300, height)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
     let median =
-        |r: &RunResult, name: &str| r.stages.iter().find(|s| s.name == name).map_or(0.0, |s: &LatencySummary| s.p50_us);
+        |r: &RunResult, name: &str| r.stages.iter().find(|s| s.stage == name).map_or(0.0, |s: &StageSummary| s.p50_us);
     let names = ["receive", "features", "inference", "queueing, publish and delivery"];
     let colors = [CYAN, BLUE, RED, GREEN];
     let x_max = runs.iter().map(|(_, r)| names.iter().map(|n| median(r, n)).sum::<f64>()).fold(1.0, f64::max) / 1e3;

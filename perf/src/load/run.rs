@@ -18,13 +18,13 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use cogtraj_client::{PerceptionPublisher, PlannerSubscriber, RemoteSubscriber, ZenohEndpoints};
 use cogtraj_proto::metrics::MetricsReport;
-use cogtraj_proto::{AgentState, StageTimings, now_ns};
+use cogtraj_proto::{AgentState, PredictionHeader, StageTimings, now_ns};
 use cogtraj_server::process::ChildGuard;
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 
 use super::traffic::{Recordings, Traffic, TrafficSource};
-use super::{LatencySummary, cpu_seconds, free_port, process_cpu_seconds};
+use super::{StageSummary, cpu_seconds, free_port, process_cpu_seconds, summary_ns};
 
 /// Share of frames that may leave late before a run is refused.
 pub const LATE_SEND_SHARE: f64 = 0.01;
@@ -152,7 +152,7 @@ pub struct PathFigures {
     /// The same frame answered more than once.
     pub duplicates: u64,
     /// Latency from intended send time to arrival, coordinated omission corrected.
-    pub latency: LatencySummary,
+    pub latency: StageSummary,
 }
 
 /// The whole result of one load point.
@@ -169,7 +169,7 @@ pub struct RunResult {
     /// Frames the harness could not hand to shared memory (counted, part of `lost`).
     pub send_failures: u64,
     /// How late the harness sent against its schedule.
-    pub send_lateness: LatencySummary,
+    pub send_lateness: StageSummary,
     /// Share of frames sent later than the refusal threshold.
     pub late_send_share: f64,
     /// One entry per subscriber: the planner first.
@@ -177,7 +177,7 @@ pub struct RunResult {
     /// Per-stage time of the measured frames, from the planner's set headers: receive,
     /// features, inference, and the rest of the latency (the wait before the server took the
     /// frame, publishing and delivery to the planner).
-    pub stages: Vec<LatencySummary>,
+    pub stages: Vec<StageSummary>,
     /// The server's own report at the end (its counters and whole-life histograms).
     pub server: Option<MetricsReport>,
     /// CPU the harness used, as a fraction of one core over the run.
@@ -210,6 +210,19 @@ struct Arrival {
     frame_ns: u64,
     at_ns: u64,
     timings: StageTimings,
+}
+
+impl Arrival {
+    /// The set with header `h`, arriving now.
+    fn now(h: &PredictionHeader) -> Self {
+        Self {
+            stream: h.stream_id,
+            sequence: h.sequence,
+            frame_ns: h.frame_timestamp_ns,
+            at_ns: now_ns(),
+            timings: h.timings,
+        }
+    }
 }
 
 type Arrivals = Arc<Mutex<Vec<Arrival>>>;
@@ -349,7 +362,7 @@ pub fn run(
         invalid_reason,
         sent: expected,
         send_failures: send.failures,
-        send_lateness: LatencySummary::of_ns("send lateness", &send.lateness_ns),
+        send_lateness: summary_ns("send lateness", &send.lateness_ns),
         late_send_share,
         paths,
         stages,
@@ -440,15 +453,7 @@ fn spawn_planner(
         let _ = ready_tx.send(());
         while !stop.load(Ordering::Relaxed) {
             if let Some(set) = planner.receive_timeout(Duration::from_millis(20))? {
-                let at_ns = now_ns();
-                let h = set.header();
-                let a = Arrival {
-                    stream: h.stream_id,
-                    sequence: h.sequence,
-                    frame_ns: h.frame_timestamp_ns,
-                    at_ns,
-                    timings: h.timings,
-                };
+                let a = Arrival::now(set.header());
                 arrivals.lock().unwrap_or_else(PoisonError::into_inner).push(a);
             }
         }
@@ -466,15 +471,7 @@ fn spawn_remote(
     thread::spawn(move || {
         while !stop.load(Ordering::Relaxed) {
             if let Some(set) = remote.recv_timeout(Duration::from_millis(20))? {
-                let at_ns = now_ns();
-                let h = set.header;
-                let a = Arrival {
-                    stream: h.stream_id,
-                    sequence: h.sequence,
-                    frame_ns: h.frame_timestamp_ns,
-                    at_ns,
-                    timings: h.timings,
-                };
+                let a = Arrival::now(&set.header);
                 arrivals.lock().unwrap_or_else(PoisonError::into_inner).push(a);
             }
         }
@@ -511,14 +508,14 @@ fn path_figures(name: &str, measured: &[&Arrival], expected: u64, late_ns: u64) 
         late,
         out_of_order,
         duplicates,
-        latency: LatencySummary::of_ns(name, &latencies),
+        latency: summary_ns(name, &latencies),
     }
 }
 
-fn stage_figures(measured: &[&Arrival]) -> Vec<LatencySummary> {
+fn stage_figures(measured: &[&Arrival]) -> Vec<StageSummary> {
     let pick = |name: &str, f: &dyn Fn(&Arrival) -> u64| {
         let values: Vec<u64> = measured.iter().map(|a| f(a)).collect();
-        LatencySummary::of_ns(name, &values)
+        summary_ns(name, &values)
     };
     vec![
         pick("receive", &|a| a.timings.receive_ns),

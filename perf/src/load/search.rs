@@ -84,9 +84,14 @@ pub struct Capacity {
     pub failed_hz: Option<f64>,
 }
 
-/// Finds the highest frame rate in `[low, high]` that meets `goal`: doubling from `low` until a
-/// rate fails, then bisection in log space until the bracket is within 10 %, at most `probes`
-/// runs in all.
+/// Finds the highest frame rate in `[low, high]` that meets `goal`, in at most `probes` runs:
+/// every doubling from `low` up to `high` first, then bisection in log space between the highest
+/// rate that met the goal and the next probed rate above it that did not, until they are within
+/// 10 %.
+///
+/// Latency is not monotonic in the rate here: at low rates half the frames carry a 5 Hz network
+/// step, at high rates few do, so a p99 can fail at 10 frames/s and pass at 100. The search
+/// therefore does not stop at the first failure.
 ///
 /// # Errors
 /// The first run that could not be made at all (not one that missed the goal).
@@ -98,24 +103,45 @@ pub fn capacity(
     mut run: impl FnMut(&LoadConfig) -> anyhow::Result<RunResult>,
 ) -> anyhow::Result<Capacity> {
     let mut out = Capacity { goal, probes: Vec::new(), sustainable_hz: None, failed_hz: None };
-    let mut rate = low;
-    while out.probes.len() < probes {
+    let mut probe = |rate: f64, out: &mut Capacity| -> anyhow::Result<bool> {
         let result = run(&Dimension::Rate.apply(base, rate))?;
         let met = goal.met_by(&result);
         out.probes.push((rate, result));
-        if met {
-            out.sustainable_hz = Some(rate);
-        } else {
-            out.failed_hz = Some(rate);
+        Ok(met)
+    };
+    let mut rate = low;
+    loop {
+        if out.probes.len() >= probes {
+            break;
         }
-        rate = match (out.sustainable_hz, out.failed_hz) {
-            (Some(ok), None) if ok >= high => break,
-            (Some(ok), None) => (ok * 2.0).min(high),
-            (None, Some(_)) => break,
-            (Some(ok), Some(bad)) if bad / ok <= 1.1 => break,
-            (Some(ok), Some(bad)) => (ok * bad).sqrt().round(),
-            (None, None) => unreachable!("every probe sets one"),
-        };
+        probe(rate, &mut out)?;
+        if rate >= high {
+            break;
+        }
+        rate = (rate * 2.0).min(high);
+    }
+    loop {
+        // The bracket: the highest rate that met the goal, and the lowest failing one above it.
+        let ok = out
+            .probes
+            .iter()
+            .filter(|p| goal.met_by(&p.1))
+            .map(|p| p.0)
+            .fold(None, |m: Option<f64>, r| Some(m.map_or(r, |m| m.max(r))));
+        let bad = out
+            .probes
+            .iter()
+            .filter(|p| !goal.met_by(&p.1) && ok.is_none_or(|ok| p.0 > ok))
+            .map(|p| p.0)
+            .fold(None, |m: Option<f64>, r| Some(m.map_or(r, |m| m.min(r))));
+        out.sustainable_hz = ok;
+        out.failed_hz = bad;
+        let (Some(ok), Some(bad)) = (ok, bad) else { break };
+        let next = (ok * bad).sqrt().round();
+        if bad / ok <= 1.1 || out.probes.len() >= probes || next <= ok || next >= bad {
+            break;
+        }
+        probe(next, &mut out)?;
     }
     Ok(out)
 }
@@ -123,12 +149,12 @@ pub fn capacity(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::load::LatencySummary;
+    use crate::load::StageSummary;
     use crate::load::run::PathFigures;
 
     fn fake(config: &LoadConfig, p99_us: f64) -> RunResult {
-        let latency = LatencySummary {
-            name: "x".into(),
+        let latency = StageSummary {
+            stage: "x".into(),
             count: 10,
             p50_us: 1.0,
             p90_us: 1.0,
@@ -175,10 +201,24 @@ mod tests {
         assert!(c.probes.len() <= 12);
     }
 
+    /// A p99 that fails at the lowest rate and passes above it (the step frames' share falls
+    /// with the rate): the search goes on past the first failure.
     #[test]
-    fn a_failing_lowest_rate_ends_the_search() {
+    fn a_failing_lowest_rate_does_not_end_the_search() {
+        let goal = CapacityGoal { p99_budget_ms: 10.0, max_loss: 0.0 };
+        let c = capacity(&LoadConfig::default(), goal, (10.0, 1000.0), 12, |c| {
+            Ok(fake(c, if c.rate_hz < 15.0 || c.rate_hz > 300.0 { 20_000.0 } else { 5_000.0 }))
+        })
+        .unwrap();
+        let (ok, bad) = (c.sustainable_hz.unwrap(), c.failed_hz.unwrap());
+        assert!(ok <= 300.0 && bad > 300.0 && bad / ok <= 1.1, "{ok} {bad}");
+    }
+
+    #[test]
+    fn a_goal_never_met_says_so() {
         let goal = CapacityGoal { p99_budget_ms: 1.0, max_loss: 0.0 };
         let c = capacity(&LoadConfig::default(), goal, (10.0, 1000.0), 12, |c| Ok(fake(c, 5_000.0))).unwrap();
-        assert_eq!((c.sustainable_hz, c.failed_hz, c.probes.len()), (None, Some(10.0), 1));
+        assert_eq!((c.sustainable_hz, c.failed_hz), (None, Some(10.0)));
+        assert_eq!(c.probes.len(), 8, "10, 20, ..., 640, 1000");
     }
 }
