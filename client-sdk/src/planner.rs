@@ -1,5 +1,7 @@
 //! [`PlannerSubscriber`]: reads prediction sets from shared memory.
 
+use std::cell::{Cell, RefCell};
+use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 use cogtraj_proto::{PredictionHeader, TargetPrediction, names};
@@ -30,6 +32,9 @@ impl PredictionSample {
 /// Receives the server's prediction sets from shared memory without copying them.
 pub struct PlannerSubscriber {
     service: String,
+    /// Per stream, the sequence of the last set received.
+    last_sequence: RefCell<HashMap<u32, u64>>,
+    missed: Cell<u64>,
     subscriber: Subscriber<ipc::Service, [TargetPrediction], PredictionHeader>,
     listener: Listener<ipc::Service>,
     _node: Node<ipc::Service>,
@@ -58,7 +63,7 @@ impl PlannerSubscriber {
                 other => ClientError::ipc("create a subscriber", &service)(other),
             })?;
         let listener = services::listener(&node, &service)?;
-        Ok(Self { service, subscriber, listener, _node: node })
+        Ok(Self { service, last_sequence: RefCell::default(), missed: Cell::new(0), subscriber, listener, _node: node })
     }
 
     /// The oldest unread prediction set, if any; never blocks.
@@ -67,7 +72,25 @@ impl PlannerSubscriber {
     /// [`ClientError::Ipc`] when the subscriber lost its connection to shared memory.
     pub fn receive(&self) -> Result<Option<PredictionSample>, ClientError> {
         let sample = self.subscriber.receive().map_err(ClientError::ipc("receive", &self.service))?;
-        Ok(sample.map(PredictionSample))
+        let sample = sample.map(PredictionSample);
+        if let Some(s) = &sample {
+            let h = s.header();
+            let mut last = self.last_sequence.borrow_mut();
+            let previous = last.insert(h.stream_id, h.sequence);
+            // A sequence that goes back is a restarted stream: counting starts again.
+            if let Some(gap) = previous.and_then(|p| h.sequence.checked_sub(p + 1)) {
+                self.missed.set(self.missed.get() + gap);
+            }
+        }
+        Ok(sample)
+    }
+
+    /// Sets this subscriber never saw between two it did, counted from the sequence gaps of each
+    /// stream: its own buffer overflowing while it did not read (the oldest set is overwritten,
+    /// [`services::SUBSCRIBER_BUFFER`] deep), and frames the server refused or lost (which the
+    /// server's counters say). Loss after the last set received shows with the next one.
+    pub fn sets_missed(&self) -> u64 {
+        self.missed.get()
     }
 
     /// Whether the process was asked to stop (SIGINT or SIGTERM, as iceoryx2 records them).
