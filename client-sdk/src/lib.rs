@@ -44,4 +44,4 @@ pub use perception::{FrameLoan, PerceptionPublisher};
 pub use planner::{PlannerSubscriber, PredictionSample};
 pub use remote::RemoteSubscriber;
 pub use replay::{HighwayConfig, HighwayScene};
-pub use zenoh_endpoints::ZenohEndpoints;
+pub use zenoh_endpoints::{ZenohEndpoints, ZenohMode};

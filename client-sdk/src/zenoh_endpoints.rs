@@ -4,9 +4,49 @@ use serde::{Deserialize, Serialize};
 
 use crate::ClientError;
 
-/// The network side of a zenoh session: peer mode, explicit endpoints, no gossip, and multicast
-/// scouting only when asked for. A router (`zenohd`) or a remote host is reached by listing it in
-/// `connect`.
+/// How a zenoh session takes part in the network (zenoh's own `mode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ZenohMode {
+    /// Talks to the peers it connects to or that connect to it (gossip off): one host, or
+    /// hosts that list each other.
+    #[default]
+    Peer,
+    /// Talks only through the router it connects to: what each participant of a routed
+    /// deployment uses (a router does not forward between peers that have gossip off).
+    Client,
+    /// Forwards between the clients and peers that connect to it: the router of a deployment
+    /// (as `zenohd` does).
+    Router,
+}
+
+impl ZenohMode {
+    /// zenoh's name of the mode.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Peer => "peer",
+            Self::Client => "client",
+            Self::Router => "router",
+        }
+    }
+}
+
+impl std::str::FromStr for ZenohMode {
+    type Err = String;
+
+    /// `peer`, `client` or `router`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        [Self::Peer, Self::Client, Self::Router]
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| format!("zenoh mode {s:?} is not one of peer, client, router"))
+    }
+}
+
+/// The network side of a zenoh session: a mode (peer unless said), explicit endpoints, no gossip,
+/// and multicast scouting only when asked for. A router (`zenohd`, or a session in
+/// [`ZenohMode::Router`]) or a remote host is reached by listing it in `connect`; behind a
+/// router, every participant runs in [`ZenohMode::Client`].
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ZenohEndpoints {
@@ -16,12 +56,20 @@ pub struct ZenohEndpoints {
     pub connect: Vec<String>,
     /// Whether to discover peers by UDP multicast. By default, this is off.
     pub multicast_scouting: bool,
+    /// Peer, client (behind a router) or router.
+    pub mode: ZenohMode,
 }
 
 impl ZenohEndpoints {
     /// Endpoints that connect to one address and listen on none: what a remote subscriber uses.
     pub fn connect_to(endpoint: impl Into<String>) -> Self {
         Self { connect: vec![endpoint.into()], ..Self::default() }
+    }
+
+    /// These endpoints in `mode`.
+    pub fn in_mode(mut self, mode: ZenohMode) -> Self {
+        self.mode = mode;
+        self
     }
 
     /// Endpoints that listen on one address and connect to none: what the server uses.
@@ -38,7 +86,7 @@ impl ZenohEndpoints {
         let set = |config: &mut zenoh::Config, key: &str, value: String| {
             config.insert_json5(key, &value).map_err(ClientError::zenoh("configure", key))
         };
-        set(&mut config, "mode", "\"peer\"".into())?;
+        set(&mut config, "mode", format!("\"{}\"", self.mode.name()))?;
         set(&mut config, "listen/endpoints", json_list(&self.listen))?;
         set(&mut config, "connect/endpoints", json_list(&self.connect))?;
         set(&mut config, "scouting/multicast/enabled", self.multicast_scouting.to_string())?;
@@ -105,8 +153,7 @@ mod loopback_tests {
             ]
             .map(String::from)
             .to_vec(),
-            connect: vec![],
-            multicast_scouting: false,
+            ..ZenohEndpoints::default()
         };
         assert_eq!(endpoints.beyond_loopback(), ["tcp/0.0.0.0:7447", "tcp/[::]:3", "tcp/10.0.0.5:4"]);
     }

@@ -50,6 +50,7 @@ fn bench(wait: WaitMode, with_zenoh: bool) -> anyhow::Result<()> {
             listen: Some(vec![endpoint.clone()]),
             connect: None,
             multicast_scouting: None,
+            mode: None,
         }),
         ..RawConfig::default()
     }

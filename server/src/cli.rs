@@ -92,6 +92,9 @@ pub struct ServeArgs {
     /// Discover zenoh peers by UDP multicast.
     #[arg(long)]
     pub multicast_scouting: bool,
+    /// zenoh mode: `peer`, `client` (behind a router given with `--zenoh-connect`) or `router`.
+    #[arg(long, value_name = "MODE")]
+    pub zenoh_mode: Option<cogtraj_client::ZenohMode>,
 }
 
 impl ServeArgs {
@@ -111,6 +114,7 @@ impl ServeArgs {
             listen: list(&self.zenoh_listen),
             connect: list(&self.zenoh_connect),
             multicast_scouting: self.multicast_scouting.then_some(true),
+            mode: self.zenoh_mode,
         };
         let flags = RawConfig {
             namespace: self.namespace.clone(),

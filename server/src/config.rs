@@ -7,7 +7,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use cogtraj_client::{ZenohEndpoints, services};
+use cogtraj_client::{ZenohEndpoints, ZenohMode, services};
 pub use cogtraj_models::cognitive::Backend;
 pub use cogtraj_models::engine::Precision;
 use cogtraj_proto::names;
@@ -67,6 +67,8 @@ pub struct RawZenoh {
     pub connect: Option<Vec<String>>,
     /// Multicast scouting.
     pub multicast_scouting: Option<bool>,
+    /// `peer`, `client` (behind a router) or `router`.
+    pub mode: Option<ZenohMode>,
 }
 
 /// The configuration as written in a TOML file or given by flags: every key optional.
@@ -159,6 +161,7 @@ impl RawConfig {
                 listen: o.listen.or(base.listen),
                 connect: o.connect.or(base.connect),
                 multicast_scouting: o.multicast_scouting.or(base.multicast_scouting),
+                mode: o.mode.or(base.mode),
             }),
             (base, o) => o.or(base),
         };
@@ -221,11 +224,18 @@ impl RawConfig {
         if !(0.0..=86_400.0).contains(&log_interval_s) {
             return Err(invalid("log_interval_s", "must be between 0 and 86400 seconds"));
         }
-        let z = full.zenoh.unwrap_or(RawZenoh { enabled: None, listen: None, connect: None, multicast_scouting: None });
+        let z = full.zenoh.unwrap_or(RawZenoh {
+            enabled: None,
+            listen: None,
+            connect: None,
+            multicast_scouting: None,
+            mode: None,
+        });
         let endpoints = ZenohEndpoints {
             listen: z.listen.unwrap_or_default(),
             connect: z.connect.unwrap_or_default(),
             multicast_scouting: z.multicast_scouting.unwrap_or_default(),
+            mode: z.mode.unwrap_or_default(),
         };
         let zenoh_enabled = z.enabled.unwrap_or(true);
         if zenoh_enabled {
@@ -324,7 +334,13 @@ mod tests {
             toml::from_str("namespace = \"a\"\nmax_streams = 3\n[zenoh]\nconnect = [\"tcp/127.0.0.1:9\"]").unwrap();
         let flags = RawConfig {
             namespace: Some("b".into()),
-            zenoh: Some(RawZenoh { enabled: None, listen: Some(vec![]), connect: None, multicast_scouting: None }),
+            zenoh: Some(RawZenoh {
+                enabled: None,
+                listen: Some(vec![]),
+                connect: None,
+                multicast_scouting: None,
+                mode: None,
+            }),
             ..RawConfig::default()
         };
         let c = file.overridden_by(flags).validate().unwrap();
