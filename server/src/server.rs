@@ -352,7 +352,11 @@ impl Engine {
             scene: Scene::new(history_frames),
             last_timestamp_ns: 0,
             last_frame_at: received_at,
-            features: features.map(|period| StreamFeatures::new(nanos(period))),
+            // Each stream on its own phase of the 5 Hz grid, so the streams' network steps do
+            // not all land on the same frame time (stream 0 keeps the plain grid).
+            features: features.map(|period| {
+                StreamFeatures::with_phase(nanos(period), StreamFeatures::phase_of_stream(frame.stream_id))
+            }),
             scores: HashMap::new(),
             last_sequence: frame.sequence,
             behind_in_a_row: 0,

@@ -19,6 +19,8 @@ pub const STEP_NS: u64 = 200_000_000;
 #[derive(Debug, Clone)]
 pub struct StreamFeatures {
     features: OnlineFeatures,
+    /// Offset of this stream's grid: step `k` is the time `phase_ns + k * 0.2 s`.
+    phase_ns: u64,
     previous: Option<(u64, Vec<(u32, State)>)>,
     max_gap_ns: u64,
 }
@@ -27,7 +29,29 @@ impl StreamFeatures {
     /// A cache for frames nominally `frame_period_ns` apart: two frames further apart than 1.5
     /// periods are not interpolated between (the same rule as the offline resampling).
     pub fn new(frame_period_ns: u64) -> Self {
-        Self { features: OnlineFeatures::new(), previous: None, max_gap_ns: frame_period_ns.saturating_mul(3) / 2 }
+        Self::with_phase(frame_period_ns, 0)
+    }
+
+    /// A cache whose 5 Hz grid is offset by `phase_ns` (taken modulo 0.2 s): step `k` is the
+    /// time `phase_ns + k * 0.2 s`. The features are defined the same way on any grid; a server
+    /// gives its streams different phases so that their steps (and the network runs they
+    /// trigger) do not all fall on the same frame time.
+    pub fn with_phase(frame_period_ns: u64, phase_ns: u64) -> Self {
+        Self {
+            features: OnlineFeatures::new(),
+            phase_ns: phase_ns % STEP_NS,
+            previous: None,
+            max_gap_ns: frame_period_ns.saturating_mul(3) / 2,
+        }
+    }
+
+    /// The phase of a stream's grid that spreads the streams of one server over the 0.2 s of a
+    /// step: 0 for stream 0, and a golden-ratio sequence for the others, so any number of
+    /// consecutive stream ids lands evenly spread.
+    pub fn phase_of_stream(stream_id: u32) -> u64 {
+        // Fractional parts of k / phi, scaled to the step.
+        let fraction = u64::from(stream_id).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32;
+        (fraction * STEP_NS) >> 32
     }
 
     /// The 5 Hz cache.
@@ -37,16 +61,19 @@ impl StreamFeatures {
 
     /// Adds the frame measured at `t_ns` (nanoseconds on any fixed time base, the frame
     /// timestamps of the wire for example: integers, so grid times are exact at any epoch);
-    /// returns how many 5 Hz steps it completed. Step `k` is the time `k * 0.2 s`.
+    /// returns how many 5 Hz steps it completed. Step `k` is the time `phase + k * 0.2 s`.
     ///
     /// # Errors
     /// [`FeatureError::TimeBackwards`] when `t_ns` is not after the previous frame's time (the
     /// steps of the error are in milliseconds), [`FeatureError::NonFinite`] for a NaN or infinite
     /// state; the cache is unchanged then.
     pub fn observe(&mut self, t_ns: u64, agents: &[(u32, State)]) -> Result<usize, FeatureError> {
+        // On the stream's own grid: its phase is time zero.
+        let t_ns = t_ns.saturating_sub(self.phase_ns);
         if let Some((t_prev, _)) = self.previous.as_ref().filter(|(p, _)| t_ns <= *p) {
             let ms = |ns: u64| (ns / 1_000_000) as i64;
-            return Err(FeatureError::TimeBackwards { previous: ms(*t_prev), got: ms(t_ns) });
+            let phase = self.phase_ns;
+            return Err(FeatureError::TimeBackwards { previous: ms(*t_prev + phase), got: ms(t_ns + phase) });
         }
         for (id, s) in agents {
             super::safety::check_finite(*id, s)?;
@@ -83,5 +110,45 @@ impl StreamFeatures {
         }
         self.previous = Some((t_ns, now));
         Ok(steps)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn car(t: f32) -> Vec<(u32, State)> {
+        vec![
+            (1, State { s: 20.0 * t, v_s: 20.0, ..State::default() }),
+            (2, State { s: 20.0 * t + 15.0, v_s: 20.0, ..State::default() }),
+        ]
+    }
+
+    /// A stream on a grid shifted by `p` sees, for frames shifted by `p`, exactly what stream 0
+    /// sees: the same steps, the same windows.
+    #[test]
+    fn a_phase_shifts_the_grid_and_nothing_else() {
+        let phase = StreamFeatures::phase_of_stream(5);
+        assert!(phase > 0 && phase < STEP_NS);
+        let (mut plain, mut shifted) =
+            (StreamFeatures::new(100_000_000), StreamFeatures::with_phase(100_000_000, phase));
+        for k in 0..40u64 {
+            let t = 1_000_000_000 + k * 100_000_000 + 37_000;
+            let a = plain.observe(t, &car(k as f32 * 0.1)).unwrap();
+            let b = shifted.observe(t + phase, &car(k as f32 * 0.1)).unwrap();
+            assert_eq!(a, b, "frame {k}");
+        }
+        assert_eq!(plain.features().last_step(), shifted.features().last_step());
+        assert_eq!(plain.features().window(1).unwrap(), shifted.features().window(1).unwrap());
+    }
+
+    /// Sixteen consecutive stream ids spread over the step: no two phases closer than 5 ms.
+    #[test]
+    fn consecutive_streams_get_spread_phases() {
+        let mut phases: Vec<u64> = (0..16).map(StreamFeatures::phase_of_stream).collect();
+        assert_eq!(phases[0], 0);
+        phases.sort_unstable();
+        let closest = phases.windows(2).map(|w| w[1] - w[0]).min().unwrap();
+        assert!(closest >= 5_000_000, "{phases:?}");
     }
 }
