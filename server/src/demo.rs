@@ -5,7 +5,6 @@
 //! reading zenoh; prints frame rate and latency percentiles of both paths (from the frame's
 //! timestamp to its prediction set's arrival), and the server's own stage percentiles.
 
-use std::net::TcpListener;
 use std::process::Command;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -23,7 +22,7 @@ use hdrhistogram::Histogram;
 
 use crate::config::{Backend, ModelChoice, Precision, WaitMode};
 use crate::metrics::{latency_histogram, record_ns, summarize};
-use crate::process::ChildGuard;
+use crate::process::{ChildGuard, free_port};
 
 /// Flags of `demo`.
 #[derive(Debug, Args)]
@@ -110,7 +109,7 @@ pub fn run_demo(args: &DemoArgs) -> anyhow::Result<()> {
     let namespace = args.namespace.clone().unwrap_or_else(|| format!("demo-{}", std::process::id()));
     let endpoint = match &args.zenoh_listen {
         Some(endpoint) => endpoint.clone(),
-        None => format!("tcp/127.0.0.1:{}", free_port()?),
+        None => format!("tcp/127.0.0.1:{}", free_port().context("finding a free loopback port")?),
     };
 
     let mut command = Command::new(std::env::current_exe().context("locating this binary")?);
@@ -166,11 +165,6 @@ pub fn run_demo(args: &DemoArgs) -> anyhow::Result<()> {
         Some(s) if s.success() => Ok(()),
         other => bail!("the server did not exit cleanly: {other:?}"),
     }
-}
-
-fn free_port() -> anyhow::Result<u16> {
-    let socket = TcpListener::bind("127.0.0.1:0").context("finding a free loopback port")?;
-    Ok(socket.local_addr()?.port())
 }
 
 fn spawn_planner(

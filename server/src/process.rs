@@ -1,12 +1,23 @@
-//! [`ChildGuard`]: a child process that is stopped when the guard goes, even on a panic.
+//! [`ChildGuard`]: a child process that is stopped when the guard goes, even on a panic; and
+//! [`free_port`] for the endpoint it listens on.
 //!
-//! Used by the demo and by the multi-process tests: a child is asked to stop with SIGTERM (so it
-//! releases its shared memory), and killed if it has not exited within a grace period.
+//! Used by the demo, the load-test harness and the multi-process tests: a child is asked to stop
+//! with SIGTERM (so it releases its shared memory), and killed if it has not exited within a
+//! grace period.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, ChildStdout, Command, ExitStatus, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
+
+/// A loopback TCP port that was free a moment ago: where a server started for a demo, a load
+/// test or a test listens.
+///
+/// # Errors
+/// When no socket can be bound on 127.0.0.1.
+pub fn free_port() -> std::io::Result<u16> {
+    Ok(std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port())
+}
 
 /// How long a child gets to exit after SIGTERM before it is killed.
 pub const GRACE: Duration = Duration::from_secs(5);

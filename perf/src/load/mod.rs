@@ -12,9 +12,6 @@ pub mod run;
 pub mod search;
 pub mod traffic;
 
-use std::net::TcpListener;
-
-use anyhow::Context;
 pub use cogtraj_proto::metrics::StageSummary;
 
 /// The percentiles of `values_ns` (nanoseconds) as a [`StageSummary`] named `name`
@@ -59,15 +56,6 @@ pub fn process_cpu_seconds(pid: u32) -> Option<f64> {
     // SAFETY: sysconf has no preconditions.
     let ticks = unsafe { libc::sysconf(libc::_SC_CLK_TCK) } as f64;
     Some((utime + stime) / ticks)
-}
-
-/// A loopback TCP port that was free a moment ago.
-///
-/// # Errors
-/// When no socket can be bound on 127.0.0.1.
-pub fn free_port() -> anyhow::Result<u16> {
-    let socket = TcpListener::bind("127.0.0.1:0").context("finding a free loopback port")?;
-    Ok(socket.local_addr()?.port())
 }
 
 #[cfg(test)]

@@ -19,12 +19,12 @@ use anyhow::{Context, bail};
 use cogtraj_client::{PerceptionPublisher, PlannerSubscriber, RemoteSubscriber, ZenohEndpoints};
 use cogtraj_proto::metrics::MetricsReport;
 use cogtraj_proto::{AgentState, PredictionHeader, StageTimings, now_ns};
-use cogtraj_server::process::ChildGuard;
+use cogtraj_server::process::{ChildGuard, free_port};
 use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 
 use super::traffic::{Recordings, Traffic, TrafficSource};
-use super::{StageSummary, cpu_seconds, free_port, process_cpu_seconds, summary_ns};
+use super::{StageSummary, cpu_seconds, process_cpu_seconds, summary_ns};
 
 /// Share of frames that may leave late before a run is refused.
 pub const LATE_SEND_SHARE: f64 = 0.01;
@@ -248,7 +248,7 @@ pub fn run(
 ) -> anyhow::Result<RunResult> {
     config.check()?;
     let namespace = format!("load-{}-{}", std::process::id(), now_ns() % 1_000_000_000);
-    let endpoint = format!("tcp/127.0.0.1:{}", free_port()?);
+    let endpoint = format!("tcp/127.0.0.1:{}", free_port().context("finding a free loopback port")?);
     let mut command = std::process::Command::new(&server.program);
     command.args(&server.prefix);
     command.args(["serve", "--namespace", &namespace, "--zenoh-listen", &endpoint, "--log-interval-s", "0"]);

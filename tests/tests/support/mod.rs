@@ -6,13 +6,14 @@
 //! when the test ends, also when it fails.
 #![allow(dead_code)] // each test file uses its own subset
 
-use std::net::TcpListener;
 use std::process::Command;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::time::Duration;
 
 use anyhow::Context;
 pub use cogtraj_server::process::ChildGuard;
+#[allow(unused_imports)] // each test file uses its own subset
+pub use cogtraj_server::process::free_port;
 
 /// A namespace no other test (in this or another process) uses: `t-<pid>-<n>-<label>`.
 pub fn unique_namespace(label: &str) -> String {
@@ -20,15 +21,6 @@ pub fn unique_namespace(label: &str) -> String {
     // Relaxed: only uniqueness of the returned numbers matters.
     let n = NEXT.fetch_add(1, Ordering::Relaxed);
     format!("t-{}-{n}-{label}", std::process::id())
-}
-
-/// A loopback TCP port that was free a moment ago.
-///
-/// # Errors
-/// When no socket can be bound on 127.0.0.1.
-pub fn free_port() -> anyhow::Result<u16> {
-    let socket = TcpListener::bind("127.0.0.1:0").context("binding a loopback port")?;
-    Ok(socket.local_addr()?.port())
 }
 
 /// Starts the server on `namespace`, zenoh listening on `endpoint`, plus `extra` flags, and
