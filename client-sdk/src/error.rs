@@ -22,16 +22,36 @@ pub enum ClientError {
         source: Cause,
     },
     /// A shared-memory service already has as many ports of a kind as it allows.
-    #[error("service {service:?} allows at most {limit} {ports} (cogtraj_client::services::{constant}); all are taken")]
+    #[error(
+        "service {service:?} allows at most {limit} {ports}, all taken: its creator sets the limit \
+         (the server's config key `{key}`)"
+    )]
     Limit {
         /// The service's name.
         service: String,
-        /// Which ports: "perception publishers", "planner subscribers".
+        /// Which ports: "perception publishers", "subscribers".
         ports: &'static str,
         /// How many it allows.
         limit: usize,
-        /// The constant that sets it.
-        constant: &'static str,
+        /// The server config key that sets it.
+        key: &'static str,
+    },
+    /// A shared-memory service exists with a smaller limit than this participant requires: an
+    /// earlier process created it with other settings.
+    #[error(
+        "service {service:?} exists with room for {existing} where {required} are required (config key \
+         `{setting}`): another process created it first with other limits; stop every process on this \
+         namespace, or give them all the same limits"
+    )]
+    Settings {
+        /// The service's name.
+        service: String,
+        /// The server config key of the setting that differs.
+        setting: &'static str,
+        /// What the existing service offers.
+        existing: usize,
+        /// What was required.
+        required: usize,
     },
     /// A zenoh operation failed.
     #[error("zenoh could not {op} on {key:?}: {source}")]
@@ -74,6 +94,11 @@ impl ClientError {
     /// `map_err`.
     pub fn ipc<E: Error + Send + Sync + 'static>(op: &'static str, service: &str) -> impl FnOnce(E) -> Self {
         move |e| Self::Ipc { op, service: service.to_owned(), source: Box::new(e) }
+    }
+
+    /// [`ClientError::Limit`] on `service`: its `limit` of `ports` (set by `key`) are taken.
+    pub fn limit(service: &str, ports: &'static str, limit: usize, key: &'static str) -> Self {
+        Self::Limit { service: service.to_owned(), ports, limit, key }
     }
 
     /// A mapper from a zenoh error to [`ClientError::Zenoh`] for `op` on `key`, for `map_err`.

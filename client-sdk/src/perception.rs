@@ -10,6 +10,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::sample_mut::SampleMut;
 
 use crate::error::checked_namespace;
+use crate::services::Opening;
 use crate::{ClientError, services};
 
 /// Publishes the agent frames of one perception stream.
@@ -30,23 +31,22 @@ impl PerceptionPublisher {
     /// A publisher for stream `stream_id` of a namespace.
     ///
     /// # Errors
-    /// [`ClientError::InvalidNamespace`]; [`ClientError::Limit`] when the namespace already has
-    /// [`services::MAX_PUBLISHERS`] perception publishers; [`ClientError::Ipc`] when the services
-    /// cannot be opened.
+    /// [`ClientError::InvalidNamespace`]; [`ClientError::Limit`] when the namespace already has as
+    /// many perception publishers as its service allows ([`services::ServiceLimits`]);
+    /// [`ClientError::Ipc`] when the services cannot be opened.
     pub fn new(namespace: &str, stream_id: u32) -> Result<Self, ClientError> {
         let namespace = checked_namespace(namespace)?;
         let node = services::node("cogtraj-perception")?;
         let service = names::agents_service(namespace);
-        let publisher = services::agents(&node, namespace)?.publisher_builder().create().map_err(|e| match e {
-            PublisherCreateError::ExceedsMaxSupportedPublishers => ClientError::Limit {
-                service: service.clone(),
-                ports: "perception publishers",
-                limit: services::MAX_PUBLISHERS,
-                constant: "MAX_PUBLISHERS",
-            },
+        let agents = services::agents(&node, namespace, Opening::Join)?;
+        let limit = agents.static_config().max_publishers();
+        let publisher = agents.publisher_builder().create().map_err(|e| match e {
+            PublisherCreateError::ExceedsMaxSupportedPublishers => {
+                ClientError::limit(&service, "perception publishers", limit, "limits.perception_publishers")
+            }
             other => ClientError::ipc("create a publisher", &service)(other),
         })?;
-        let notifier = services::notifier(&node, &service)?;
+        let notifier = services::notifier(&node, &service, Opening::Join)?;
         Ok(Self { service, stream_id, next_sequence: 0, publisher, notifier, _node: node })
     }
 

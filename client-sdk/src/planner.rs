@@ -12,6 +12,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 
 use crate::error::checked_namespace;
+use crate::services::Opening;
 use crate::{ClientError, services};
 
 /// A prediction set in shared memory, borrowed until dropped.
@@ -45,24 +46,22 @@ impl PlannerSubscriber {
     /// received.
     ///
     /// # Errors
-    /// [`ClientError::InvalidNamespace`]; [`ClientError::Limit`] when the namespace already has
-    /// [`services::MAX_SUBSCRIBERS`] subscribers; [`ClientError::Ipc`] when the services cannot
-    /// be opened.
+    /// [`ClientError::InvalidNamespace`]; [`ClientError::Limit`] when the service already has as
+    /// many subscribers as it allows ([`services::ServiceLimits`]); [`ClientError::Ipc`] when the
+    /// services cannot be opened.
     pub fn new(namespace: &str) -> Result<Self, ClientError> {
         let namespace = checked_namespace(namespace)?;
         let node = services::node("cogtraj-planner")?;
         let service = names::predictions_service(namespace);
-        let subscriber =
-            services::predictions(&node, namespace)?.subscriber_builder().create().map_err(|e| match e {
-                SubscriberCreateError::ExceedsMaxSupportedSubscribers => ClientError::Limit {
-                    service: service.clone(),
-                    ports: "subscribers (planners and the like)",
-                    limit: services::MAX_SUBSCRIBERS,
-                    constant: "MAX_SUBSCRIBERS",
-                },
-                other => ClientError::ipc("create a subscriber", &service)(other),
-            })?;
-        let listener = services::listener(&node, &service)?;
+        let predictions = services::predictions(&node, namespace, Opening::Join)?;
+        let limit = predictions.static_config().max_subscribers();
+        let subscriber = predictions.subscriber_builder().create().map_err(|e| match e {
+            SubscriberCreateError::ExceedsMaxSupportedSubscribers => {
+                ClientError::limit(&service, "subscribers (planners and the like)", limit, "limits.subscribers")
+            }
+            other => ClientError::ipc("create a subscriber", &service)(other),
+        })?;
+        let listener = services::listener(&node, &service, Opening::Join)?;
         Ok(Self { service, last_sequence: RefCell::default(), missed: Cell::new(0), subscriber, listener, _node: node })
     }
 
@@ -86,8 +85,8 @@ impl PlannerSubscriber {
     }
 
     /// Sets this subscriber never saw between two it did, counted from the sequence gaps of each
-    /// stream: its own buffer overflowing while it did not read (the oldest set is overwritten,
-    /// [`services::SUBSCRIBER_BUFFER`] deep), and frames the server refused or lost (which the
+    /// stream: its own buffer overflowing while it did not read (the oldest set is overwritten;
+    /// the service's `planner_buffer` deep, [`services::ServiceLimits`]), and frames the server refused or lost (which the
     /// server's counters say). Loss after the last set received shows with the next one.
     pub fn sets_missed(&self) -> u64 {
         self.missed.get()

@@ -131,6 +131,7 @@ impl ServeArgs {
             max_streams: self.max_streams,
             frame_buffer: self.frame_buffer,
             log_interval_s: self.log_interval_s,
+            limits: None,
             zenoh: Some(zenoh),
         };
         Ok(file.overridden_by(flags))

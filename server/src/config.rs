@@ -7,11 +7,18 @@
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-use cogtraj_client::{ZenohEndpoints, ZenohMode, services};
+use cogtraj_client::services::ServiceLimits;
+use cogtraj_client::{ZenohEndpoints, ZenohMode};
 pub use cogtraj_models::cognitive::Backend;
 pub use cogtraj_models::engine::Precision;
 use cogtraj_proto::names;
 use serde::Deserialize;
+
+/// Most ports of a kind a service may be configured for.
+const MAX_PORTS: usize = 256;
+
+/// Most samples a subscriber may be configured to buffer.
+const MAX_BUFFER: usize = 1024;
 
 /// The default configuration file, with a comment on every key.
 pub const DEFAULT_CONFIG_TOML: &str = include_str!("../config/default.toml");
@@ -71,6 +78,18 @@ pub struct RawZenoh {
     pub mode: Option<ZenohMode>,
 }
 
+/// The `[limits]` table as written: the limits of the namespace's shared-memory services.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
+pub struct RawLimits {
+    /// Perception publishers (processes) per namespace.
+    pub perception_publishers: Option<usize>,
+    /// Subscribers per service (planners, recorders).
+    pub subscribers: Option<usize>,
+    /// Prediction sets each planner subscriber buffers.
+    pub planner_buffer: Option<usize>,
+}
+
 /// The configuration as written in a TOML file or given by flags: every key optional.
 #[derive(Debug, Clone, PartialEq, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
@@ -103,6 +122,8 @@ pub struct RawConfig {
     pub frame_buffer: Option<usize>,
     /// Log summary interval, seconds.
     pub log_interval_s: Option<f64>,
+    /// The `[limits]` table.
+    pub limits: Option<RawLimits>,
     /// The `[zenoh]` table.
     pub zenoh: Option<RawZenoh>,
 }
@@ -165,6 +186,14 @@ impl RawConfig {
             }),
             (base, o) => o.or(base),
         };
+        let limits = match (self.limits, over.limits) {
+            (Some(base), Some(o)) => Some(RawLimits {
+                perception_publishers: o.perception_publishers.or(base.perception_publishers),
+                subscribers: o.subscribers.or(base.subscribers),
+                planner_buffer: o.planner_buffer.or(base.planner_buffer),
+            }),
+            (base, o) => o.or(base),
+        };
         Self {
             namespace: over.namespace.or(self.namespace),
             wait: over.wait.or(self.wait),
@@ -180,6 +209,7 @@ impl RawConfig {
             max_streams: over.max_streams.or(self.max_streams),
             frame_buffer: over.frame_buffer.or(self.frame_buffer),
             log_interval_s: over.log_interval_s.or(self.log_interval_s),
+            limits,
             zenoh,
         }
     }
@@ -214,11 +244,25 @@ impl RawConfig {
             return Err(invalid("max_streams", "must be between 1 and 1024"));
         }
         let frame_buffer = full.frame_buffer.unwrap_or_default();
-        if !(1..=services::MAX_FRAME_BUFFER).contains(&frame_buffer) {
-            return Err(ConfigError::Invalid {
-                key: "frame_buffer",
-                reason: format!("must be between 1 and {}", services::MAX_FRAME_BUFFER),
-            });
+        if !(1..=MAX_BUFFER).contains(&frame_buffer) {
+            return Err(invalid("frame_buffer", "must be between 1 and 1024"));
+        }
+        let l = full.limits.unwrap_or_default();
+        let default_limits = ServiceLimits::default();
+        let limits = ServiceLimits {
+            perception_publishers: l.perception_publishers.unwrap_or(default_limits.perception_publishers),
+            subscribers: l.subscribers.unwrap_or(default_limits.subscribers),
+            frame_buffer: frame_buffer.max(default_limits.frame_buffer),
+            planner_buffer: l.planner_buffer.unwrap_or(default_limits.planner_buffer),
+        };
+        if !(1..=MAX_PORTS).contains(&limits.perception_publishers) {
+            return Err(invalid("limits.perception_publishers", "must be between 1 and 256"));
+        }
+        if !(1..=MAX_PORTS).contains(&limits.subscribers) {
+            return Err(invalid("limits.subscribers", "must be between 1 and 256"));
+        }
+        if !(1..=MAX_BUFFER).contains(&limits.planner_buffer) {
+            return Err(invalid("limits.planner_buffer", "must be between 1 and 1024"));
         }
         let log_interval_s = full.log_interval_s.unwrap_or_default();
         if !(0.0..=86_400.0).contains(&log_interval_s) {
@@ -264,6 +308,7 @@ impl RawConfig {
             evict_after: Duration::from_millis(evict_after_ms),
             max_streams,
             frame_buffer,
+            limits,
             log_interval: (log_interval_s > 0.0).then(|| Duration::from_secs_f64(log_interval_s)),
             zenoh: zenoh_enabled.then_some(endpoints),
         })
@@ -292,6 +337,8 @@ pub struct ServerConfig {
     /// Frames the server's subscriber holds per perception publisher before the oldest is
     /// overwritten (and counted as missed).
     pub frame_buffer: usize,
+    /// The limits the server requires of its shared-memory services (and creates them with).
+    pub limits: ServiceLimits,
     /// Interval of the log summary; `None`: no summary.
     pub log_interval: Option<Duration>,
     /// zenoh endpoints; `None`: zenoh off.
@@ -321,6 +368,7 @@ mod tests {
         assert_eq!(c.features, Some(Duration::from_millis(100)), "the cognitive model turns the features on");
         assert_eq!(c.evict_after, Duration::from_secs(1));
         assert_eq!(c.max_streams, 16);
+        assert_eq!(c.limits, ServiceLimits::default());
         assert_eq!(c.log_interval, Some(Duration::from_secs(10)));
         let z = c.zenoh.expect("zenoh on by default");
         assert_eq!(z.listen, ["tcp/127.0.0.1:7447"]);
@@ -382,7 +430,10 @@ mod tests {
             ("backend = \"burn\"\nprecision = \"int8\"", "precision"),
             ("engine_threads = 3", "engine_threads"),
             ("frame_buffer = 0", "frame_buffer"),
-            ("frame_buffer = 33", "frame_buffer"),
+            ("frame_buffer = 1025", "frame_buffer"),
+            ("[limits]\nperception_publishers = 0", "limits.perception_publishers"),
+            ("[limits]\nsubscribers = 257", "limits.subscribers"),
+            ("[limits]\nplanner_buffer = 0", "limits.planner_buffer"),
         ] {
             let raw: RawConfig = toml::from_str(toml).unwrap();
             let err = raw.validate().unwrap_err();

@@ -1,5 +1,6 @@
 //! [`Outputs`]: publication of prediction sets over shared memory and zenoh.
 
+use cogtraj_client::services::{Opening, ServiceLimits};
 use cogtraj_client::{ClientError, ZenohEndpoints, services};
 use cogtraj_proto::{PredictionHeader, PredictionSetView, TargetPrediction, codec, names};
 use iceoryx2::port::notifier::Notifier;
@@ -103,7 +104,7 @@ pub struct Outputs {
 }
 
 impl Outputs {
-    /// Opens the prediction services of `namespace` on `node`, and a zenoh publisher on `session`
+    /// Opens the prediction services of `namespace` on `node` with at least `limits`, and a zenoh publisher on `session`
     /// when given.
     ///
     /// # Errors
@@ -111,15 +112,16 @@ impl Outputs {
     pub fn new(
         node: &Node<ipc::Service>,
         namespace: &str,
+        limits: &ServiceLimits,
         session: Option<&zenoh::Session>,
     ) -> Result<Self, ServerError> {
         let service = names::predictions_service(namespace);
-        let publisher = services::predictions(node, namespace)?
+        let publisher = services::predictions(node, namespace, Opening::Require(limits))?
             .publisher_builder()
             .initial_max_slice_len(services::MAX_TARGETS)
             .create()
             .map_err(ClientError::ipc("create a publisher", &service))?;
-        let notifier = services::notifier(node, &service)?;
+        let notifier = services::notifier(node, &service, Opening::Require(limits))?;
         let zenoh = match session {
             Some(session) => {
                 let key = service.clone();

@@ -5,6 +5,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError};
 use std::time::{Duration, Instant};
 
+use cogtraj_client::services::Opening;
 use cogtraj_client::{ClientError, services};
 use cogtraj_models::data::State;
 use cogtraj_models::features::scores::target_scores;
@@ -115,19 +116,20 @@ impl Server {
         let metrics = Arc::new(Mutex::new(Metrics::new(model.as_str())));
         let node = services::node("cogtraj-server")?;
         let agents = names::agents_service(&config.namespace);
-        let subscriber = services::agents(&node, &config.namespace)?
+        let require = Opening::Require(&config.limits);
+        let subscriber = services::agents(&node, &config.namespace, require)?
             .subscriber_builder()
             .buffer_size(config.frame_buffer)
             .create()
             .map_err(ClientError::ipc("create a subscriber", &agents))?;
-        let listener = services::listener(&node, &agents)?;
+        let listener = services::listener(&node, &agents, require)?;
 
         let session = config.zenoh.as_ref().map(open_session).transpose()?;
         let queryable = match &session {
             Some(session) => Some(declare_metrics(session, &config.namespace, Arc::clone(&metrics))?),
             None => None,
         };
-        let outputs = Outputs::new(&node, &config.namespace, session.as_ref())?;
+        let outputs = Outputs::new(&node, &config.namespace, &config.limits, session.as_ref())?;
         let engine = Engine {
             streams: HashMap::new(),
             admission: Admission::new(),

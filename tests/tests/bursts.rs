@@ -34,7 +34,9 @@ fn burst(label: &str, server_flags: &[&str], bursts: usize, size: usize) -> Coun
         for _ in 0..size {
             send(&mut perception);
         }
-        std::thread::sleep(Duration::from_millis(100));
+        // The next burst only after the server has answered this one (its answers stop coming),
+        // so a server slowed down by other tests never holds two bursts at once.
+        while planner.receive_timeout(Duration::from_millis(300)).unwrap().is_some() {}
     }
     let remote = RemoteSubscriber::new(&namespace, &ZenohEndpoints::connect_to(&endpoint)).unwrap();
     remote.wait_for_server(Duration::from_secs(10)).unwrap();

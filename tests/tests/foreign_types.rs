@@ -11,7 +11,7 @@ use support::unique_namespace;
 fn a_foreign_payload_type_cannot_open_the_agents_service() {
     let namespace = unique_namespace("foreign");
     let node = services::node("foreign-test").expect("node");
-    let _agents = services::agents(&node, &namespace).expect("the cogtraj service");
+    let _agents = services::agents(&node, &namespace, services::Opening::Join).expect("the cogtraj service");
     let name = ServiceName::new(&cogtraj_proto::names::agents_service(&namespace)).expect("name");
     let foreign = node.service_builder(&name).publish_subscribe::<[u8; 64]>().open();
     assert!(foreign.is_err(), "a [u8; 64] payload opened the AgentFrame service");

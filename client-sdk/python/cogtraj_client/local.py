@@ -1,7 +1,8 @@
 """The local side, on the iceoryx2 bindings: a perception publisher that writes ``AgentFrame``s
 in place in the server's shared memory, and a planner subscriber that reads prediction sets in
-place (numpy views, no copy). Both open the services with the settings of
-docs/wire-format.md, so it does not matter whether they or the server start first."""
+place (numpy views, no copy). Both join a service as it exists, whatever limits its creator chose,
+and create it with the default limits of docs/wire-format.md ("Service settings") when it does not
+exist yet, so it does not matter whether they or the server start first."""
 
 import ctypes
 import time
@@ -21,11 +22,13 @@ from .wire import (
     TargetPrediction,
 )
 
-# The service settings every participant uses (docs/wire-format.md, "Service settings").
+# The limits a service is created with when a Python client starts first: the defaults of the
+# server's `[limits]` configuration (docs/wire-format.md, "Service settings").
 FRAME_BUFFER = 32
-PREDICTION_BUFFER = 4
-MAX_PUBLISHERS = 8
-MAX_SUBSCRIBERS = 8
+PLANNER_BUFFER = 16
+PERCEPTION_PUBLISHERS = 8
+SUBSCRIBERS = 8
+MAX_NODES = PERCEPTION_PUBLISHERS + SUBSCRIBERS + 1
 _AGENTS_AT = AgentFrame.agents.offset
 
 iox2.set_log_level_from_env_or(iox2.LogLevel.Error)
@@ -35,13 +38,25 @@ def _node(role: str):
     return iox2.NodeBuilder.new().name(iox2.NodeName.new(role)).create(iox2.ServiceType.Ipc)
 
 
+def _join(builder, configure):
+    """Opens the service ``builder()`` names as it is, or creates it with ``configure(builder())``
+    when it does not exist yet (retrying as an opener when another process wins the race)."""
+    for _ in range(3):
+        try:
+            return builder().open()
+        except Exception:  # the bindings raise one exception type per builder; it may not exist yet
+            pass
+        try:
+            return configure(builder()).create()
+        except Exception:  # created by someone else meanwhile: open it
+            continue
+    return builder().open()
+
+
 def _event(node, name: str):
-    return (
-        node.service_builder(iox2.ServiceName.new(name))
-        .event()
-        .max_notifiers(MAX_PUBLISHERS)
-        .max_listeners(MAX_SUBSCRIBERS)
-        .open_or_create()
+    return _join(
+        lambda: node.service_builder(iox2.ServiceName.new(name)).event(),
+        lambda b: b.max_notifiers(PERCEPTION_PUBLISHERS).max_listeners(SUBSCRIBERS).max_nodes(MAX_NODES),
     )
 
 
@@ -58,15 +73,14 @@ class PerceptionPublisher:
         self.stream_id = stream_id
         self.sequence = 0
         self._node = _node("cogtraj-perception-py")
-        service = (
-            self._node.service_builder(iox2.ServiceName.new(self.service_name))
-            .publish_subscribe(AgentFrame)
-            .enable_safe_overflow(True)
+        service = _join(
+            lambda: self._node.service_builder(iox2.ServiceName.new(self.service_name)).publish_subscribe(AgentFrame),
+            lambda b: b.enable_safe_overflow(True)
             .subscriber_max_buffer_size(FRAME_BUFFER)
             .history_size(0)
-            .max_publishers(MAX_PUBLISHERS)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .open_or_create()
+            .max_publishers(PERCEPTION_PUBLISHERS)
+            .max_subscribers(SUBSCRIBERS)
+            .max_nodes(MAX_NODES),
         )
         self._publisher = service.publisher_builder().create()
         self._notifier = _event(self._node, self.service_name).notifier_builder().create()
@@ -104,16 +118,16 @@ class PlannerSubscriber:
     def __init__(self, namespace: str):
         self.service_name = f"cogtraj/{namespace}/predictions"
         self._node = _node("cogtraj-planner-py")
-        service = (
-            self._node.service_builder(iox2.ServiceName.new(self.service_name))
+        service = _join(
+            lambda: self._node.service_builder(iox2.ServiceName.new(self.service_name))
             .publish_subscribe(iox2.Slice[TargetPrediction])
-            .user_header(PredictionHeader)
-            .enable_safe_overflow(True)
-            .subscriber_max_buffer_size(PREDICTION_BUFFER)
+            .user_header(PredictionHeader),
+            lambda b: b.enable_safe_overflow(True)
+            .subscriber_max_buffer_size(PLANNER_BUFFER)
             .history_size(0)
             .max_publishers(1)
-            .max_subscribers(MAX_SUBSCRIBERS)
-            .open_or_create()
+            .max_subscribers(SUBSCRIBERS)
+            .max_nodes(MAX_NODES),
         )
         self._subscriber = service.subscriber_builder().create()
         self._listener = _event(self._node, self.service_name).listener_builder().create()
