@@ -63,6 +63,9 @@ pub enum ClientError {
         /// zenoh's error.
         source: Cause,
     },
+    /// The zenoh security settings are inconsistent.
+    #[error("zenoh security settings: {0}")]
+    Security(#[from] crate::SecurityError),
     /// A remote payload was refused by the codec.
     #[error("refused a payload on {key:?}: {source}")]
     Decode {

@@ -38,6 +38,7 @@ mod remote;
 mod replay;
 pub mod services;
 mod zenoh_endpoints;
+mod zenoh_security;
 
 pub use error::ClientError;
 pub use perception::{FrameLoan, PerceptionPublisher};
@@ -45,3 +46,4 @@ pub use planner::{PlannerSubscriber, PredictionSample};
 pub use remote::RemoteSubscriber;
 pub use replay::{HighwayConfig, HighwayScene};
 pub use zenoh_endpoints::{ZenohEndpoints, ZenohMode};
+pub use zenoh_security::{AccessControl, SecurityError, ZenohSecurity};

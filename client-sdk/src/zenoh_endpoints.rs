@@ -1,8 +1,12 @@
-//! [`ZenohEndpoints`]: where a zenoh session listens and connects, and nothing else.
+//! [`ZenohEndpoints`]: where a zenoh session listens and connects, who may talk to it, and the
+//! operator's zenoh config file for the rest.
+
+use std::path::PathBuf;
 
 use serde::{Deserialize, Serialize};
 
 use crate::ClientError;
+use crate::zenoh_security::{ZenohSecurity, json_list};
 
 /// How a zenoh session takes part in the network (zenoh's own `mode`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -58,6 +62,12 @@ pub struct ZenohEndpoints {
     pub multicast_scouting: bool,
     /// Peer, client (behind a router) or router.
     pub mode: ZenohMode,
+    /// A zenoh configuration file (zenoh's own JSON5 format) that the keys above and
+    /// [`Self::security`] are written over: for everything cogtraj has no key of its own for
+    /// (QoS, timeouts, transport options, interfaces). `None`: zenoh's defaults.
+    pub config_file: Option<PathBuf>,
+    /// Authentication and access control.
+    pub security: ZenohSecurity,
 }
 
 impl ZenohEndpoints {
@@ -82,7 +92,11 @@ impl ZenohEndpoints {
     /// # Errors
     /// [`ClientError::Zenoh`] when an endpoint is not a valid zenoh locator.
     pub fn to_config(&self) -> Result<zenoh::Config, ClientError> {
-        let mut config = zenoh::Config::default();
+        let mut config = match &self.config_file {
+            Some(path) => zenoh::Config::from_file(path)
+                .map_err(|e| ClientError::zenoh("read the config file", &path.display().to_string())(e))?,
+            None => zenoh::Config::default(),
+        };
         let set = |config: &mut zenoh::Config, key: &str, value: String| {
             config.insert_json5(key, &value).map_err(ClientError::zenoh("configure", key))
         };
@@ -91,6 +105,9 @@ impl ZenohEndpoints {
         set(&mut config, "connect/endpoints", json_list(&self.connect))?;
         set(&mut config, "scouting/multicast/enabled", self.multicast_scouting.to_string())?;
         set(&mut config, "scouting/gossip/enabled", "false".into())?;
+        for (key, value) in self.security.config_entries()? {
+            set(&mut config, key, value)?;
+        }
         Ok(config)
     }
 
@@ -108,12 +125,20 @@ impl ZenohEndpoints {
             .collect()
     }
 
+    /// These endpoints, authenticating as `user` with `password` when they connect.
+    pub fn with_credentials(mut self, user: impl Into<String>, password: impl Into<String>) -> Self {
+        self.security.user = Some(user.into());
+        self.security.password = Some(password.into());
+        self
+    }
+
     /// Opens a zenoh session with these endpoints.
     ///
     /// # Errors
     /// [`ClientError::Zenoh`] when the configuration is invalid or a listen endpoint is taken.
     pub fn open(&self) -> Result<zenoh::Session, ClientError> {
-        for endpoint in self.beyond_loopback() {
+        let guarded = self.security.users_file.is_some() && self.security.access.is_some();
+        for endpoint in self.beyond_loopback().into_iter().filter(|_| !guarded) {
             tracing::warn!(
                 endpoint,
                 "zenoh listens beyond loopback without access control: any host that reaches it can subscribe \
@@ -128,11 +153,6 @@ impl ZenohEndpoints {
     fn describe(&self) -> String {
         format!("listen {:?}, connect {:?}", self.listen, self.connect)
     }
-}
-
-fn json_list(items: &[String]) -> String {
-    let quoted: Vec<String> = items.iter().map(|s| format!("{s:?}")).collect();
-    format!("[{}]", quoted.join(","))
 }
 
 #[cfg(test)]

@@ -48,9 +48,7 @@ fn bench(wait: WaitMode, with_zenoh: bool) -> anyhow::Result<()> {
         zenoh: Some(RawZenoh {
             enabled: Some(with_zenoh),
             listen: Some(vec![endpoint.clone()]),
-            connect: None,
-            multicast_scouting: None,
-            mode: None,
+            ..RawZenoh::default()
         }),
         ..RawConfig::default()
     }

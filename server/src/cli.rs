@@ -115,6 +115,7 @@ impl ServeArgs {
             connect: list(&self.zenoh_connect),
             multicast_scouting: self.multicast_scouting.then_some(true),
             mode: self.zenoh_mode,
+            ..RawZenoh::default()
         };
         let flags = RawConfig {
             namespace: self.namespace.clone(),

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use cogtraj_client::services::ServiceLimits;
-use cogtraj_client::{ZenohEndpoints, ZenohMode};
+use cogtraj_client::{AccessControl, ZenohEndpoints, ZenohMode, ZenohSecurity};
 pub use cogtraj_models::cognitive::Backend;
 pub use cogtraj_models::engine::Precision;
 use cogtraj_proto::names;
@@ -63,7 +63,7 @@ pub struct CognitiveSpec {
 }
 
 /// The `[zenoh]` table as written.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
 pub struct RawZenoh {
     /// Publish over zenoh at all.
@@ -76,6 +76,37 @@ pub struct RawZenoh {
     pub multicast_scouting: Option<bool>,
     /// `peer`, `client` (behind a router) or `router`.
     pub mode: Option<ZenohMode>,
+    /// zenoh's own JSON5 config file, the base the other keys are written over.
+    pub config_file: Option<PathBuf>,
+    /// `user:password` lines: who may connect; turns on access control.
+    pub users_file: Option<PathBuf>,
+    /// Users that may subscribe and query.
+    pub readers: Option<Vec<String>>,
+    /// Users that may also publish.
+    pub publishers: Option<Vec<String>>,
+    /// The server's own user, when it connects to a router that authenticates.
+    pub user: Option<String>,
+    /// That user's password.
+    pub password: Option<String>,
+}
+
+impl RawZenoh {
+    /// Every key of `over` that is set, else this one's.
+    fn overridden_by(self, o: RawZenoh) -> Self {
+        Self {
+            enabled: o.enabled.or(self.enabled),
+            listen: o.listen.or(self.listen),
+            connect: o.connect.or(self.connect),
+            multicast_scouting: o.multicast_scouting.or(self.multicast_scouting),
+            mode: o.mode.or(self.mode),
+            config_file: o.config_file.or(self.config_file),
+            users_file: o.users_file.or(self.users_file),
+            readers: o.readers.or(self.readers),
+            publishers: o.publishers.or(self.publishers),
+            user: o.user.or(self.user),
+            password: o.password.or(self.password),
+        }
+    }
 }
 
 /// The `[limits]` table as written: the limits of the namespace's shared-memory services.
@@ -177,13 +208,7 @@ impl RawConfig {
     /// This configuration with every key that `over` sets taken from `over`.
     pub fn overridden_by(self, over: RawConfig) -> Self {
         let zenoh = match (self.zenoh, over.zenoh) {
-            (Some(base), Some(o)) => Some(RawZenoh {
-                enabled: o.enabled.or(base.enabled),
-                listen: o.listen.or(base.listen),
-                connect: o.connect.or(base.connect),
-                multicast_scouting: o.multicast_scouting.or(base.multicast_scouting),
-                mode: o.mode.or(base.mode),
-            }),
+            (Some(base), Some(o)) => Some(base.overridden_by(o)),
             (base, o) => o.or(base),
         };
         let limits = match (self.limits, over.limits) {
@@ -268,18 +293,26 @@ impl RawConfig {
         if !(0.0..=86_400.0).contains(&log_interval_s) {
             return Err(invalid("log_interval_s", "must be between 0 and 86400 seconds"));
         }
-        let z = full.zenoh.unwrap_or(RawZenoh {
-            enabled: None,
-            listen: None,
-            connect: None,
-            multicast_scouting: None,
-            mode: None,
+        let z = full.zenoh.unwrap_or_default();
+        let set = |path: Option<PathBuf>| path.filter(|p| !p.as_os_str().is_empty());
+        let users_file = set(z.users_file);
+        let access = users_file.as_ref().map(|_| AccessControl {
+            namespace: namespace.clone(),
+            readers: z.readers.unwrap_or_default(),
+            publishers: z.publishers.unwrap_or_default(),
         });
         let endpoints = ZenohEndpoints {
             listen: z.listen.unwrap_or_default(),
             connect: z.connect.unwrap_or_default(),
             multicast_scouting: z.multicast_scouting.unwrap_or_default(),
             mode: z.mode.unwrap_or_default(),
+            config_file: set(z.config_file),
+            security: ZenohSecurity {
+                users_file,
+                user: z.user.filter(|u| !u.is_empty()),
+                password: z.password.filter(|p| !p.is_empty()),
+                access,
+            },
         };
         let zenoh_enabled = z.enabled.unwrap_or(true);
         if zenoh_enabled {
@@ -382,13 +415,7 @@ mod tests {
             toml::from_str("namespace = \"a\"\nmax_streams = 3\n[zenoh]\nconnect = [\"tcp/127.0.0.1:9\"]").unwrap();
         let flags = RawConfig {
             namespace: Some("b".into()),
-            zenoh: Some(RawZenoh {
-                enabled: None,
-                listen: Some(vec![]),
-                connect: None,
-                multicast_scouting: None,
-                mode: None,
-            }),
+            zenoh: Some(RawZenoh { listen: Some(vec![]), ..RawZenoh::default() }),
             ..RawConfig::default()
         };
         let c = file.overridden_by(flags).validate().unwrap();

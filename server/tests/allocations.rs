@@ -79,9 +79,7 @@ fn inference_and_publish_allocate_nothing_after_warm_up() {
         zenoh: Some(RawZenoh {
             enabled: Some(true),
             listen: Some(vec![format!("tcp/127.0.0.1:{port}")]),
-            connect: None,
-            multicast_scouting: None,
-            mode: None,
+            ..RawZenoh::default()
         }),
         ..RawConfig::default()
     }

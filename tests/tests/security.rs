@@ -1,0 +1,159 @@
+//! Strangers on the zenoh endpoint: with a users file and access control, a client without
+//! credentials cannot connect, an authenticated user who is not a reader neither receives nor
+//! injects (a spoofed set, a metrics queryable of its own), and a reader gets the server's sets
+//! and metrics. The same deployment without them delivers the spoof: what the security stops.
+//!
+//! The server runs as a zenoh router (the deployment where it forwards between the sessions that
+//! connect to it, and so where injection can reach another subscriber); every other session is a
+//! client of it, in this test process.
+
+mod support;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use cogtraj_client::{PerceptionPublisher, RemoteSubscriber, ZenohEndpoints, ZenohMode};
+use cogtraj_proto::{AgentKind, AgentState, PredictionSet, codec, names};
+use zenoh::Wait;
+
+const SPOOFED_SEQUENCE: u64 = 900_000;
+
+/// Sends a 10-agent frame every 20 ms on `namespace` until dropped.
+struct Perception(Arc<AtomicBool>, Option<std::thread::JoinHandle<()>>);
+
+impl Perception {
+    fn start(namespace: &str) -> Self {
+        let stop = Arc::new(AtomicBool::new(false));
+        let (flag, namespace) = (Arc::clone(&stop), namespace.to_owned());
+        let thread = std::thread::spawn(move || {
+            let mut perception = PerceptionPublisher::new(&namespace, 0).unwrap();
+            while !flag.load(Ordering::Relaxed) {
+                let mut frame = perception.loan().unwrap();
+                for id in 0..10 {
+                    frame.push(AgentState::new(id, AgentKind::Human).with_velocity(20.0, 0.0)).unwrap();
+                }
+                frame.send().unwrap();
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        });
+        Self(stop, Some(thread))
+    }
+}
+
+impl Drop for Perception {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Relaxed);
+        if let Some(thread) = self.1.take() {
+            let _ = thread.join();
+        }
+    }
+}
+
+/// What a stranger tries: a spoofed set on the predictions key, and a metrics queryable of its
+/// own that answers "spoof". Returns the queryable, which must stay declared.
+fn spoof(session: &zenoh::Session, namespace: &str) -> zenoh::query::Queryable<()> {
+    let queryable = session
+        .declare_queryable(names::metrics_key(namespace))
+        .callback(|query| {
+            let _ = query.reply(query.key_expr().clone(), "spoof").wait();
+        })
+        .wait()
+        .unwrap();
+    let mut set = PredictionSet::default();
+    set.header.sequence = SPOOFED_SEQUENCE;
+    let bytes = codec::encode_prediction_set(set.view());
+    for _ in 0..20 {
+        session.put(names::predictions_service(namespace), bytes.clone()).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    queryable
+}
+
+/// The sequences `reader` receives in `window`, and the payloads every metrics reply carried.
+fn observe(reader: &RemoteSubscriber, namespace: &str, window: Duration) -> (Vec<u64>, Vec<String>) {
+    let mut sequences = Vec::new();
+    let end = Instant::now() + window;
+    while Instant::now() < end {
+        if let Ok(Some(set)) = reader.recv_timeout(Duration::from_millis(50)) {
+            sequences.push(set.header.sequence);
+        }
+    }
+    let replies = reader.session().get(names::metrics_key(namespace)).timeout(Duration::from_secs(2)).wait().unwrap();
+    let mut answers = Vec::new();
+    while let Ok(reply) = replies.recv() {
+        if let Ok(sample) = reply.result() {
+            answers.push(String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned());
+        }
+    }
+    (sequences, answers)
+}
+
+fn client(endpoint: &str) -> ZenohEndpoints {
+    ZenohEndpoints::connect_to(endpoint).in_mode(ZenohMode::Client)
+}
+
+#[test]
+fn without_credentials_nobody_connects_and_without_a_grant_nobody_reads_or_injects() {
+    let namespace = support::unique_namespace("secure");
+    let endpoint = format!("tcp/127.0.0.1:{}", support::free_port().unwrap());
+    let dir = std::env::temp_dir().join(&namespace);
+    std::fs::create_dir_all(&dir).unwrap();
+    let users = dir.join("users");
+    std::fs::write(&users, "planner:planner-secret\nrogue:rogue-secret\n").unwrap();
+    let config = dir.join("server.toml");
+    let toml = format!("[zenoh]\nusers_file = {:?}\nreaders = [\"planner\"]\n", users.display().to_string());
+    std::fs::write(&config, toml).unwrap();
+    let server = support::start_server(
+        &namespace,
+        &endpoint,
+        &["--model", "constant-velocity", "--zenoh-mode", "router", "--config", config.to_str().unwrap()],
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _server = server.unwrap();
+    let _perception = Perception::start(&namespace);
+
+    let planner = RemoteSubscriber::new(&namespace, &client(&endpoint).with_credentials("planner", "planner-secret"))
+        .expect("the reader connects");
+    let report = planner.wait_for_server(Duration::from_secs(20)).expect("the reader gets the metrics");
+    assert_eq!(report.model, "constant-velocity");
+
+    // No credentials, or wrong ones: no session at all.
+    assert!(RemoteSubscriber::new(&namespace, &client(&endpoint)).is_err(), "a client without credentials connected");
+    let wrong = client(&endpoint).with_credentials("planner", "guess");
+    assert!(RemoteSubscriber::new(&namespace, &wrong).is_err(), "a client with a wrong password connected");
+
+    // Authenticated but granted nothing: it receives nothing, and what it sends reaches nobody.
+    let rogue = RemoteSubscriber::new(&namespace, &client(&endpoint).with_credentials("rogue", "rogue-secret"))
+        .expect("an authenticated user connects");
+    let (rogue_seen, rogue_answers) = observe(&rogue, &namespace, Duration::from_millis(500));
+    assert!(rogue_seen.is_empty() && rogue_answers.is_empty(), "{rogue_seen:?} {rogue_answers:?}");
+    // (zenoh delivers a session's own puts and queries to itself, so the rogue spoofs only after
+    // looking.)
+    let _queryable = spoof(rogue.session(), &namespace);
+    let (seen, answers) = observe(&planner, &namespace, Duration::from_millis(500));
+    assert!(!seen.is_empty(), "the reader keeps receiving");
+    assert!(!seen.contains(&SPOOFED_SEQUENCE), "the spoofed set reached the reader");
+    assert_eq!(answers.len(), 1, "{answers:?}");
+    assert!(answers[0].contains("constant-velocity"), "{answers:?}");
+}
+
+/// The control: the same deployment with no users file delivers a stranger's spoofed set and
+/// metrics answer to the subscriber, so the test above shows what the security changes.
+#[test]
+fn without_security_a_stranger_injects() {
+    let namespace = support::unique_namespace("open");
+    let endpoint = format!("tcp/127.0.0.1:{}", support::free_port().unwrap());
+    let _server =
+        support::start_server(&namespace, &endpoint, &["--model", "constant-velocity", "--zenoh-mode", "router"])
+            .unwrap();
+    let _perception = Perception::start(&namespace);
+    let planner = RemoteSubscriber::new(&namespace, &client(&endpoint)).unwrap();
+    planner.wait_for_server(Duration::from_secs(20)).unwrap();
+    let stranger = RemoteSubscriber::new(&namespace, &client(&endpoint)).unwrap();
+    stranger.wait_for_server(Duration::from_secs(20)).unwrap();
+    let _queryable = spoof(stranger.session(), &namespace);
+    let (seen, answers) = observe(&planner, &namespace, Duration::from_millis(300));
+    assert!(seen.contains(&SPOOFED_SEQUENCE), "{seen:?}");
+    assert!(answers.iter().any(|a| a == "spoof"), "{answers:?}");
+}
