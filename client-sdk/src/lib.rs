@@ -46,4 +46,4 @@ pub use planner::{PlannerSubscriber, PredictionSample};
 pub use remote::RemoteSubscriber;
 pub use replay::{HighwayConfig, HighwayScene};
 pub use zenoh_endpoints::{ZenohEndpoints, ZenohMode};
-pub use zenoh_security::{AccessControl, SecurityError, ZenohSecurity};
+pub use zenoh_security::{AccessControl, SecurityError, TlsFiles, ZenohSecurity};

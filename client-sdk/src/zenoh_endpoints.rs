@@ -137,7 +137,7 @@ impl ZenohEndpoints {
     /// # Errors
     /// [`ClientError::Zenoh`] when the configuration is invalid or a listen endpoint is taken.
     pub fn open(&self) -> Result<zenoh::Session, ClientError> {
-        let guarded = self.security.users_file.is_some() && self.security.access.is_some();
+        let guarded = self.security.access.is_some();
         for endpoint in self.beyond_loopback().into_iter().filter(|_| !guarded) {
             tracing::warn!(
                 endpoint,

@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use cogtraj_client::services::ServiceLimits;
-use cogtraj_client::{AccessControl, ZenohEndpoints, ZenohMode, ZenohSecurity};
+use cogtraj_client::{AccessControl, TlsFiles, ZenohEndpoints, ZenohMode, ZenohSecurity};
 pub use cogtraj_models::cognitive::Backend;
 pub use cogtraj_models::engine::Precision;
 use cogtraj_proto::names;
@@ -88,6 +88,8 @@ pub struct RawZenoh {
     pub user: Option<String>,
     /// That user's password.
     pub password: Option<String>,
+    /// The `[zenoh.tls]` table: TLS on `tls/...` endpoints.
+    pub tls: Option<TlsFiles>,
 }
 
 impl RawZenoh {
@@ -105,6 +107,7 @@ impl RawZenoh {
             publishers: o.publishers.or(self.publishers),
             user: o.user.or(self.user),
             password: o.password.or(self.password),
+            tls: o.tls.or(self.tls),
         }
     }
 }
@@ -296,7 +299,8 @@ impl RawConfig {
         let z = full.zenoh.unwrap_or_default();
         let set = |path: Option<PathBuf>| path.filter(|p| !p.as_os_str().is_empty());
         let users_file = set(z.users_file);
-        let access = users_file.as_ref().map(|_| AccessControl {
+        let mutual = z.tls.as_ref().is_some_and(|t| t.mutual);
+        let access = (users_file.is_some() || mutual).then(|| AccessControl {
             namespace: namespace.clone(),
             readers: z.readers.unwrap_or_default(),
             publishers: z.publishers.unwrap_or_default(),
@@ -311,6 +315,7 @@ impl RawConfig {
                 users_file,
                 user: z.user.filter(|u| !u.is_empty()),
                 password: z.password.filter(|p| !p.is_empty()),
+                tls: z.tls,
                 access,
             },
         };

@@ -3,6 +3,9 @@
 //! injects (a spoofed set, a metrics queryable of its own), and a reader gets the server's sets
 //! and metrics. The same deployment without them delivers the spoof: what the security stops.
 //!
+//! Mutual TLS does the same with certificates: no certificate, or one from another authority, no
+//! connection; a certificate whose common name is not a reader, nothing received.
+//!
 //! The server runs as a zenoh router (the deployment where it forwards between the sessions that
 //! connect to it, and so where injection can reach another subscriber); every other session is a
 //! client of it, in this test process.
@@ -13,7 +16,10 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use cogtraj_client::{PerceptionPublisher, RemoteSubscriber, ZenohEndpoints, ZenohMode};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use cogtraj_client::{PerceptionPublisher, RemoteSubscriber, TlsFiles, ZenohEndpoints, ZenohMode};
 use cogtraj_proto::{AgentKind, AgentState, PredictionSet, codec, names};
 use zenoh::Wait;
 
@@ -156,4 +162,116 @@ fn without_security_a_stranger_injects() {
     let (seen, answers) = observe(&planner, &namespace, Duration::from_millis(300));
     assert!(seen.contains(&SPOOFED_SEQUENCE), "{seen:?}");
     assert!(answers.iter().any(|a| a == "spoof"), "{answers:?}");
+}
+
+/// Runs `openssl` with `args` in `dir`.
+fn openssl(dir: &Path, args: &[&str]) {
+    let out =
+        Command::new("openssl").args(args).current_dir(dir).output().expect("openssl (scripts/setup installs it)");
+    assert!(out.status.success(), "openssl {args:?}: {}", String::from_utf8_lossy(&out.stderr));
+}
+
+/// A certificate authority `<ca>.pem` in `dir`, and for each name a key and a certificate signed
+/// by it with that common name (and 127.0.0.1 as address); returns the paths of `name`.
+fn certificates(dir: &Path, ca: &str, names: &[&str]) {
+    let ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"];
+    let ca_key = format!("{ca}.key");
+    let ca_pem = format!("{ca}.pem");
+    let subject = format!("/CN={ca}");
+    openssl(
+        dir,
+        &[&["req", "-x509"][..], &ec, &["-keyout", &ca_key, "-out", &ca_pem, "-days", "2", "-subj", &subject]].concat(),
+    );
+    std::fs::write(dir.join("san.ext"), "subjectAltName=IP:127.0.0.1,DNS:localhost\n").unwrap();
+    for name in names {
+        let (key, csr, pem, subject) =
+            (format!("{name}.key"), format!("{name}.csr"), format!("{name}.pem"), format!("/CN={name}"));
+        openssl(dir, &[&["req"][..], &ec, &["-keyout", &key, "-out", &csr, "-subj", &subject]].concat());
+        openssl(
+            dir,
+            &[
+                "x509",
+                "-req",
+                "-in",
+                &csr,
+                "-CA",
+                &ca_pem,
+                "-CAkey",
+                &ca_key,
+                "-CAcreateserial",
+                "-out",
+                &pem,
+                "-days",
+                "2",
+                "-extfile",
+                "san.ext",
+            ],
+        );
+    }
+}
+
+fn tls_files(dir: &Path, ca: &str, name: &str, mutual: bool) -> TlsFiles {
+    TlsFiles {
+        ca_certificate: dir.join(format!("{ca}.pem")),
+        certificate: dir.join(format!("{name}.pem")),
+        private_key: dir.join(format!("{name}.key")),
+        mutual,
+    }
+}
+
+/// A directory of the test's own, removed when dropped.
+struct TempDir(PathBuf);
+
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+#[test]
+fn with_mutual_tls_only_a_readers_certificate_receives() {
+    let namespace = support::unique_namespace("mtls");
+    let dir = TempDir(std::env::temp_dir().join(&namespace));
+    std::fs::create_dir_all(&dir.0).unwrap();
+    certificates(&dir.0, "ca", &["server", "planner", "rogue"]);
+    certificates(&dir.0, "other-ca", &["impostor"]);
+    let endpoint = format!("tls/127.0.0.1:{}", support::free_port().unwrap());
+    let d = dir.0.display();
+    let toml = format!(
+        "[zenoh]\nreaders = [\"planner\"]\n[zenoh.tls]\nca_certificate = \"{d}/ca.pem\"\ncertificate = \"{d}/server.pem\"\n\
+         private_key = \"{d}/server.key\"\nmutual = true\n"
+    );
+    let config = dir.0.join("server.toml");
+    std::fs::write(&config, toml).unwrap();
+    let flags = ["--model", "constant-velocity", "--zenoh-mode", "router", "--config", config.to_str().unwrap()];
+    let _server = support::start_server(&namespace, &endpoint, &flags).unwrap();
+    let _perception = Perception::start(&namespace);
+
+    let as_participant = |ca: &str, name: &str| {
+        let mut endpoints = client(&endpoint);
+        endpoints.security.tls = Some(tls_files(&dir.0, ca, name, true));
+        RemoteSubscriber::new(&namespace, &endpoints)
+    };
+    let planner = as_participant("ca", "planner").expect("the reader's certificate connects");
+    let report = planner.wait_for_server(Duration::from_secs(20)).expect("the reader gets the metrics");
+    assert_eq!(report.model, "constant-velocity");
+
+    // A certificate of another authority: no connection. No certificate at all: none either.
+    assert!(as_participant("other-ca", "impostor").is_err(), "a certificate of another CA connected");
+    let mut anonymous = client(&endpoint);
+    anonymous.security.tls = Some(TlsFiles {
+        certificate: PathBuf::new(),
+        private_key: PathBuf::new(),
+        ..tls_files(&dir.0, "ca", "planner", false)
+    });
+    assert!(RemoteSubscriber::new(&namespace, &anonymous).is_err(), "a client without a certificate connected");
+
+    // A valid certificate whose name is granted nothing: nothing received, nothing injected.
+    let rogue = as_participant("ca", "rogue").expect("a valid certificate connects");
+    let (rogue_seen, rogue_answers) = observe(&rogue, &namespace, Duration::from_millis(500));
+    assert!(rogue_seen.is_empty() && rogue_answers.is_empty(), "{rogue_seen:?} {rogue_answers:?}");
+    let _queryable = spoof(rogue.session(), &namespace);
+    let (seen, answers) = observe(&planner, &namespace, Duration::from_millis(500));
+    assert!(!seen.is_empty() && !seen.contains(&SPOOFED_SEQUENCE), "{seen:?}");
+    assert_eq!(answers.len(), 1, "{answers:?}");
 }
