@@ -30,7 +30,21 @@ impl RemoteSubscriber {
     /// [`ClientError::InvalidNamespace`], or [`ClientError::Zenoh`] when the session or the
     /// subscriber cannot be created.
     pub fn new(namespace: &str, endpoints: &ZenohEndpoints) -> Result<Self, ClientError> {
-        let namespace = checked_namespace(namespace)?;
+        Self::on(checked_namespace(namespace)?, endpoints)
+    }
+
+    /// Opens a zenoh session with `endpoints` and subscribes to the predictions of every
+    /// namespace, with one key expression (`cogtraj/*/predictions`): one consumer of several
+    /// servers, each serving its own streams. [`Self::recv_from_timeout`] says which namespace a
+    /// set came from; [`Self::metrics_of_every_server`] asks them all at once.
+    ///
+    /// # Errors
+    /// As [`Self::new`].
+    pub fn every_namespace(endpoints: &ZenohEndpoints) -> Result<Self, ClientError> {
+        Self::on(names::EVERY_NAMESPACE, endpoints)
+    }
+
+    fn on(namespace: &str, endpoints: &ZenohEndpoints) -> Result<Self, ClientError> {
         let key = names::predictions_service(namespace);
         let session = endpoints.open()?;
         let subscriber =
@@ -61,6 +75,21 @@ impl RemoteSubscriber {
     pub fn recv_timeout(&self, timeout: Duration) -> Result<Option<PredictionSet>, ClientError> {
         match self.subscriber.recv_timeout(timeout).map_err(ClientError::zenoh("receive", &self.key))? {
             Some(sample) => self.decode(sample).map(Some),
+            None => Ok(None),
+        }
+    }
+
+    /// The next prediction set and the namespace of the server that sent it, waiting up to
+    /// `timeout`; `None` when none came.
+    ///
+    /// # Errors
+    /// As [`Self::recv_timeout`].
+    pub fn recv_from_timeout(&self, timeout: Duration) -> Result<Option<(String, PredictionSet)>, ClientError> {
+        match self.subscriber.recv_timeout(timeout).map_err(ClientError::zenoh("receive", &self.key))? {
+            Some(sample) => {
+                let namespace = names::namespace_of(sample.key_expr().as_str()).unwrap_or_default().to_owned();
+                self.decode(sample).map(|set| Some((namespace, set)))
+            }
             None => Ok(None),
         }
     }
@@ -98,6 +127,32 @@ impl RemoteSubscriber {
             }
         }
         Err(ClientError::Timeout { key: self.metrics_key.clone(), timeout })
+    }
+
+    /// Asks every server this subscriber's key expression covers for its metrics, and gathers the
+    /// replies that arrive within `timeout`, each with its namespace (one per server, for a
+    /// subscriber of [`Self::every_namespace`]).
+    ///
+    /// # Errors
+    /// [`ClientError::Metrics`] for a reply that is not a report, [`ClientError::Zenoh`] when the
+    /// query fails.
+    pub fn metrics_of_every_server(&self, timeout: Duration) -> Result<Vec<(String, MetricsReport)>, ClientError> {
+        let replies = self
+            .session
+            .get(&self.metrics_key)
+            .timeout(timeout)
+            .wait()
+            .map_err(ClientError::zenoh("query", &self.metrics_key))?;
+        let mut reports = Vec::new();
+        while let Ok(reply) = replies.recv() {
+            if let Ok(sample) = reply.result() {
+                let namespace = names::namespace_of(sample.key_expr().as_str()).unwrap_or_default().to_owned();
+                let report = serde_json::from_slice(&sample.payload().to_bytes())
+                    .map_err(|source| ClientError::Metrics { key: self.metrics_key.clone(), source })?;
+                reports.push((namespace, report));
+            }
+        }
+        Ok(reports)
     }
 
     /// Queries the metrics until the server answers or `timeout` passes. Once it has answered, the
