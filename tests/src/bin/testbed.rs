@@ -4,7 +4,8 @@
 //! - perception: `frame <seq> answered <ids>` or `frame <seq> refused <reason>` (what the server
 //!   must do with the frame it just sent), then `done`;
 //! - planner and listener: `ready`, then `set <seq> <ids>` per prediction set (listener also
-//!   `refused <error>` per payload the codec refused), then `done` after being idle.
+//!   `refused <error>` per payload the codec refused, and `latency <seq> <ns>` when asked), then
+//!   `done` after being idle.
 //!
 //! `<ids>` is a comma-separated, sorted list of target ids (`-` for none).
 
@@ -12,7 +13,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use cogtraj_client::{ClientError, PerceptionPublisher, PlannerSubscriber, RemoteSubscriber, ZenohEndpoints};
+use cogtraj_client::{
+    ClientError, PerceptionPublisher, PlannerSubscriber, RemoteSubscriber, ZenohEndpoints, ZenohMode,
+};
 use cogtraj_proto::{AGENT_CAPACITY, AgentKind, AgentState};
 
 #[derive(Parser)]
@@ -55,9 +58,15 @@ enum Role {
         /// zenoh endpoint of the server.
         #[arg(long)]
         connect: String,
+        /// zenoh mode of the listener's session: peer, or client (behind a router).
+        #[arg(long, default_value = "peer")]
+        mode: ZenohMode,
         /// Publish this many foreign payloads on the predictions key first (they must be refused).
         #[arg(long, default_value_t = 0)]
         inject_garbage: u32,
+        /// Also print `latency <seq> <ns>` per set: its arrival time minus its frame's timestamp.
+        #[arg(long)]
+        print_latency: bool,
         /// Exit after this long without a set, once the first arrived, milliseconds.
         #[arg(long, default_value_t = 1500)]
         idle_exit_ms: u64,
@@ -190,8 +199,8 @@ fn main() -> anyhow::Result<()> {
                 })
             })
         }
-        Role::Listener { namespace, connect, inject_garbage, idle_exit_ms } => {
-            let remote = RemoteSubscriber::new(&namespace, &ZenohEndpoints::connect_to(connect))?;
+        Role::Listener { namespace, connect, mode, inject_garbage, print_latency, idle_exit_ms } => {
+            let remote = RemoteSubscriber::new(&namespace, &ZenohEndpoints::connect_to(connect).in_mode(mode))?;
             remote.wait_for_server(Duration::from_secs(20)).context("no server")?;
             if inject_garbage > 0 {
                 inject(&remote, &namespace, inject_garbage)?;
@@ -201,6 +210,10 @@ fn main() -> anyhow::Result<()> {
                 Ok(match remote.recv_timeout(Duration::from_millis(100)) {
                     Ok(Some(set)) => {
                         println!("set {} {}", set.header.sequence, ids(set.targets.iter().map(|t| t.agent_id)));
+                        if print_latency {
+                            let latency = cogtraj_proto::now_ns().saturating_sub(set.header.frame_timestamp_ns);
+                            println!("latency {} {latency}", set.header.sequence);
+                        }
                         true
                     }
                     Ok(None) => false,
