@@ -42,7 +42,7 @@ fn requiring_more_than_an_existing_service_offers_names_the_key() {
     let node = services::node("limits-test").unwrap();
     let _joined = services::agents(&node, &ns, Opening::Join).unwrap();
     let more = ServiceLimits { perception_publishers: 12, ..ServiceLimits::default() };
-    let err = services::agents(&node, &ns, Opening::Require(&more)).err().expect("12 > 8 publishers");
+    let err = services::agents(&node, &ns, Opening::Require(&more)).expect_err("12 > 8 publishers");
     assert!(
         matches!(err, ClientError::Settings { setting: "limits.perception_publishers", existing: 8, required: 12, .. }),
         "{err}"
