@@ -36,6 +36,7 @@ mod perception;
 mod planner;
 mod remote;
 mod replay;
+mod sequence_gaps;
 pub mod services;
 mod zenoh_endpoints;
 mod zenoh_security;

@@ -1,7 +1,6 @@
 //! [`PlannerSubscriber`]: reads prediction sets from shared memory.
 
-use std::cell::{Cell, RefCell};
-use std::collections::HashMap;
+use std::cell::RefCell;
 use std::time::{Duration, Instant};
 
 use cogtraj_proto::{PredictionHeader, TargetPrediction, names};
@@ -12,6 +11,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 
 use crate::error::checked_namespace;
+use crate::sequence_gaps::SequenceGaps;
 use crate::services::Opening;
 use crate::{ClientError, services};
 
@@ -33,9 +33,7 @@ impl PredictionSample {
 /// Receives the server's prediction sets from shared memory without copying them.
 pub struct PlannerSubscriber {
     service: String,
-    /// Per stream, the sequence of the last set received.
-    last_sequence: RefCell<HashMap<u32, u64>>,
-    missed: Cell<u64>,
+    gaps: RefCell<SequenceGaps>,
     subscriber: Subscriber<ipc::Service, [TargetPrediction], PredictionHeader>,
     listener: Listener<ipc::Service>,
     _node: Node<ipc::Service>,
@@ -62,7 +60,7 @@ impl PlannerSubscriber {
             other => ClientError::ipc("create a subscriber", &service)(other),
         })?;
         let listener = services::listener(&node, &service, Opening::Join)?;
-        Ok(Self { service, last_sequence: RefCell::default(), missed: Cell::new(0), subscriber, listener, _node: node })
+        Ok(Self { service, gaps: RefCell::default(), subscriber, listener, _node: node })
     }
 
     /// The oldest unread prediction set, if any; never blocks.
@@ -74,12 +72,7 @@ impl PlannerSubscriber {
         let sample = sample.map(PredictionSample);
         if let Some(s) = &sample {
             let h = s.header();
-            let mut last = self.last_sequence.borrow_mut();
-            let previous = last.insert(h.stream_id, h.sequence);
-            // A sequence that goes back is a restarted stream: counting starts again.
-            if let Some(gap) = previous.and_then(|p| h.sequence.checked_sub(p + 1)) {
-                self.missed.set(self.missed.get() + gap);
-            }
+            self.gaps.borrow_mut().saw(h.stream_id, h.sequence);
         }
         Ok(sample)
     }
@@ -89,7 +82,7 @@ impl PlannerSubscriber {
     /// the service's `planner_buffer` deep, [`services::ServiceLimits`]), and frames the server refused or lost (which the
     /// server's counters say). Loss after the last set received shows with the next one.
     pub fn sets_missed(&self) -> u64 {
-        self.missed.get()
+        self.gaps.borrow().missed()
     }
 
     /// Whether the process was asked to stop (SIGINT or SIGTERM, as iceoryx2 records them).

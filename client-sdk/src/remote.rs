@@ -1,5 +1,6 @@
 //! [`RemoteSubscriber`]: receives prediction sets over zenoh and queries the server's metrics.
 
+use std::sync::{Mutex, PoisonError};
 use std::time::{Duration, Instant};
 
 use cogtraj_proto::metrics::MetricsReport;
@@ -10,6 +11,7 @@ use zenoh::pubsub::Subscriber;
 use zenoh::sample::Sample;
 
 use crate::error::checked_namespace;
+use crate::sequence_gaps::SequenceGaps;
 use crate::{ClientError, ZenohEndpoints};
 
 /// Receives the server's prediction sets over zenoh, on any host that reaches the server.
@@ -18,6 +20,7 @@ use crate::{ClientError, ZenohEndpoints};
 /// and the next call returns the next set.
 pub struct RemoteSubscriber {
     key: String,
+    gaps: Mutex<SequenceGaps>,
     metrics_key: String,
     subscriber: Subscriber<FifoChannelHandler<Sample>>,
     session: zenoh::Session,
@@ -49,12 +52,24 @@ impl RemoteSubscriber {
         let session = endpoints.open()?;
         let subscriber =
             session.declare_subscriber(&key).wait().map_err(ClientError::zenoh("declare a subscriber", &key))?;
-        Ok(Self { metrics_key: names::metrics_key(namespace), key, subscriber, session })
+        Ok(Self { metrics_key: names::metrics_key(namespace), key, gaps: Mutex::default(), subscriber, session })
     }
 
     fn decode(&self, sample: Sample) -> Result<PredictionSet, ClientError> {
-        codec::decode_prediction_set(&sample.payload().to_bytes())
-            .map_err(|source| ClientError::Decode { key: self.key.clone(), source })
+        let set = codec::decode_prediction_set(&sample.payload().to_bytes())
+            .map_err(|source| ClientError::Decode { key: self.key.clone(), source })?;
+        self.gaps.lock().unwrap_or_else(PoisonError::into_inner).saw(set.header.stream_id, set.header.sequence);
+        Ok(set)
+    }
+
+    /// Sets this subscriber never saw between two it did, counted from the sequence gaps of each
+    /// stream: sets zenoh dropped on the way (its congestion control drops rather than stall the
+    /// server when this subscriber or its link is slow, and the server cannot see that drop), and
+    /// frames the server refused or lost (which its own counters say). Loss after the last set
+    /// received shows with the next one. For a subscriber of [`Self::every_namespace`], streams of
+    /// the same id on different servers count as one.
+    pub fn sets_missed(&self) -> u64 {
+        self.gaps.lock().unwrap_or_else(PoisonError::into_inner).missed()
     }
 
     /// The next prediction set if one is queued; never blocks.
