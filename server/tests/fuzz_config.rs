@@ -1,5 +1,9 @@
 //! The configuration reader under random TOML (proptest): keys of the real schema with values of
 //! every type, and arbitrary text. It never panics; what it refuses names the file or the key.
+//!
+//! The committed corpus (`tests/corpus/config/`) holds seed files: `valid-*` must be read and
+//! validated, `bad-*` refused; every run replays them and mutates them. A file a longer run finds
+//! goes into the corpus as `bad-<what>.toml`.
 
 use cogtraj_server::config::RawConfig;
 use proptest::prelude::*;
@@ -63,7 +67,55 @@ fn check(text: &str) -> Result<(), TestCaseError> {
     Ok(())
 }
 
+fn corpus() -> Vec<(String, String)> {
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/corpus/config");
+    let mut files: Vec<(String, String)> = std::fs::read_dir(dir)
+        .expect("the committed corpus")
+        .map(|e| e.unwrap().path())
+        .map(|p| (p.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read_to_string(&p).unwrap()))
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn the_corpus_replays_as_labelled() {
+    let files = corpus();
+    assert!(files.len() >= 10, "the corpus is committed");
+    let dir = tempfile::tempdir().unwrap();
+    for (name, text) in files {
+        let path = dir.path().join(&name);
+        std::fs::write(&path, &text).unwrap();
+        let outcome = RawConfig::from_file(&path)
+            .map_err(|e| e.to_string())
+            .and_then(|raw| RawConfig::defaults().overridden_by(raw).validate().map_err(|e| e.to_string()));
+        match outcome {
+            Ok(_) => assert!(name.starts_with("valid-"), "{name} was accepted"),
+            Err(e) => assert!(name.starts_with("bad-") && !e.is_empty(), "{name}: {e}"),
+        }
+    }
+}
+
 proptest! {
+    #[test]
+    fn mutated_corpus_files_are_read_or_refused_with_a_reason(
+        entry in any::<prop::sample::Index>(),
+        at in any::<prop::sample::Index>(),
+        insert in "\\PC{0,8}",
+        cut in any::<prop::sample::Index>(),
+    ) {
+        let files = corpus();
+        let text = &files[entry.index(files.len())].1;
+        let chars: Vec<char> = text.chars().collect();
+        let i = at.index(chars.len() + 1);
+        let mut mutated: String = chars[..i].iter().collect();
+        mutated.push_str(&insert);
+        let rest: String = chars[i..].iter().collect();
+        mutated.push_str(&rest[..rest.char_indices().nth(cut.index(rest.chars().count() + 1)).map_or(rest.len(), |(b, _)| b)]);
+        check(&mutated)?;
+    }
+
+
     #[test]
     fn random_configs_are_read_or_refused_with_a_reason(text in document()) {
         check(&text)?;
