@@ -26,6 +26,7 @@ mod frame;
 pub mod metrics;
 pub mod names;
 mod prediction;
+pub mod ros2;
 
 pub use agent::{AgentKind, AgentState, UnknownAgentKind};
 pub use frame::{AGENT_CAPACITY, AgentFrame, CapacityExceeded, TargetSelection};

@@ -90,6 +90,10 @@ pub struct RawZenoh {
     pub password: Option<String>,
     /// The `[zenoh.tls]` table: TLS on `tls/...` endpoints.
     pub tls: Option<TlsFiles>,
+    /// Also publish each set as a ROS 2 message for `rmw_zenoh`.
+    pub ros2: Option<bool>,
+    /// The ROS 2 domain id of that output.
+    pub ros2_domain: Option<u32>,
 }
 
 impl RawZenoh {
@@ -108,6 +112,8 @@ impl RawZenoh {
             user: o.user.or(self.user),
             password: o.password.or(self.password),
             tls: o.tls.or(self.tls),
+            ros2: o.ros2.or(self.ros2),
+            ros2_domain: o.ros2_domain.or(self.ros2_domain),
         }
     }
 }
@@ -298,6 +304,10 @@ impl RawConfig {
         }
         let z = full.zenoh.unwrap_or_default();
         let set = |path: Option<PathBuf>| path.filter(|p| !p.as_os_str().is_empty());
+        let ros2_domain = z.ros2.unwrap_or(false).then(|| z.ros2_domain.unwrap_or(0));
+        if ros2_domain.is_some_and(|d| d > 232) {
+            return Err(invalid("zenoh.ros2_domain", "ROS 2 domain ids are 0 to 232"));
+        }
         let users_file = set(z.users_file);
         let mutual = z.tls.as_ref().is_some_and(|t| t.mutual);
         let access = (users_file.is_some() || mutual).then(|| AccessControl {
@@ -349,6 +359,7 @@ impl RawConfig {
             limits,
             log_interval: (log_interval_s > 0.0).then(|| Duration::from_secs_f64(log_interval_s)),
             zenoh: zenoh_enabled.then_some(endpoints),
+            ros2_domain: ros2_domain.filter(|_| zenoh_enabled),
         })
     }
 }
@@ -381,6 +392,8 @@ pub struct ServerConfig {
     pub log_interval: Option<Duration>,
     /// zenoh endpoints; `None`: zenoh off.
     pub zenoh: Option<ZenohEndpoints>,
+    /// `Some(domain)`: also publish each set as a ROS 2 message for `rmw_zenoh` in that domain.
+    pub ros2_domain: Option<u32>,
 }
 
 impl Default for ServerConfig {

@@ -2,7 +2,7 @@
 
 use cogtraj_client::services::{Opening, ServiceLimits};
 use cogtraj_client::{ClientError, ZenohEndpoints, services};
-use cogtraj_proto::{PredictionHeader, PredictionSetView, TargetPrediction, codec, names};
+use cogtraj_proto::{PredictionHeader, PredictionSetView, TargetPrediction, codec, names, ros2};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
@@ -53,8 +53,60 @@ struct ZenohOutput {
 /// Encoding buffers: one per queue slot, one being put, one being filled.
 const ZENOH_BUFFERS: usize = ZENOH_QUEUE + 2;
 
+/// The optional ROS 2 output: each set again as a `cogtraj_msgs/msg/PredictionSet` in CDR, on
+/// the key and with the attachment and liveliness tokens `rmw_zenoh` uses
+/// ([`cogtraj_proto::ros2`]), so ROS 2 nodes on zenoh subscribe with no bridge.
+struct Ros2Output {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    /// The node's and the publisher's liveliness tokens: declared while the output lives.
+    _tokens: Vec<zenoh::liveliness::LivelinessToken>,
+    /// The publisher's GID in the attachment: the session's id.
+    gid: [u8; 16],
+    /// The CDR of the set being put, reused.
+    cdr: Vec<u8>,
+}
+
+impl Ros2Output {
+    /// Declares the ROS 2 publisher of the namespace's predictions on `session`, in `domain`.
+    fn declare(session: &zenoh::Session, namespace: &str, domain: u32) -> Result<Self, ServerError> {
+        let topic = format!("/{}", names::predictions_service(namespace));
+        let key = ros2::topic_key(domain, &topic);
+        let zid = session.zid();
+        let declare_error = |key: &str| {
+            let key = key.to_owned();
+            move |source| ServerError::Zenoh { op: "declare the ROS 2 output", key, source }
+        };
+        let mut tokens = Vec::new();
+        for token in ros2::liveliness_tokens(domain, &zid.to_string(), "cogtraj_server", &topic) {
+            tokens.push(session.liveliness().declare_token(token.clone()).wait().map_err(declare_error(&token))?);
+        }
+        let publisher = session
+            .declare_publisher(key.clone())
+            .congestion_control(CongestionControl::Drop)
+            .express(true)
+            .wait()
+            .map_err(declare_error(&key))?;
+        Ok(Self { publisher, _tokens: tokens, gid: zid.to_le_bytes(), cdr: Vec::new() })
+    }
+
+    /// Puts the set that `bincode` holds (the zenoh envelope just put) as CDR.
+    fn put(&mut self, bincode: &[u8]) {
+        let Ok(set) = codec::decode_prediction_set(bincode) else { return };
+        ros2::encode_cdr(set.view(), &mut self.cdr);
+        let h = &set.header;
+        let attachment = ros2::attachment(h.sequence as i64, h.published_at_ns as i64, &self.gid);
+        if let Err(error) = self.publisher.put(self.cdr.as_slice()).attachment(attachment.as_slice()).wait() {
+            tracing::warn!(key = %self.publisher.key_expr(), %error, "ROS 2 put failed");
+        }
+    }
+}
+
 impl ZenohOutput {
-    fn spawn(key: String, publisher: zenoh::pubsub::Publisher<'static>) -> Result<Self, ServerError> {
+    fn spawn(
+        key: String,
+        publisher: zenoh::pubsub::Publisher<'static>,
+        mut ros2: Option<Ros2Output>,
+    ) -> Result<Self, ServerError> {
         let (queue, sets) = std::sync::mpsc::sync_channel::<Vec<u8>>(ZENOH_QUEUE);
         let (give_back, free) = std::sync::mpsc::sync_channel::<Vec<u8>>(ZENOH_BUFFERS);
         for _ in 0..ZENOH_BUFFERS {
@@ -69,6 +121,9 @@ impl ZenohOutput {
                 for bytes in sets {
                     if let Err(error) = publisher.put(bytes.as_slice()).wait() {
                         tracing::warn!(key = %worker_key, %error, "zenoh put failed");
+                    }
+                    if let Some(ros2) = ros2.as_mut() {
+                        ros2.put(&bytes);
                     }
                     // A full pool (or a stopped frame loop) just drops the buffer.
                     let _ = worker_give_back.try_send(bytes);
@@ -104,7 +159,8 @@ pub struct Outputs {
 }
 
 impl Outputs {
-    /// Opens the prediction services of `namespace` on `node` with at least `limits`, and a zenoh publisher on `session`
+    /// Opens the prediction services of `namespace` on `node` with at least `limits`, and (with
+    /// `ros2_domain`, a ROS 2 publisher in that domain besides) a zenoh publisher on `session`
     /// when given.
     ///
     /// # Errors
@@ -114,6 +170,7 @@ impl Outputs {
         namespace: &str,
         limits: &ServiceLimits,
         session: Option<&zenoh::Session>,
+        ros2_domain: Option<u32>,
     ) -> Result<Self, ServerError> {
         let service = names::predictions_service(namespace);
         let publisher = services::predictions(node, namespace, Opening::Require(limits))?
@@ -133,7 +190,8 @@ impl Outputs {
                     .express(true)
                     .wait()
                     .map_err(|source| ServerError::Zenoh { op: "declare the publisher", key: key.clone(), source })?;
-                Some(ZenohOutput::spawn(key, publisher)?)
+                let ros2 = ros2_domain.map(|domain| Ros2Output::declare(session, namespace, domain)).transpose()?;
+                Some(ZenohOutput::spawn(key, publisher, ros2)?)
             }
             None => None,
         };

@@ -129,7 +129,7 @@ impl Server {
             Some(session) => Some(declare_metrics(session, &config.namespace, Arc::clone(&metrics))?),
             None => None,
         };
-        let outputs = Outputs::new(&node, &config.namespace, &config.limits, session.as_ref())?;
+        let outputs = Outputs::new(&node, &config.namespace, &config.limits, session.as_ref(), config.ros2_domain)?;
         let engine = Engine {
             streams: HashMap::new(),
             admission: Admission::new(),
