@@ -123,25 +123,39 @@ impl RemoteSubscriber {
         &self.session
     }
 
-    /// Asks the server for its metrics, waiting up to `timeout` for the answer.
-    ///
-    /// # Errors
-    /// [`ClientError::Timeout`] when no server answered, [`ClientError::Metrics`] for a reply that
-    /// is not a report, [`ClientError::Zenoh`] when the query fails.
-    pub fn metrics(&self, timeout: Duration) -> Result<MetricsReport, ClientError> {
+    /// The metrics reports that answer one query, each with the namespace it came from, as they
+    /// arrive within `timeout`.
+    fn metrics_replies(
+        &self,
+        timeout: Duration,
+    ) -> Result<impl Iterator<Item = Result<(String, MetricsReport), ClientError>> + '_, ClientError> {
         let replies = self
             .session
             .get(&self.metrics_key)
             .timeout(timeout)
             .wait()
             .map_err(ClientError::zenoh("query", &self.metrics_key))?;
-        while let Ok(reply) = replies.recv() {
-            if let Ok(sample) = reply.result() {
-                return serde_json::from_slice(&sample.payload().to_bytes())
-                    .map_err(|source| ClientError::Metrics { key: self.metrics_key.clone(), source });
-            }
+        Ok(std::iter::from_fn(move || replies.recv().ok()).filter_map(|reply| {
+            let sample = reply.result().ok()?;
+            let namespace = names::namespace_of(sample.key_expr().as_str()).unwrap_or_default().to_owned();
+            Some(
+                serde_json::from_slice(&sample.payload().to_bytes())
+                    .map(|report| (namespace, report))
+                    .map_err(|source| ClientError::Metrics { key: self.metrics_key.clone(), source }),
+            )
+        }))
+    }
+
+    /// Asks the server for its metrics, waiting up to `timeout` for the answer.
+    ///
+    /// # Errors
+    /// [`ClientError::Timeout`] when no server answered, [`ClientError::Metrics`] for a reply that
+    /// is not a report, [`ClientError::Zenoh`] when the query fails.
+    pub fn metrics(&self, timeout: Duration) -> Result<MetricsReport, ClientError> {
+        match self.metrics_replies(timeout)?.next() {
+            Some(reply) => reply.map(|(_, report)| report),
+            None => Err(ClientError::Timeout { key: self.metrics_key.clone(), timeout }),
         }
-        Err(ClientError::Timeout { key: self.metrics_key.clone(), timeout })
     }
 
     /// Asks every server this subscriber's key expression covers for its metrics, and gathers the
@@ -152,22 +166,7 @@ impl RemoteSubscriber {
     /// [`ClientError::Metrics`] for a reply that is not a report, [`ClientError::Zenoh`] when the
     /// query fails.
     pub fn metrics_of_every_server(&self, timeout: Duration) -> Result<Vec<(String, MetricsReport)>, ClientError> {
-        let replies = self
-            .session
-            .get(&self.metrics_key)
-            .timeout(timeout)
-            .wait()
-            .map_err(ClientError::zenoh("query", &self.metrics_key))?;
-        let mut reports = Vec::new();
-        while let Ok(reply) = replies.recv() {
-            if let Ok(sample) = reply.result() {
-                let namespace = names::namespace_of(sample.key_expr().as_str()).unwrap_or_default().to_owned();
-                let report = serde_json::from_slice(&sample.payload().to_bytes())
-                    .map_err(|source| ClientError::Metrics { key: self.metrics_key.clone(), source })?;
-                reports.push((namespace, report));
-            }
-        }
-        Ok(reports)
+        self.metrics_replies(timeout)?.collect()
     }
 
     /// Queries the metrics until the server answers or `timeout` passes. Once it has answered, the
