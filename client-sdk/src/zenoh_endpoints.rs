@@ -137,8 +137,9 @@ impl ZenohEndpoints {
     /// # Errors
     /// [`ClientError::Zenoh`] when the configuration is invalid or a listen endpoint is taken.
     pub fn open(&self) -> Result<zenoh::Session, ClientError> {
-        let guarded = self.security.access.is_some();
-        for endpoint in self.beyond_loopback().into_iter().filter(|_| !guarded) {
+        // Access control names who may talk; without it, say who could.
+        let unguarded = if self.security.access.is_some() { Vec::new() } else { self.beyond_loopback() };
+        for endpoint in unguarded {
             tracing::warn!(
                 endpoint,
                 "zenoh listens beyond loopback without access control: any host that reaches it can subscribe \

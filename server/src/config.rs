@@ -130,6 +130,17 @@ pub struct RawLimits {
     pub planner_buffer: Option<usize>,
 }
 
+impl RawLimits {
+    /// Every key of `over` that is set, else this one's.
+    fn overridden_by(self, o: RawLimits) -> Self {
+        Self {
+            perception_publishers: o.perception_publishers.or(self.perception_publishers),
+            subscribers: o.subscribers.or(self.subscribers),
+            planner_buffer: o.planner_buffer.or(self.planner_buffer),
+        }
+    }
+}
+
 /// The configuration as written in a TOML file or given by flags: every key optional.
 #[derive(Debug, Clone, PartialEq, Deserialize, Default)]
 #[serde(deny_unknown_fields)]
@@ -221,11 +232,7 @@ impl RawConfig {
             (base, o) => o.or(base),
         };
         let limits = match (self.limits, over.limits) {
-            (Some(base), Some(o)) => Some(RawLimits {
-                perception_publishers: o.perception_publishers.or(base.perception_publishers),
-                subscribers: o.subscribers.or(base.subscribers),
-                planner_buffer: o.planner_buffer.or(base.planner_buffer),
-            }),
+            (Some(base), Some(o)) => Some(base.overridden_by(o)),
             (base, o) => o.or(base),
         };
         Self {

@@ -91,7 +91,15 @@ impl Ros2Output {
 
     /// Puts the set that `bincode` holds (the zenoh envelope just put) as CDR.
     fn put(&mut self, bincode: &[u8]) {
-        let Ok(set) = codec::decode_prediction_set(bincode) else { return };
+        // The bytes are the server's own encoding, so this cannot fail short of a bug; say so if
+        // it does rather than drop the message quietly.
+        let set = match codec::decode_prediction_set(bincode) {
+            Ok(set) => set,
+            Err(error) => {
+                tracing::error!(key = %self.publisher.key_expr(), %error, "ROS 2 output could not read back a set");
+                return;
+            }
+        };
         ros2::encode_cdr(set.view(), &mut self.cdr);
         let h = &set.header;
         let attachment = ros2::attachment(h.sequence as i64, h.published_at_ns as i64, &self.gid);

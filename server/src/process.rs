@@ -99,14 +99,20 @@ impl ChildGuard {
         }
     }
 
+    /// Sends `signal` (`libc::SIGTERM`, `SIGKILL`, `SIGSTOP`, ...) to the child; `false` when it
+    /// has already been reaped or the signal could not be sent.
+    pub fn signal(&self, signal: libc::c_int) -> bool {
+        let Some(pid) = self.id() else { return false };
+        // SAFETY: kill(2) has no memory effects; the pid is our own unreaped child, so it cannot
+        // have been reused by another process.
+        unsafe { libc::kill(pid as libc::pid_t, signal) == 0 }
+    }
+
     /// Sends SIGTERM and waits up to [`GRACE`] for the exit; kills the child after that. Returns
     /// the exit status when the child exited by itself.
     pub fn stop(&mut self) -> Option<ExitStatus> {
-        let pid = self.id()?;
-        // SAFETY: kill(2) has no memory effects; the pid is our own unreaped child, so it cannot
-        // have been reused by another process.
-        unsafe {
-            libc::kill(pid as libc::pid_t, libc::SIGTERM);
+        if !self.signal(libc::SIGTERM) {
+            return None;
         }
         if let Some(status) = self.wait_timeout(GRACE) {
             return Some(status);

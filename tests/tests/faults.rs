@@ -22,10 +22,8 @@ fn endpoint() -> String {
     format!("tcp/127.0.0.1:{}", support::free_port().unwrap())
 }
 
-fn kill(child: &mut ChildGuard, signal: libc::c_int) {
-    let pid = child.id().expect("a running child") as libc::pid_t;
-    // SAFETY: kill(2) has no memory effects; the pid is our own unreaped child.
-    assert_eq!(unsafe { libc::kill(pid, signal) }, 0);
+fn kill(child: &ChildGuard, signal: libc::c_int) {
+    assert!(child.signal(signal), "the child is running");
 }
 
 /// The sequence of a `set <seq> <ids>` line.
@@ -58,7 +56,7 @@ fn perception_killed_and_restarted_ten_times_is_answered_each_time() {
         perception.wait_for_line(Duration::from_secs(30), |l| l.starts_with("frame ")).expect("it sends");
         let set = planner.receive_timeout(Duration::from_secs(10)).unwrap();
         assert!(set.is_some(), "restart {restart} is answered");
-        kill(&mut perception, libc::SIGKILL);
+        kill(&perception, libc::SIGKILL);
         assert!(perception.wait_timeout(Duration::from_secs(5)).is_some());
         while planner.receive().unwrap().is_some() {}
     }
@@ -70,13 +68,13 @@ fn a_planner_stopped_for_ten_seconds_resumes_with_the_freshest_and_the_other_mis
     let _server = start_server(&namespace, &endpoint(), &["--model", "constant-velocity"]).unwrap();
     let planner_args = ["--namespace", namespace.as_str(), "--idle-exit-ms", "2000"];
     let steady = start_testbed("planner", &planner_args, true).unwrap();
-    let mut stopped = start_testbed("planner", &planner_args, true).unwrap();
+    let stopped = start_testbed("planner", &planner_args, true).unwrap();
     // 13 s of frames at 20 frames/s.
     let perception =
         start_testbed("perception", &["--namespace", &namespace, "--frames", "260", "--period-ms", "50"], false)
             .unwrap();
     perception.wait_for_line(Duration::from_secs(30), |l| l.starts_with("frame 20 ")).expect("it sends");
-    kill(&mut stopped, libc::SIGSTOP);
+    kill(&stopped, libc::SIGSTOP);
     let mut sent_at_resume = 0;
     let resume = Instant::now() + Duration::from_secs(10);
     while let Some(line) = perception.next_line(resume.saturating_duration_since(Instant::now())) {
@@ -87,7 +85,7 @@ fn a_planner_stopped_for_ten_seconds_resumes_with_the_freshest_and_the_other_mis
             break;
         }
     }
-    kill(&mut stopped, libc::SIGCONT);
+    kill(&stopped, libc::SIGCONT);
     let steady_sets: Vec<u64> =
         lines_until_done(&steady, Duration::from_secs(30)).iter().filter_map(|(_, l)| set_sequence(l)).collect();
     let stopped_sets: Vec<u64> =
@@ -111,19 +109,19 @@ fn clients_go_on_by_themselves_when_the_server_is_killed_and_restarted() {
     let mut server = start_server(&namespace, &at, &["--model", "constant-velocity"]).unwrap();
     let planner = start_testbed("planner", &["--namespace", &namespace, "--idle-exit-ms", "3000"], true).unwrap();
     let listener_args = ["--namespace", namespace.as_str(), "--connect", at.as_str(), "--idle-exit-ms", "3000"];
-    let mut listener = start_testbed("listener", &listener_args, true).unwrap();
+    let listener = start_testbed("listener", &listener_args, true).unwrap();
     let perception =
         start_testbed("perception", &["--namespace", &namespace, "--frames", "250", "--period-ms", "20"], false)
             .unwrap();
     perception.wait_for_line(Duration::from_secs(30), |l| l.starts_with("frame 50 ")).expect("it sends");
-    kill(&mut server, libc::SIGKILL);
+    kill(&server, libc::SIGKILL);
     assert!(server.wait_timeout(Duration::from_secs(5)).is_some());
     let restarted = Instant::now();
     let _server = start_server(&namespace, &at, &["--model", "constant-velocity"]).unwrap();
     println!("restarted and ready in {:.2} s", restarted.elapsed().as_secs_f64());
     // The zenoh subscriber killed and started again also receives again.
     perception.wait_for_line(Duration::from_secs(30), |l| l.starts_with("frame 150 ")).expect("it goes on");
-    kill(&mut listener, libc::SIGKILL);
+    kill(&listener, libc::SIGKILL);
     let second_listener = start_testbed("listener", &listener_args, true).unwrap();
 
     let planner_sets: Vec<u64> =
@@ -178,9 +176,8 @@ fn a_silent_stream_and_its_agents_are_forgotten_on_time() {
 #[test]
 fn sigterm_under_load_answers_what_was_received_and_leaves_no_service() {
     let namespace = unique_namespace("sigterm-load");
-    let dir = std::env::temp_dir().join(&namespace);
-    std::fs::create_dir_all(&dir).unwrap();
-    let log = dir.join("server.log");
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("server.log");
     let mut command = Command::new(env!("CARGO_BIN_EXE_server-under-test"));
     command.args(["serve", "--namespace", &namespace, "--zenoh-listen", &endpoint(), "--model", "constant-velocity"]);
     command.args(["--log-interval-s", "0"]).stderr(std::fs::File::create(&log).unwrap());
@@ -201,7 +198,6 @@ fn sigterm_under_load_answers_what_was_received_and_leaves_no_service() {
         assert!(received > 0);
     }
     let text = std::fs::read_to_string(&log).unwrap();
-    let _ = std::fs::remove_dir_all(&dir);
     let last = text.lines().rev().find(|l| l.contains(" metrics ")).expect("a last metrics line");
     let field = |name: &str| -> u64 {
         let at = last.find(&format!("{name}=")).unwrap_or_else(|| panic!("{name} in {last}"));

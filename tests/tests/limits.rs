@@ -12,28 +12,11 @@ use cogtraj_client::{ClientError, PerceptionPublisher, PlannerSubscriber};
 use support::ChildGuard;
 
 /// A config file with `body`, in a directory of the test's own; removed with the returned guard.
-fn config_file(label: &str, body: &str) -> (tempdir::Dir, std::path::PathBuf) {
-    let dir = tempdir::Dir::new(label);
-    let path = dir.0.join("server.toml");
+fn config_file(body: &str) -> (tempfile::TempDir, std::path::PathBuf) {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("server.toml");
     std::fs::write(&path, body).unwrap();
     (dir, path)
-}
-
-mod tempdir {
-    /// A directory removed when dropped.
-    pub struct Dir(pub std::path::PathBuf);
-    impl Dir {
-        pub fn new(label: &str) -> Self {
-            let path = std::env::temp_dir().join(super::support::unique_namespace(label));
-            std::fs::create_dir_all(&path).unwrap();
-            Self(path)
-        }
-    }
-    impl Drop for Dir {
-        fn drop(&mut self) {
-            let _ = std::fs::remove_dir_all(&self.0);
-        }
-    }
 }
 
 fn endpoint() -> String {
@@ -43,7 +26,7 @@ fn endpoint() -> String {
 #[test]
 fn a_server_configured_for_more_publishers_admits_them_and_names_the_key_beyond() {
     let namespace = support::unique_namespace("limits-pub");
-    let (_dir, config) = config_file("limits-pub", "[limits]\nperception_publishers = 12\n");
+    let (_dir, config) = config_file("[limits]\nperception_publishers = 12\n");
     let config = config.to_str().unwrap();
     let _server =
         support::start_server(&namespace, &endpoint(), &["--model", "constant-velocity", "--config", config]).unwrap();
@@ -57,7 +40,7 @@ fn a_server_configured_for_more_publishers_admits_them_and_names_the_key_beyond(
 #[test]
 fn a_server_configured_for_fewer_subscribers_refuses_the_next_planner_naming_the_key() {
     let namespace = support::unique_namespace("limits-sub");
-    let (_dir, config) = config_file("limits-sub", "[limits]\nsubscribers = 2\nplanner_buffer = 3\n");
+    let (_dir, config) = config_file("[limits]\nsubscribers = 2\nplanner_buffer = 3\n");
     let config = config.to_str().unwrap();
     let _server =
         support::start_server(&namespace, &endpoint(), &["--model", "constant-velocity", "--config", config]).unwrap();
@@ -71,8 +54,8 @@ fn a_server_that_needs_more_than_a_clients_service_offers_stops_naming_the_key()
     let namespace = support::unique_namespace("limits-first");
     // A perception process starts first and creates the service with the default limits (8).
     let _early = PerceptionPublisher::new(&namespace, 0).unwrap();
-    let (dir, config) = config_file("limits-first", "[limits]\nperception_publishers = 12\n");
-    let log = dir.0.join("stderr.log");
+    let (dir, config) = config_file("[limits]\nperception_publishers = 12\n");
+    let log = dir.path().join("stderr.log");
     let mut command = Command::new(env!("CARGO_BIN_EXE_server-under-test"));
     command.args(["serve", "--namespace", &namespace, "--zenoh-listen", &endpoint(), "--model", "constant-velocity"]);
     command.args(["--config", config.to_str().unwrap()]).stderr(std::fs::File::create(&log).unwrap());

@@ -21,14 +21,11 @@ fn ros2_messages_decode_with_rosbags_to_the_same_sets() {
     assert!(python.exists(), "{} is missing: run scripts/setup (it makes the Python environment)", python.display());
     let namespace = unique_namespace("ros2");
     let endpoint = format!("tcp/127.0.0.1:{}", free_port().unwrap());
-    let dir = std::env::temp_dir().join(&namespace);
-    std::fs::create_dir_all(&dir).unwrap();
-    let config = dir.join("server.toml");
+    let dir = tempfile::tempdir().unwrap();
+    let config = dir.path().join("server.toml");
     std::fs::write(&config, "[zenoh]\nros2 = true\n").unwrap();
     let flags = ["--model", "constant-velocity", "--features", "--config", config.to_str().unwrap()];
-    let server = start_server(&namespace, &endpoint, &flags);
-    let _ = std::fs::remove_dir_all(&dir);
-    let _server = server.unwrap();
+    let _server = start_server(&namespace, &endpoint, &flags).unwrap();
 
     let mut command = Command::new(&python);
     command

@@ -103,20 +103,18 @@ fn client(endpoint: &str) -> ZenohEndpoints {
 fn without_credentials_nobody_connects_and_without_a_grant_nobody_reads_or_injects() {
     let namespace = support::unique_namespace("secure");
     let endpoint = format!("tcp/127.0.0.1:{}", support::free_port().unwrap());
-    let dir = std::env::temp_dir().join(&namespace);
-    std::fs::create_dir_all(&dir).unwrap();
-    let users = dir.join("users");
+    let dir = tempfile::tempdir().unwrap();
+    let users = dir.path().join("users");
     std::fs::write(&users, "planner:planner-secret\nrogue:rogue-secret\n").unwrap();
-    let config = dir.join("server.toml");
+    let config = dir.path().join("server.toml");
     let toml = format!("[zenoh]\nusers_file = {:?}\nreaders = [\"planner\"]\n", users.display().to_string());
     std::fs::write(&config, toml).unwrap();
-    let server = support::start_server(
+    let _server = support::start_server(
         &namespace,
         &endpoint,
         &["--model", "constant-velocity", "--zenoh-mode", "router", "--config", config.to_str().unwrap()],
-    );
-    let _ = std::fs::remove_dir_all(&dir);
-    let _server = server.unwrap();
+    )
+    .unwrap();
     let _perception = Perception::start(&namespace);
 
     let planner = RemoteSubscriber::new(&namespace, &client(&endpoint).with_credentials("planner", "planner-secret"))
@@ -219,29 +217,19 @@ fn tls_files(dir: &Path, ca: &str, name: &str, mutual: bool) -> TlsFiles {
     }
 }
 
-/// A directory of the test's own, removed when dropped.
-struct TempDir(PathBuf);
-
-impl Drop for TempDir {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
 #[test]
 fn with_mutual_tls_only_a_readers_certificate_receives() {
     let namespace = support::unique_namespace("mtls");
-    let dir = TempDir(std::env::temp_dir().join(&namespace));
-    std::fs::create_dir_all(&dir.0).unwrap();
-    certificates(&dir.0, "ca", &["server", "planner", "rogue"]);
-    certificates(&dir.0, "other-ca", &["impostor"]);
+    let dir = tempfile::tempdir().unwrap();
+    certificates(dir.path(), "ca", &["server", "planner", "rogue"]);
+    certificates(dir.path(), "other-ca", &["impostor"]);
     let endpoint = format!("tls/127.0.0.1:{}", support::free_port().unwrap());
-    let d = dir.0.display();
+    let d = dir.path().display();
     let toml = format!(
         "[zenoh]\nreaders = [\"planner\"]\n[zenoh.tls]\nca_certificate = \"{d}/ca.pem\"\ncertificate = \"{d}/server.pem\"\n\
          private_key = \"{d}/server.key\"\nmutual = true\n"
     );
-    let config = dir.0.join("server.toml");
+    let config = dir.path().join("server.toml");
     std::fs::write(&config, toml).unwrap();
     let flags = ["--model", "constant-velocity", "--zenoh-mode", "router", "--config", config.to_str().unwrap()];
     let _server = support::start_server(&namespace, &endpoint, &flags).unwrap();
@@ -249,7 +237,7 @@ fn with_mutual_tls_only_a_readers_certificate_receives() {
 
     let as_participant = |ca: &str, name: &str| {
         let mut endpoints = client(&endpoint);
-        endpoints.security.tls = Some(tls_files(&dir.0, ca, name, true));
+        endpoints.security.tls = Some(tls_files(dir.path(), ca, name, true));
         RemoteSubscriber::new(&namespace, &endpoints)
     };
     let planner = as_participant("ca", "planner").expect("the reader's certificate connects");
@@ -262,7 +250,7 @@ fn with_mutual_tls_only_a_readers_certificate_receives() {
     anonymous.security.tls = Some(TlsFiles {
         certificate: PathBuf::new(),
         private_key: PathBuf::new(),
-        ..tls_files(&dir.0, "ca", "planner", false)
+        ..tls_files(dir.path(), "ca", "planner", false)
     });
     assert!(RemoteSubscriber::new(&namespace, &anonymous).is_err(), "a client without a certificate connected");
 
