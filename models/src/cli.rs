@@ -1,4 +1,4 @@
-//! The `train` and `eval models` commands.
+//! The `train`, `eval models` and `eval baselines` commands.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -7,10 +7,11 @@ use anyhow::{Context, bail};
 use burn::tensor::Device;
 use clap::Args;
 use cogtraj_models::Extrapolation;
+use cogtraj_models::baseline::lane_centre;
 use cogtraj_models::data::cache;
 use cogtraj_models::data::split::Split;
 use cogtraj_models::data::windows::{Dataset, TEST_SETS, Window};
-use cogtraj_models::eval::{Accumulator, Report};
+use cogtraj_models::eval::{Accumulator, Report, WindowScore};
 use cogtraj_models::net::input::{Sample, samples};
 use cogtraj_models::net::lstm_baseline::LstmBaselineConfig;
 use cogtraj_models::net::{CognitiveConfig, NetworkConfig, Switches};
@@ -80,6 +81,10 @@ pub struct TrainArgs {
     /// `train::loss`).
     #[arg(long)]
     train_ranked_mode: bool,
+    /// Also train on the test split's windows (the validation split still picks the epoch):
+    /// for a shipped model that should use every window.
+    #[arg(long)]
+    every_window: bool,
     /// Continue from `OUT/checkpoint` when it exists.
     #[arg(long)]
     resume: bool,
@@ -163,6 +168,7 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
         quarter: args.quarter,
         seed: args.seed,
         train_ranked_mode: args.train_ranked_mode,
+        every_window: args.every_window,
         ..TrainConfig::default()
     };
     let start = match &args.init_from {
@@ -186,14 +192,39 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
         .name
         .clone()
         .unwrap_or_else(|| args.out.file_name().map_or_else(|| "model".into(), |n| n.to_string_lossy().into_owned()));
-    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let data = format!("{} ({:?})", args.dataset.display(), dataset.spec);
+    let card = run_training(&dataset, data, name, network, train, start, &args.out, args.resume)?;
+    println!(
+        "best epoch {:?} of {}; {:.0} s of training, {:.0} s of features; weights in {}",
+        card.best_epoch,
+        card.epochs.len(),
+        card.train_seconds,
+        card.setup_seconds,
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// Trains `network` on `dataset` (described in the card as `data`) into `out`, with progress
+/// bars; `start` holds the weights to fine-tune from.
+#[allow(clippy::too_many_arguments)]
+pub fn run_training(
+    dataset: &Dataset,
+    data: String,
+    name: String,
+    network: NetworkConfig,
+    train: TrainConfig,
+    start: Option<(cogtraj_models::net::Network, ModelCard)>,
+    out: &std::path::Path,
+    resume: bool,
+) -> anyhow::Result<ModelCard> {
     let card = ModelCard {
         name,
         network: network.clone(),
         scale: cogtraj_models::net::input::InputScale::fit(&[], false),
         train: train.clone(),
-        data: format!("{} ({:?})", args.dataset.display(), dataset.spec),
-        command,
+        data,
+        command: std::env::args().collect::<Vec<_>>().join(" "),
         git_revision: git_revision(),
         best_epoch: None,
         epochs: Vec::new(),
@@ -206,18 +237,10 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
         features: bar(&multi, "features [{bar:30}] {pos}/{len} windows, {elapsed}"),
         steps: bar(&multi, "{msg} [{bar:30}] {pos}/{len} steps, eta {eta}"),
     };
-    let run = Run { network, train, out: &args.out, resume: args.resume, card, start };
-    let card = cogtraj_models::train::train(&dataset, run, &bars)?;
+    let run = Run { network, train, out, resume, card, start };
+    let card = cogtraj_models::train::train(dataset, run, &bars)?;
     bars.steps.finish_and_clear();
-    println!(
-        "best epoch {:?} of {}; {:.0} s of training, {:.0} s of features; weights in {}",
-        card.best_epoch,
-        card.epochs.len(),
-        card.train_seconds,
-        card.setup_seconds,
-        args.out.display()
-    );
-    Ok(())
+    Ok(card)
 }
 
 /// `cogtraj eval models`.
@@ -237,7 +260,8 @@ pub struct EvalArgs {
     /// Evaluate every window of the dataset, whatever its split (for held-out maps).
     #[arg(long)]
     all_splits: bool,
-    /// Also evaluate the constant-velocity and constant-acceleration baselines.
+    /// Also evaluate the physics baselines (constant velocity, constant acceleration, lane
+    /// keeping).
     #[arg(long)]
     baselines: bool,
     /// Seed of the window choice.
@@ -257,20 +281,42 @@ fn row(model: &str, set: &str, r: &Report) -> String {
     )
 }
 
+/// The score of a physics baseline on each of `windows`, in their order.
+pub fn physics_scores(dataset: &Dataset, windows: &[&Window], model: &Extrapolation) -> Vec<Option<WindowScore>> {
+    let mut prediction = TargetPrediction::default();
+    windows
+        .iter()
+        .map(|w| {
+            let target = dataset.target(w);
+            let s = target.at(w.step)?;
+            let state = AgentState::new(target.vehicle, AgentKind::Unknown)
+                .with_position(s.s, s.d)
+                .with_velocity(s.v_s, s.v_d)
+                .with_acceleration(s.a_s, s.a_d)
+                .with_lane(s.lane);
+            let centre = model.needs_lane_centre().then(|| {
+                let now = dataset.scenes[w.recording as usize].agents.iter().filter_map(|a| a.at(w.step));
+                lane_centre(s.lane, now.map(|a| (a.lane, a.d)))
+            });
+            model.predict_state(target.vehicle, &state, centre.flatten(), &mut prediction);
+            WindowScore::of(&prediction, &dataset.future(w))
+        })
+        .collect()
+}
+
 fn physics(dataset: &Dataset, windows: &[&Window], model: &Extrapolation) -> Report {
     let mut acc = Accumulator::default();
-    let mut prediction = TargetPrediction::default();
-    for w in windows {
-        let target = dataset.target(w);
-        let Some(s) = target.at(w.step) else { continue };
-        let state = AgentState::new(target.vehicle, AgentKind::Unknown)
-            .with_position(s.s, s.d)
-            .with_velocity(s.v_s, s.v_d)
-            .with_acceleration(s.a_s, s.a_d);
-        model.predict_state(target.vehicle, &state, &mut prediction);
-        acc.add(&prediction, &dataset.future(w));
-    }
+    physics_scores(dataset, windows, model).iter().flatten().for_each(|s| acc.push(s));
     acc.report()
+}
+
+/// The physics baselines, with the names the tables give them.
+pub fn baselines() -> [(&'static str, Extrapolation); 3] {
+    [
+        ("constant velocity", Extrapolation::constant_velocity()),
+        ("constant acceleration", Extrapolation::constant_acceleration()),
+        ("lane-keeping constant velocity", Extrapolation::lane_keeping()),
+    ]
 }
 
 /// The header of every evaluation table.
@@ -281,13 +327,13 @@ fn table_header() -> String {
     )
 }
 
-/// Both physics baselines on the complete test windows of `dataset`.
+/// The physics baselines on the complete test windows of `dataset`.
 pub fn baseline_table(dataset: &Dataset) -> String {
     let windows: Vec<&Window> = dataset.split(Split::Test).collect();
     let mut out = table_header();
-    out += &row("constant velocity", "complete", &physics(dataset, &windows, &Extrapolation::constant_velocity()));
-    out +=
-        &row("constant acceleration", "complete", &physics(dataset, &windows, &Extrapolation::constant_acceleration()));
+    for (name, model) in baselines() {
+        out += &row(name, "complete", &physics(dataset, &windows, &model));
+    }
     out
 }
 
@@ -324,12 +370,9 @@ pub fn eval_models(args: &EvalArgs) -> anyhow::Result<()> {
             out += &row(&card.name, name, &evaluate(network, &card.scale, &samples, 512, &device));
         }
         if args.baselines {
-            out += &row("constant velocity", name, &physics(&dataset, &windows, &Extrapolation::constant_velocity()));
-            out += &row(
-                "constant acceleration",
-                name,
-                &physics(&dataset, &windows, &Extrapolation::constant_acceleration()),
-            );
+            for (model, baseline) in baselines() {
+                out += &row(model, name, &physics(&dataset, &windows, &baseline));
+            }
         }
     }
     println!("{out}");

@@ -194,7 +194,7 @@ impl Predictor for CognitivePredictor {
             let answer = answers.and_then(|a| a.get(&id)).filter(|a| now_ns.saturating_sub(a.at_ns) <= MAX_REANCHOR_NS);
             let Some(answer) = answer else {
                 self.fallbacks += 1;
-                self.fallback.predict_state(id, state, slot);
+                self.fallback.predict_state(id, state, None, slot);
                 continue;
             };
             *slot = answer.prediction;

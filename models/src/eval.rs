@@ -9,6 +9,10 @@
 //!   at the last step, averaged over the windows whose future is complete.
 //! - NLL at 1..5 s: `-ln sum_m p_m N(y; mu_m, Sigma_m)` of the bivariate Gaussian mixture,
 //!   averaged over the windows reaching the horizon (nats).
+//!
+//! [`bootstrap`] puts a 95 % interval on each metric by resampling vehicles (not windows: the
+//! windows of one vehicle are not independent), so a difference of a few percent can be told
+//! from noise.
 
 use cogtraj_proto::{FUTURE_STEPS, GaussianStep, TargetPrediction};
 
@@ -57,18 +61,29 @@ fn density(step: &GaussianStep, truth: &State) -> f64 {
     (-q / 2.0).exp() / (2.0 * std::f64::consts::PI * sx * sy * (1.0 - rho * rho).sqrt())
 }
 
-impl Accumulator {
-    /// Adds one window: its prediction and its true future (`None` past the recording's end).
-    pub fn add(&mut self, prediction: &TargetPrediction, future: &[Option<State>; FUTURE_STEPS]) {
+/// One window's contribution to every metric.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct WindowScore {
+    /// Squared error of the most likely mode at 1..5 s, m², where the future reaches.
+    pub squared_error: [Option<f64>; 5],
+    /// Mixture NLL at 1..5 s, nats, where the future reaches.
+    pub nll: [Option<f64>; 5],
+    /// minADE and minFDE, metres, when the future is complete.
+    pub min_ade_fde: Option<(f64, f64)>,
+}
+
+impl WindowScore {
+    /// The score of `prediction` against the true future (`None` past the recording's end);
+    /// `None` when the prediction has no mode.
+    pub fn of(prediction: &TargetPrediction, future: &[Option<State>; FUTURE_STEPS]) -> Option<WindowScore> {
         let modes: Vec<(f32, &[GaussianStep; FUTURE_STEPS])> = prediction.modes().collect();
-        let Some(best) = prediction.most_likely() else { return };
-        self.windows += 1;
+        let best = prediction.most_likely()?;
+        let mut score = WindowScore::default();
         for (h, &k) in HORIZON_STEPS.iter().enumerate() {
             let Some(truth) = &future[k] else { continue };
-            self.squared_error[h] += error(&best[k], truth).powi(2);
+            score.squared_error[h] = Some(error(&best[k], truth).powi(2));
             let likelihood: f64 = modes.iter().map(|(p, steps)| f64::from(*p) * density(&steps[k], truth)).sum();
-            self.nll[h] -= likelihood.max(1e-300).ln();
-            self.at_horizon[h] += 1;
+            score.nll[h] = Some(-likelihood.max(1e-300).ln());
         }
         if future.iter().all(Option::is_some) {
             let truth: Vec<&State> = future.iter().flatten().collect();
@@ -76,10 +91,51 @@ impl Accumulator {
                 steps.iter().zip(&truth).map(|(s, t)| error(s, t)).sum::<f64>() / FUTURE_STEPS as f64
             };
             let fde = |steps: &[GaussianStep; FUTURE_STEPS]| error(&steps[FUTURE_STEPS - 1], truth[FUTURE_STEPS - 1]);
-            self.min_ade += modes.iter().map(|(_, s)| ade(s)).fold(f64::INFINITY, f64::min);
-            self.min_fde += modes.iter().map(|(_, s)| fde(s)).fold(f64::INFINITY, f64::min);
+            score.min_ade_fde = Some((
+                modes.iter().map(|(_, s)| ade(s)).fold(f64::INFINITY, f64::min),
+                modes.iter().map(|(_, s)| fde(s)).fold(f64::INFINITY, f64::min),
+            ));
+        }
+        Some(score)
+    }
+}
+
+impl Accumulator {
+    /// Adds one window: its prediction and its true future (`None` past the recording's end).
+    pub fn add(&mut self, prediction: &TargetPrediction, future: &[Option<State>; FUTURE_STEPS]) {
+        if let Some(score) = WindowScore::of(prediction, future) {
+            self.push(&score);
+        }
+    }
+
+    /// Adds one window's score.
+    pub fn push(&mut self, score: &WindowScore) {
+        self.windows += 1;
+        for h in 0..5 {
+            if let (Some(e), Some(nll)) = (score.squared_error[h], score.nll[h]) {
+                self.squared_error[h] += e;
+                self.nll[h] += nll;
+                self.at_horizon[h] += 1;
+            }
+        }
+        if let Some((ade, fde)) = score.min_ade_fde {
+            self.min_ade += ade;
+            self.min_fde += fde;
             self.complete += 1;
         }
+    }
+
+    /// Adds everything `other` holds.
+    pub fn merge(&mut self, other: &Accumulator) {
+        for h in 0..5 {
+            self.squared_error[h] += other.squared_error[h];
+            self.nll[h] += other.nll[h];
+            self.at_horizon[h] += other.at_horizon[h];
+        }
+        self.min_ade += other.min_ade;
+        self.min_fde += other.min_fde;
+        self.complete += other.complete;
+        self.windows += other.windows;
     }
 
     /// The metrics so far (NaN where no window reached a horizon).
@@ -93,6 +149,67 @@ impl Accumulator {
             nll: std::array::from_fn(|h| per(self.nll[h], self.at_horizon[h])),
         }
     }
+}
+
+/// A metric's 95 % interval: the 2.5 and 97.5 percentiles over bootstrap resamples.
+pub type Interval = (f64, f64);
+
+/// [`Report`]'s metrics as 95 % intervals.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intervals {
+    /// RMSE at 1..5 s, metres.
+    pub rmse: [Interval; 5],
+    /// minADE, metres.
+    pub min_ade: Interval,
+    /// minFDE, metres.
+    pub min_fde: Interval,
+    /// NLL at 1..5 s, nats.
+    pub nll: [Interval; 5],
+}
+
+/// Percentile bootstrap over groups (one group per vehicle, holding that vehicle's windows):
+/// `resamples` times, as many groups as there are are drawn with replacement and the metrics
+/// computed on their windows. The draws depend only on `seed` and the number of groups, so two
+/// models' groups in the same order are resampled alike (paired).
+pub fn bootstrap_reports(groups: &[Accumulator], resamples: usize, seed: u64) -> Vec<Report> {
+    let mut rng = crate::random::SplitMix64::new(seed);
+    (0..resamples.max(1))
+        .map(|_| {
+            let mut acc = Accumulator::default();
+            for _ in 0..groups.len() {
+                acc.merge(&groups[rng.index(groups.len())]);
+            }
+            acc.report()
+        })
+        .collect()
+}
+
+/// Each metric's 2.5 and 97.5 percentiles over resampled reports (NaN resamples, where no drawn
+/// window reaches a horizon, left out).
+pub fn intervals(reports: &[Report]) -> Intervals {
+    let interval = |metric: &dyn Fn(&Report) -> f64| central_95(reports.iter().map(metric));
+    Intervals {
+        rmse: std::array::from_fn(|h| interval(&|r| r.rmse[h])),
+        min_ade: interval(&|r| r.min_ade),
+        min_fde: interval(&|r| r.min_fde),
+        nll: std::array::from_fn(|h| interval(&|r| r.nll[h])),
+    }
+}
+
+/// The 2.5 and 97.5 percentiles of the finite `values`; NaN when there are none.
+pub fn central_95(values: impl Iterator<Item = f64>) -> Interval {
+    let mut v: Vec<f64> = values.filter(|x| x.is_finite()).collect();
+    if v.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    v.sort_by(f64::total_cmp);
+    let at = |q: f64| v[((v.len() - 1) as f64 * q).round() as usize];
+    (at(0.025), at(0.975))
+}
+
+/// The 95 % intervals of [`bootstrap_reports`].
+pub fn bootstrap(groups: &[Accumulator], resamples: usize, seed: u64) -> Intervals {
+    intervals(&bootstrap_reports(groups, resamples, seed))
 }
 
 #[cfg(test)]
@@ -141,6 +258,25 @@ mod tests {
         let mut acc = Accumulator::default();
         acc.add(&prediction(&[(1.0, 0.0)]), &truth());
         assert!((acc.report().nll[2] - (2.0 * std::f64::consts::PI).ln()).abs() < 1e-9);
+    }
+
+    /// Vehicles with errors of 1 m and 3 m: the mean is inside the interval, and the interval
+    /// lies within the smallest and largest vehicle's error.
+    #[test]
+    fn the_bootstrap_interval_brackets_the_estimate() {
+        let groups: Vec<Accumulator> = (0..40)
+            .map(|v| {
+                let mut acc = Accumulator::default();
+                acc.add(&prediction(&[(1.0, if v % 2 == 0 { 1.0 } else { 3.0 })]), &truth());
+                acc
+            })
+            .collect();
+        let mut all = Accumulator::default();
+        groups.iter().for_each(|g| all.merge(g));
+        let rmse = all.report().rmse[0];
+        let (lo, hi) = bootstrap(&groups, 500, 1).rmse[0];
+        assert!(lo < rmse && rmse < hi && lo >= 1.0 && hi <= 3.0, "{lo} < {rmse} < {hi}");
+        assert_eq!(bootstrap(&groups, 200, 5), bootstrap(&groups, 200, 5), "seeded");
     }
 
     /// A future that ends after 12 steps counts at 1 and 2 s only, and not for minADE.

@@ -33,6 +33,7 @@ pub mod net;
 #[cfg(feature = "plot")]
 pub mod plot;
 mod predictor;
+pub mod random;
 mod scene;
 pub mod train;
 pub mod weights;

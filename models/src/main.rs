@@ -11,6 +11,8 @@ use cogtraj_models::weights;
 use indicatif::{ProgressBar, ProgressStyle};
 
 mod cli;
+mod cross_validation;
+mod pictures;
 
 /// cogtraj model tools: datasets, training, evaluation, pictures.
 #[derive(Debug, Parser)]
@@ -53,6 +55,10 @@ enum EvalCommand {
     /// Trained networks and the physics baselines on the same test windows, for every test set:
     /// one markdown table.
     Models(cli::EvalArgs),
+    /// k-fold cross-validation over the maps of a real dataset: pretrained networks fine-tuned
+    /// per fold, with the physics baselines, figures pooled over every window with 95 %
+    /// bootstrap intervals over vehicles (markdown and JSON).
+    Cv(cross_validation::CvArgs),
 }
 
 #[derive(Debug, Subcommand)]
@@ -60,13 +66,25 @@ enum PlotCommand {
     /// One recorded moment as a PNG: vehicles on the lanes, the target marked, neighbours shaded
     /// by perceived risk and aggressiveness.
     Scene {
-        /// A `.cgds` dataset cache.
+        /// A `.cgds` dataset cache, or source files read on the fly (see `data stats`).
         dataset: PathBuf,
         /// Index of the window to draw; by default the test window with the most neighbours.
         #[arg(long)]
         window: Option<usize>,
         /// The PNG to write.
         #[arg(long, default_value = "scene.png")]
+        out: PathBuf,
+    },
+    /// One window's history, true future and predicted modes (width by probability, 1-sigma
+    /// ellipses at 1..5 s) as a PNG.
+    Prediction(pictures::PredictionArgs),
+    /// RMSE against horizon for several models, from the JSON of `eval cv`, as a PNG.
+    Errors {
+        /// `cv.json` files written by `eval cv`; their curves are drawn together.
+        #[arg(required = true)]
+        figures: Vec<PathBuf>,
+        /// The PNG to write.
+        #[arg(long, default_value = "errors.png")]
         out: PathBuf,
     },
 }
@@ -83,36 +101,95 @@ enum DataCommand {
         /// a HighD directory (with `XX_tracks.csv` files).
         dataset: PathBuf,
     },
+    /// Put the traffic of two datasets side by side: speed, acceleration, time headway, lateral
+    /// speed and lane-change rate, with a Kolmogorov-Smirnov distance each (markdown and PNG).
+    Compare {
+        /// The first dataset (see `stats`), e.g. generated traffic.
+        a: PathBuf,
+        /// The second, e.g. real traffic.
+        b: PathBuf,
+        /// Writes `<out>.md` and `<out>.png`.
+        #[arg(long, default_value = "compare")]
+        out: PathBuf,
+        /// What the first dataset is called in the report; by default its file name.
+        #[arg(long)]
+        name_a: Option<String>,
+        /// What the second is called.
+        #[arg(long)]
+        name_b: Option<String>,
+    },
 }
 
 #[derive(Debug, Args)]
 struct SumoArgs {
-    /// Output directory (network, SUMO output per run, `dataset.cgds`).
+    /// Output directory (networks, SUMO output per run, `dataset.cgds`).
     #[arg(long, default_value = "data/sumo")]
     out: PathBuf,
     /// Virtual environment holding SUMO; created and filled by pip when missing.
     #[arg(long, default_value = ".venv/sumo")]
     venv: PathBuf,
+    /// `calibrated`: every road at demand levels from free flow to stop-and-go, sampled drivers
+    /// (12 runs of 5 min); `free-flow`: the original generator (4 runs of 10 min on the weaving
+    /// road at 6,500 veh/h, five fixed driver types). The options below override it.
+    #[arg(long, default_value = "calibrated", value_parser = ["calibrated", "free-flow"])]
+    preset: String,
     /// Independent runs.
-    #[arg(long, default_value_t = SumoSpec::default().runs)]
-    runs: u32,
+    #[arg(long)]
+    runs: Option<u32>,
     /// Seed of the first run.
-    #[arg(long, default_value_t = SumoSpec::default().first_seed)]
-    seed: u64,
+    #[arg(long)]
+    seed: Option<u64>,
     /// Simulated seconds recorded per run (after the warm-up).
-    #[arg(long, default_value_t = SumoSpec::default().seconds)]
-    seconds: f64,
+    #[arg(long)]
+    seconds: Option<f64>,
     /// Simulated seconds of warm-up per run.
-    #[arg(long, default_value_t = SumoSpec::default().warmup_s)]
-    warmup_s: f64,
-    /// Mainline demand, vehicles per hour.
-    #[arg(long, default_value_t = SumoSpec::default().mainline_veh_per_hour)]
-    mainline_veh_per_hour: f64,
+    #[arg(long)]
+    warmup_s: Option<f64>,
+    /// Road layouts, taken in turn by the runs: weave, lane-drop, on-ramp.
+    #[arg(long, value_delimiter = ',')]
+    roads: Option<Vec<sumo::Road>>,
+    /// Mainline demand levels, vehicles per hour, taken in turn after every road.
+    #[arg(long, value_delimiter = ',')]
+    mainline_veh_per_hour: Option<Vec<f64>>,
     /// On-ramp demand, vehicles per hour.
-    #[arg(long, default_value_t = SumoSpec::default().ramp_veh_per_hour)]
-    ramp_veh_per_hour: f64,
+    #[arg(long)]
+    ramp_veh_per_hour: Option<f64>,
     #[command(flatten)]
     windows: WindowArgs,
+}
+
+impl SumoArgs {
+    fn spec(&self) -> anyhow::Result<SumoSpec> {
+        let base = if self.preset == "free-flow" { SumoSpec::free_flow() } else { SumoSpec::default() };
+        let spec = SumoSpec {
+            runs: self.runs.unwrap_or(base.runs),
+            first_seed: self.seed.unwrap_or(base.first_seed),
+            seconds: self.seconds.unwrap_or(base.seconds),
+            warmup_s: self.warmup_s.unwrap_or(base.warmup_s),
+            roads: self.roads.clone().unwrap_or_else(|| base.roads.clone()),
+            mainline_veh_per_hour: self
+                .mainline_veh_per_hour
+                .clone()
+                .unwrap_or_else(|| base.mainline_veh_per_hour.clone()),
+            ramp_veh_per_hour: self.ramp_veh_per_hour.unwrap_or(base.ramp_veh_per_hour),
+            ..base
+        };
+        if spec.runs == 0
+            || spec.seconds.is_nan()
+            || spec.seconds <= 0.0
+            || spec.warmup_s.is_nan()
+            || spec.warmup_s < 0.0
+        {
+            bail!("--runs and --seconds must be positive and --warmup-s not negative");
+        }
+        if spec.roads.is_empty() || spec.mainline_veh_per_hour.is_empty() {
+            bail!("--roads and --mainline-veh-per-hour need at least one value");
+        }
+        if spec.mainline_veh_per_hour.iter().chain([&spec.ramp_veh_per_hour]).any(|v| !v.is_finite() || *v < 0.0) {
+            bail!("demands must be finite and not negative");
+        }
+        Ok(spec)
+    }
 }
 
 #[derive(Debug, Args)]
@@ -183,7 +260,7 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Command::Plot(PlotCommand::Scene { dataset, window, out }) => {
-            let dataset = cache::load(&dataset)?;
+            let dataset = pictures::load_any(&dataset)?;
             let index = match window {
                 Some(i) if i < dataset.windows.len() => i,
                 Some(i) => bail!("window {i} does not exist: the dataset has {} windows", dataset.windows.len()),
@@ -196,31 +273,21 @@ fn main() -> anyhow::Result<()> {
             println!("window {index} drawn to {}", out.display());
             Ok(())
         }
+        Command::Plot(PlotCommand::Prediction(args)) => pictures::prediction(&args),
+        Command::Plot(PlotCommand::Errors { figures, out }) => pictures::errors(&figures, &out),
+        Command::Eval(EvalCommand::Cv(args)) => cross_validation::cross_validate(&args),
+        Command::Data(DataCommand::Compare { a, b, out, name_a, name_b }) => {
+            pictures::compare(&a, &b, &out, name_a, name_b)
+        }
         Command::Data(DataCommand::Stats { dataset }) => {
-            let dataset = if dataset.extension().is_some_and(|e| e == cache::EXTENSION) {
-                cache::load(&dataset)?
-            } else {
-                Dataset::build(&read_path(&dataset)?, DatasetSpec::default())
-            };
-            println!("{}", Stats::of(&dataset));
+            println!("{}", Stats::of(&pictures::load_any(&dataset)?));
             Ok(())
         }
     }
 }
 
 fn data_sumo(args: &SumoArgs) -> anyhow::Result<()> {
-    let spec = SumoSpec {
-        runs: args.runs,
-        first_seed: args.seed,
-        seconds: args.seconds,
-        warmup_s: args.warmup_s,
-        mainline_veh_per_hour: args.mainline_veh_per_hour,
-        ramp_veh_per_hour: args.ramp_veh_per_hour,
-        ..SumoSpec::default()
-    };
-    if spec.runs == 0 || spec.seconds.is_nan() || spec.seconds <= 0.0 || spec.warmup_s < 0.0 {
-        bail!("--runs and --seconds must be positive and --warmup-s not negative");
-    }
+    let spec = args.spec()?;
     let bar = ProgressBar::new(u64::from(spec.runs));
     bar.set_style(
         ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} runs, {elapsed} elapsed, eta {eta}")?

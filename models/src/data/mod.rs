@@ -6,16 +6,18 @@
 //! mixed-autonomy traffic with Eclipse SUMO. [`windows`] resamples recordings to 5 Hz and cuts
 //! the 16 + 25 step windows with their neighbour grid and maneuver labels; [`split`] assigns
 //! vehicles to train / validation / test; [`cache`] stores a [`windows::Dataset`] in a compact
-//! versioned file; [`stats`] summarises it.
+//! versioned file; [`stats`] summarises it and [`compare`] sets two datasets' traffic side by side.
 
 #[cfg(feature = "datasets")]
 mod assemble;
 pub mod cache;
 #[cfg(feature = "datasets")]
 pub mod commonroad;
+pub mod compare;
 mod error;
 #[cfg(feature = "datasets")]
 pub mod fcd;
+pub mod folds;
 #[cfg(feature = "datasets")]
 pub mod highd;
 #[cfg(feature = "datasets")]

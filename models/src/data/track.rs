@@ -46,9 +46,11 @@ impl DriverProfile {
         }
     }
 
-    /// The profile a SUMO vehicle type id names.
+    /// The profile a SUMO vehicle type id names: the profile's own type (`normal`) or a type
+    /// sampled near it (`normal-12`).
     pub fn from_sumo_type(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|p| p.sumo_type() == name)
+        let base = name.split_once('-').map_or(name, |(base, _)| base);
+        Self::ALL.into_iter().find(|p| p.sumo_type() == base)
     }
 
     /// Who drives a vehicle of this profile.

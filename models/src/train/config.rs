@@ -31,6 +31,10 @@ pub struct TrainConfig {
     /// Also train the mode the model ranks first ([`loss`]); off for the shipped model.
     #[serde(default)]
     pub train_ranked_mode: bool,
+    /// Train on the test split's windows too (the validation split still picks the epoch): for
+    /// a shipped model, or for cross-validation folds whose test windows are elsewhere.
+    #[serde(default)]
+    pub every_window: bool,
 }
 
 impl Default for TrainConfig {
@@ -48,6 +52,7 @@ impl Default for TrainConfig {
             validation_windows: 4_000,
             quarter: false,
             train_ranked_mode: false,
+            every_window: false,
         }
     }
 }

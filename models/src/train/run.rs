@@ -13,9 +13,10 @@ use super::schedule::CosineRestarts;
 use super::{EpochLog, TrainConfig};
 use crate::data::split::Split;
 use crate::data::windows::{Dataset, Window};
-use crate::eval::Report;
+use crate::eval::{Report, WindowScore};
 use crate::net::input::{Batch, InputScale, Sample};
 use crate::net::{Network, NetworkConfig};
+use crate::random::mix;
 use crate::weights::{ModelCard, WeightsError};
 
 /// Why training stopped.
@@ -45,21 +46,25 @@ pub trait Progress: Sync {
 /// The windows of `split`, seeded-shuffled, at most `limit` (0: all); `quarter` keeps the 25 %
 /// subset only.
 pub fn choose_windows(dataset: &Dataset, split: Split, limit: usize, seed: u64, quarter: bool) -> Vec<&Window> {
-    let mut windows: Vec<&Window> = dataset.split(split).filter(|w| !quarter || w.quarter).collect();
+    choose_windows_of(dataset, &[split], limit, seed, quarter)
+}
+
+/// [`choose_windows`] over the windows of several splits.
+pub fn choose_windows_of<'a>(
+    dataset: &'a Dataset,
+    splits: &[Split],
+    limit: usize,
+    seed: u64,
+    quarter: bool,
+) -> Vec<&'a Window> {
+    let mut windows: Vec<&Window> =
+        dataset.windows.iter().filter(|w| splits.contains(&w.split) && (!quarter || w.quarter)).collect();
     let key = |w: &Window| mix(seed ^ (u64::from(w.recording) << 48) ^ (u64::from(w.agent) << 24) ^ w.step as u64);
     windows.sort_by_key(|w| key(w));
     if limit > 0 {
         windows.truncate(limit);
     }
     windows
-}
-
-/// SplitMix64 finaliser: a well-mixed hash of `x`.
-fn mix(mut x: u64) -> u64 {
-    x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    x ^ (x >> 31)
 }
 
 /// The model being trained with the loss's own weights.
@@ -97,7 +102,8 @@ pub struct Run<'a> {
 pub fn train(dataset: &Dataset, mut run: Run<'_>, progress: &dyn Progress) -> Result<ModelCard, TrainError> {
     let cfg = run.train.clone();
     let started = Instant::now();
-    let train_windows = choose_windows(dataset, Split::Train, cfg.train_windows, cfg.seed, cfg.quarter);
+    let train_splits: &[Split] = if cfg.every_window { &[Split::Train, Split::Test] } else { &[Split::Train] };
+    let train_windows = choose_windows_of(dataset, train_splits, cfg.train_windows, cfg.seed, cfg.quarter);
     let validation_windows = choose_windows(dataset, Split::Validation, cfg.validation_windows, cfg.seed, false);
     if train_windows.is_empty() {
         return Err(TrainError::NoWindows("training"));
@@ -221,6 +227,22 @@ pub fn evaluate(
     device: &Device,
 ) -> Report {
     let mut acc = crate::eval::Accumulator::default();
+    for score in score_samples(network, scale, samples, batch_size, device).iter().flatten() {
+        acc.push(score);
+    }
+    acc.report()
+}
+
+/// The score of `network` on each of `samples` (in their order; `None` for a prediction without
+/// a mode), in batches of `batch_size`.
+pub fn score_samples(
+    network: &Network,
+    scale: &InputScale,
+    samples: &[Sample],
+    batch_size: usize,
+    device: &Device,
+) -> Vec<Option<WindowScore>> {
+    let mut scores = Vec::with_capacity(samples.len());
     for chunk in samples.chunks(batch_size.max(1)) {
         let refs: Vec<&Sample> = chunk.iter().collect();
         let output = network.forward(&Batch::new(&refs, scale, device));
@@ -228,8 +250,8 @@ pub fn evaluate(
         let predictions = crate::net::to_predictions(&output, &origins, &[]);
         for (p, s) in predictions.iter().zip(chunk) {
             let future = s.future.map(|f| f.map(|[ds, dd]| crate::data::State { s: ds, d: dd, ..Default::default() }));
-            acc.add(p, &future);
+            scores.push(WindowScore::of(p, &future));
         }
     }
-    acc.report()
+    scores
 }

@@ -10,50 +10,12 @@ use std::path::Path;
 
 use plotters::prelude::*;
 
+use super::{PlotError, register_font};
+
 use crate::data::windows::{Dataset, HISTORY, Window};
 use crate::features::behaviour::{BEHAVIOUR_FEATURES, CENTRALITIES};
 use crate::features::offline::OfflineFeatures;
 use crate::features::safety::PAIR_FEATURES;
-
-/// Where the plot's font is read from; Debian's `fonts-dejavu-core` installs it.
-pub const FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
-
-/// Why a plot could not be drawn.
-#[derive(Debug, thiserror::Error)]
-pub enum PlotError {
-    /// The font is missing.
-    #[error("cannot read the font {FONT} ({0}); install Debian's fonts-dejavu-core")]
-    Font(std::io::Error),
-    /// Features could not be computed.
-    #[error(transparent)]
-    Features(#[from] crate::features::FeatureError),
-    /// Drawing or writing the PNG failed.
-    #[error("drawing {path} failed: {problem}")]
-    Draw {
-        /// The PNG.
-        path: String,
-        /// What went wrong.
-        problem: String,
-    },
-}
-
-/// Registers [`FONT`] as plotters' `sans-serif`, once per process: every plot of the project
-/// (here and in the load-test report) draws its text with it.
-///
-/// # Errors
-/// [`PlotError::Font`] when the font file cannot be read or is not a font.
-pub fn register_font() -> Result<(), PlotError> {
-    static REGISTERED: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
-    REGISTERED
-        .get_or_init(|| {
-            let bytes = std::fs::read(FONT).map_err(|e| e.to_string())?;
-            // Registered once per process and kept for its lifetime, as plotters requires.
-            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
-            plotters::style::register_font("sans-serif", FontStyle::Normal, bytes).map_err(|_| "not a font".to_owned())
-        })
-        .clone()
-        .map_err(|e| PlotError::Font(std::io::Error::other(e)))
-}
 
 /// Draws the scene of `window` to the PNG `path`, 1600 x 520 pixels, 120 m of road.
 ///
@@ -181,6 +143,7 @@ mod tests {
     use super::*;
     use crate::data::windows::DatasetSpec;
     use crate::data::{Recording, Source, State, Track, TrackPoint};
+    use crate::plot::FONT;
 
     #[test]
     fn a_scene_is_drawn_to_a_png() {

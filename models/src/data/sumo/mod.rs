@@ -1,16 +1,28 @@
 //! Mixed-autonomy highway traffic generated with Eclipse SUMO.
 //!
-//! The road is a US-101-like freeway: 5 mainline lanes of 3.66 m at 29 m/s, 400 m of road
-//! upstream for warm-up, a 640 m study area in which an on-ramp joins as an auxiliary lane at
-//! x = 160 m and leaves as an off-ramp at x = 460 m. Three human driver profiles (Krauss with
-//! driver imperfection: cautious, normal, aggressive) and two automated ones (ACC, CACC) share
-//! the road, 80 % human and 20 % automated; arrivals are random (one Bernoulli draw per second and
-//! flow). `--step-length 0.1 --lanechange.duration 4` makes every lane change a continuous 4 s
+//! Each run drives one of three US-101-like freeway layouts ([`road`]: a weaving section between
+//! an on- and an off-ramp, a lane drop before a bottleneck, an on-ramp with an acceleration lane)
+//! at one demand level, from free flow to stop-and-go, with a population of drivers ([`drivers`])
+//! whose parameters are drawn per vehicle type from distributions calibrated against NGSIM
+//! US-101 (`cogtraj data compare`), 80 % human and 20 % automated (ACC, CACC). Run `k` takes
+//! road `k mod roads` and demand level `(k / roads) mod levels`, so 12 runs cover every pair of
+//! the default 3 roads and 4 levels. Arrivals are random (one Bernoulli draw per second and flow).
+//! `--step-length 0.1 --lanechange.duration 4` makes every lane change a continuous 4 s
 //! motion. SUMO 1.28.0 crashes on some seeds: a run that fails is retried with another seed,
 //! and the seed that ran is recorded in the recording's name.
 //!
+//! SUMO keeps vehicles on their lane's centre line; each vehicle gets a smooth lateral wander of
+//! its own ([`wander`]), as real drivers have.
+//!
+//! [`SumoSpec::free_flow`] is the original generator (one road, one demand, five fixed driver
+//! types), kept to compare against.
+//!
 //! SUMO is installed from PyPI (`eclipse-sumo==1.28.0`) into a virtual environment of the
 //! project when it is missing ([`ensure_sumo`]).
+
+mod drivers;
+mod road;
+mod wander;
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -18,7 +30,9 @@ use std::process::Command;
 use serde::{Deserialize, Serialize};
 
 use super::fcd::{self, FcdLayout};
-use super::{DataError, DriverProfile, Recording};
+use super::{DataError, Recording};
+pub use drivers::{Drivers, HumanDriver};
+pub use road::Road;
 
 /// The SUMO release the generator is written and tested against.
 pub const SUMO_VERSION: &str = "1.28.0";
@@ -29,7 +43,7 @@ pub const LANE_WIDTH: f32 = 3.66;
 pub const LANES: u32 = 5;
 
 /// What to simulate.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SumoSpec {
     /// Independent runs, each with its own seed.
     pub runs: u32,
@@ -39,29 +53,72 @@ pub struct SumoSpec {
     pub seconds: f64,
     /// Simulated warm-up per run before recording starts, seconds.
     pub warmup_s: f64,
-    /// Mainline demand, vehicles per hour.
-    pub mainline_veh_per_hour: f64,
-    /// On-ramp demand, vehicles per hour.
+    /// Road layouts; run `k` drives `roads[k mod len]`.
+    pub roads: Vec<Road>,
+    /// Lanes of the downstream bottleneck 160 m past the study area that makes high demand
+    /// congest (`None`: no bottleneck).
+    pub bottleneck_lanes: Option<u32>,
+    /// Mainline demand levels, vehicles per hour; run `k` uses level `(k / roads) mod len`.
+    pub mainline_veh_per_hour: Vec<f64>,
+    /// On-ramp demand, vehicles per hour (roads with an on-ramp).
     pub ramp_veh_per_hour: f64,
-    /// Share of mainline vehicles that take the off-ramp.
+    /// Share of mainline vehicles that take the off-ramp (roads with one).
     pub exit_share: f64,
     /// Share of automated vehicles (ACC and CACC, half each).
     pub automated_share: f64,
+    /// The driver population.
+    pub drivers: Drivers,
+    /// Largest amplitude of each of the three sinusoids of a vehicle's lateral wander, metres
+    /// (`wander`); 0 keeps SUMO's lane centre lines.
+    pub lateral_wander_m: f64,
 }
 
 impl Default for SumoSpec {
-    /// The default dataset: 4 runs of 10 simulated minutes (about 2 minutes of wall time here).
+    /// The calibrated dataset: 12 runs of 5 simulated minutes, every road at every demand level,
+    /// sampled drivers.
     fn default() -> Self {
         Self {
-            runs: 4,
+            runs: 12,
             first_seed: 1,
-            seconds: 600.0,
-            warmup_s: 60.0,
-            mainline_veh_per_hour: 6500.0,
-            ramp_veh_per_hour: 900.0,
+            seconds: 300.0,
+            warmup_s: 240.0,
+            roads: Road::ALL.to_vec(),
+            bottleneck_lanes: Some(2),
+            mainline_veh_per_hour: vec![3000.0, 4000.0, 4500.0, 5500.0],
+            ramp_veh_per_hour: 1000.0,
             exit_share: 0.1,
             automated_share: 0.2,
+            drivers: Drivers::Sampled { types: 48 },
+            lateral_wander_m: 0.15,
         }
+    }
+}
+
+impl SumoSpec {
+    /// The original, uncalibrated generator: 4 runs of 10 simulated minutes of free-flowing
+    /// traffic on the weaving road at 6,500 vehicles per hour, five fixed driver types.
+    pub fn free_flow() -> Self {
+        Self {
+            runs: 4,
+            seconds: 600.0,
+            warmup_s: 60.0,
+            roads: vec![Road::Weave],
+            bottleneck_lanes: None,
+            mainline_veh_per_hour: vec![6500.0],
+            ramp_veh_per_hour: 900.0,
+            drivers: Drivers::Profiles,
+            lateral_wander_m: 0.0,
+            ..Self::default()
+        }
+    }
+
+    /// The road and mainline demand of run `run`.
+    pub fn run_setting(&self, run: u32) -> (Road, f64) {
+        let roads = self.roads.len().max(1);
+        let road = self.roads.get(run as usize % roads).copied().unwrap_or(Road::Weave);
+        let levels = self.mainline_veh_per_hour.len().max(1);
+        let demand = self.mainline_veh_per_hour.get((run as usize / roads) % levels).copied().unwrap_or(0.0);
+        (road, demand)
     }
 }
 
@@ -131,56 +188,21 @@ pub fn layout(spec: &SumoSpec) -> FcdLayout {
     }
 }
 
-/// Writes the network sources and builds `net.net.xml` in `dir`.
+/// Writes the network sources of `road` and builds `net-<road>.net.xml` in `dir`.
 ///
 /// # Errors
 /// [`DataError`] when a file cannot be written or netconvert fails.
-pub fn build_network(tools: &SumoTools, dir: &Path) -> Result<PathBuf, DataError> {
-    let w = LANE_WIDTH;
-    let write = |name: &str, text: String| -> Result<PathBuf, DataError> {
-        let path = dir.join(name);
+pub fn build_network(tools: &SumoTools, dir: &Path, road: Road, bottleneck: Option<u32>) -> Result<PathBuf, DataError> {
+    let write = |suffix: &str, text: String| -> Result<PathBuf, DataError> {
+        let path = dir.join(format!("net-{road}.{suffix}.xml"));
         std::fs::write(&path, text).map_err(DataError::io(&path))?;
         Ok(path)
     };
-    let nodes = write(
-        "net.nod.xml",
-        r#"<nodes>
-  <node id="start" x="-400" y="0"/>
-  <node id="study" x="0" y="0"/>
-  <node id="merge" x="160" y="0"/>
-  <node id="diverge" x="460" y="0"/>
-  <node id="end" x="640" y="0"/>
-  <node id="ramp_in" x="-150" y="-60"/>
-  <node id="ramp_out" x="700" y="-60"/>
-</nodes>
-"#
-        .to_owned(),
-    )?;
-    let edges = write(
-        "net.edg.xml",
-        format!(
-            r#"<edges>
-  <edge id="upstream" from="start" to="study" numLanes="5" speed="29" width="{w}"/>
-  <edge id="approach" from="study" to="merge" numLanes="5" speed="29" width="{w}"/>
-  <edge id="weave" from="merge" to="diverge" numLanes="6" speed="29" width="{w}"/>
-  <edge id="downstream" from="diverge" to="end" numLanes="5" speed="29" width="{w}"/>
-  <edge id="on_ramp" from="ramp_in" to="merge" numLanes="1" speed="25" width="{w}"/>
-  <edge id="off_ramp" from="diverge" to="ramp_out" numLanes="1" speed="25" width="{w}"/>
-</edges>
-"#
-        ),
-    )?;
-    let mut connections = String::from("<connections>\n");
-    for lane in 0..LANES {
-        connections +=
-            &format!("  <connection from=\"approach\" to=\"weave\" fromLane=\"{lane}\" toLane=\"{}\"/>\n", lane + 1);
-        connections +=
-            &format!("  <connection from=\"weave\" to=\"downstream\" fromLane=\"{}\" toLane=\"{lane}\"/>\n", lane + 1);
-    }
-    connections += "  <connection from=\"on_ramp\" to=\"weave\" fromLane=\"0\" toLane=\"0\"/>\n";
-    connections += "  <connection from=\"weave\" to=\"off_ramp\" fromLane=\"0\" toLane=\"0\"/>\n</connections>\n";
-    let connections = write("net.con.xml", connections)?;
-    let net = dir.join("net.net.xml");
+    let [nodes, edges, connections] = road.plain_xml(bottleneck);
+    let nodes = write("nod", nodes)?;
+    let edges = write("edg", edges)?;
+    let connections = write("con", connections)?;
+    let net = dir.join(format!("net-{road}.net.xml"));
     run(
         Command::new(&tools.netconvert)
             .arg("--node-files")
@@ -196,71 +218,33 @@ pub fn build_network(tools: &SumoTools, dir: &Path) -> Result<PathBuf, DataError
     Ok(net)
 }
 
-/// The vehicle types: three human profiles and two automated ones.
-fn vehicle_types(spec: &SumoSpec) -> String {
-    let human = (1.0 - spec.automated_share).max(0.0);
-    let auto = spec.automated_share.max(0.0) / 2.0;
-    let ty = |p: DriverProfile, share: f64, attrs: &str| {
-        format!(
-            "    <vType id=\"{}\" probability=\"{share:.4}\" length=\"4.5\" width=\"1.8\" {attrs}/>\n",
-            p.sumo_type()
-        )
-    };
-    let mut out = String::from("  <vTypeDistribution id=\"mix\">\n");
-    out += &ty(
-        DriverProfile::Cautious,
-        human * 0.3,
-        r#"carFollowModel="Krauss" tau="1.6" accel="1.8" decel="3.5" minGap="3.0" sigma="0.5" speedFactor="0.92" lcAssertive="0.7""#,
-    );
-    out += &ty(
-        DriverProfile::Normal,
-        human * 0.45,
-        r#"carFollowModel="Krauss" tau="1.2" accel="2.5" decel="4.5" minGap="2.5" sigma="0.4""#,
-    );
-    out += &ty(
-        DriverProfile::Aggressive,
-        human * 0.25,
-        r#"carFollowModel="Krauss" tau="0.9" accel="3.2" decel="5.5" minGap="1.8" sigma="0.3" speedFactor="1.10" lcAssertive="2.0" lcSpeedGain="2.5""#,
-    );
-    out += &ty(
-        DriverProfile::Acc,
-        auto,
-        r#"carFollowModel="ACC" tau="1.2" accel="2.0" decel="4.0" minGap="2.5" sigma="0""#,
-    );
-    out += &ty(
-        DriverProfile::Cacc,
-        auto,
-        r#"carFollowModel="CACC" tau="0.6" accel="2.0" decel="4.0" minGap="2.0" sigma="0""#,
-    );
-    out + "  </vTypeDistribution>\n"
-}
-
-/// Writes the demand of one run.
-fn write_routes(path: &Path, spec: &SumoSpec) -> Result<(), DataError> {
+/// Writes the demand of run `run` (seed `seed`) on `road` at `mainline` vehicles per hour.
+fn write_routes(path: &Path, spec: &SumoSpec, road: Road, mainline: f64, seed: u64) -> Result<(), DataError> {
     let end = spec.warmup_s + spec.seconds;
     let per_second = |vph: f64| (vph / 3600.0).clamp(0.0, 1.0);
-    let through = spec.mainline_veh_per_hour * (1.0 - spec.exit_share);
-    let exiting = spec.mainline_veh_per_hour * spec.exit_share;
-    // The mainline is split over its lanes by SUMO ("best" lane); each flow draws once per second,
-    // so the mainline demand is split into five flows to stay below one vehicle per second each.
-    let mut text = format!("<routes>\n{}", vehicle_types(spec));
-    text += "  <route id=\"through\" edges=\"upstream approach weave downstream\"/>\n";
-    text += "  <route id=\"exit\" edges=\"upstream approach weave off_ramp\"/>\n";
-    text += "  <route id=\"merge\" edges=\"on_ramp weave downstream\"/>\n";
-    for lane in 0..LANES {
-        text += &format!(
-            "  <flow id=\"through{lane}\" type=\"mix\" route=\"through\" begin=\"0\" end=\"{end}\" probability=\"{:.5}\" departLane=\"{lane}\" departSpeed=\"desired\"/>\n",
-            per_second(through / f64::from(LANES))
-        );
+    let exit_share = if road.has_off_ramp() { spec.exit_share } else { 0.0 };
+    let through = mainline * (1.0 - exit_share);
+    let mut text = format!("<routes>\n{}", spec.drivers.xml(spec.automated_share, seed));
+    for (id, edges) in road.routes(spec.bottleneck_lanes) {
+        text += &format!("  <route id=\"{id}\" edges=\"{edges}\"/>\n");
     }
-    text += &format!(
-        "  <flow id=\"exit\" type=\"mix\" route=\"exit\" begin=\"0\" end=\"{end}\" probability=\"{:.5}\" departLane=\"0\" departSpeed=\"desired\"/>\n",
-        per_second(exiting)
-    );
-    text += &format!(
-        "  <flow id=\"merge\" type=\"mix\" route=\"merge\" begin=\"0\" end=\"{end}\" probability=\"{:.5}\" departLane=\"0\" departSpeed=\"desired\"/>\n",
-        per_second(spec.ramp_veh_per_hour)
-    );
+    let flow = |id: &str, route: &str, vph: f64, lane: u32| {
+        format!(
+            "  <flow id=\"{id}\" type=\"mix\" route=\"{route}\" begin=\"0\" end=\"{end}\" probability=\"{:.5}\" departLane=\"{lane}\" departSpeed=\"desired\"/>\n",
+            per_second(vph)
+        )
+    };
+    // Each flow draws once per second, so the mainline demand is split into one flow per lane to
+    // stay below one vehicle per second each.
+    for lane in 0..LANES {
+        text += &flow(&format!("through{lane}"), "through", through / f64::from(LANES), lane);
+    }
+    if road.has_off_ramp() {
+        text += &flow("exit", "exit", mainline * exit_share, 0);
+    }
+    if road.has_on_ramp() {
+        text += &flow("merge", "merge", spec.ramp_veh_per_hour, 0);
+    }
     text += "</routes>\n";
     std::fs::write(path, text).map_err(DataError::io(path))
 }
@@ -278,10 +262,11 @@ pub fn simulate(
     dir: &Path,
     seed: u64,
     spec: &SumoSpec,
+    (road, mainline): (Road, f64),
 ) -> Result<(PathBuf, u64), DataError> {
     std::fs::create_dir_all(dir).map_err(DataError::io(dir))?;
     let routes = dir.join("demand.rou.xml");
-    write_routes(&routes, spec)?;
+    write_routes(&routes, spec, road, mainline, seed)?;
     let fcd = dir.join("fcd.csv");
     let mut last_error = None;
     for attempt in 0..ATTEMPTS {
@@ -317,7 +302,7 @@ pub fn simulate(
 }
 
 /// Generates every run of `spec` under `out` and reads them back as recordings named
-/// `sumo-seed-<seed>`; `progress` is called after each run.
+/// `sumo-<road>-<demand>-seed-<seed>`; `progress` is called after each run.
 ///
 /// # Errors
 /// [`DataError`] when SUMO cannot be installed or run, or its output is unreadable.
@@ -329,13 +314,23 @@ pub fn generate(
 ) -> Result<Vec<Recording>, DataError> {
     let tools = ensure_sumo(venv)?;
     std::fs::create_dir_all(out).map_err(DataError::io(out))?;
-    let net = build_network(&tools, out)?;
+    let mut networks = std::collections::HashMap::new();
+    for &road in &spec.roads {
+        networks.insert(road, build_network(&tools, out, road, spec.bottleneck_lanes)?);
+    }
     let layout = layout(spec);
     let mut recordings = Vec::new();
     for run in 0..spec.runs {
         let seed = spec.first_seed + u64::from(run);
-        let (fcd_path, used) = simulate(&tools, &net, &out.join(format!("run-{run:03}")), seed, spec)?;
-        recordings.push(fcd::load(&fcd_path, &format!("sumo-seed-{used}"), &layout)?);
+        let (road, demand) = spec.run_setting(run);
+        let net = match networks.get(&road) {
+            Some(net) => net.clone(),
+            None => build_network(&tools, out, road, spec.bottleneck_lanes)?,
+        };
+        let (fcd_path, used) = simulate(&tools, &net, &out.join(format!("run-{run:03}")), seed, spec, (road, demand))?;
+        let mut recording = fcd::load(&fcd_path, &format!("sumo-{road}-{demand:.0}-seed-{used}"), &layout)?;
+        wander::add(&mut recording, spec.lateral_wander_m, used);
+        recordings.push(recording);
         progress(run + 1);
     }
     Ok(recordings)
@@ -363,12 +358,39 @@ mod tests {
     fn a_crashing_seed_is_retried_with_another() {
         let dir = tempfile::tempdir().unwrap();
         let tools = fake_sumo(dir.path());
-        let spec = SumoSpec { runs: 1, ..SumoSpec::default() };
-        let (fcd, used) = simulate(&tools, &dir.path().join("net.net.xml"), &dir.path().join("run"), 7, &spec).unwrap();
+        // The fake's one row is at 70 s: after this warm-up.
+        let spec = SumoSpec { runs: 1, warmup_s: 60.0, ..SumoSpec::default() };
+        let setting = spec.run_setting(0);
+        let (fcd, used) =
+            simulate(&tools, &dir.path().join("net.net.xml"), &dir.path().join("run"), 7, &spec, setting).unwrap();
         assert_eq!(used, 7 + 10_007, "the seed after the crash");
         let rec = fcd::load(&fcd, "x", &layout(&spec)).unwrap();
         assert_eq!(rec.tracks.len(), 1);
-        let (_, used) = simulate(&tools, &dir.path().join("net.net.xml"), &dir.path().join("run2"), 8, &spec).unwrap();
+        let (_, used) =
+            simulate(&tools, &dir.path().join("net.net.xml"), &dir.path().join("run2"), 8, &spec, setting).unwrap();
         assert_eq!(used, 8, "a good seed runs as asked");
+    }
+
+    #[test]
+    fn runs_cover_every_road_at_every_demand_level() {
+        let spec = SumoSpec::default();
+        let settings: std::collections::BTreeSet<(String, u64)> =
+            (0..spec.runs).map(|k| spec.run_setting(k)).map(|(r, d)| (r.to_string(), d as u64)).collect();
+        assert_eq!(settings.len(), spec.roads.len() * spec.mainline_veh_per_hour.len());
+        assert_eq!(SumoSpec::free_flow().run_setting(3), (Road::Weave, 6500.0));
+    }
+
+    #[test]
+    fn routes_carry_the_demand_of_their_road() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("r.rou.xml");
+        let spec = SumoSpec::default();
+        write_routes(&path, &spec, Road::LaneDrop, 7200.0, 1).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(!text.contains("id=\"merge\"") && !text.contains("id=\"exit\""), "no ramps on the lane drop");
+        assert_eq!(text.matches("probability=\"0.40000\"").count(), 5, "7,200 veh/h over 5 lanes: 0.4 a second");
+        write_routes(&path, &spec, Road::Weave, 7200.0, 1).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text.contains("flow id=\"exit\"") && text.contains("flow id=\"merge\""));
     }
 }
