@@ -197,10 +197,7 @@ pub fn cross_validate(args: &CvArgs) -> anyhow::Result<()> {
             dataset.scenes.len(),
             args.folds
         ),
-        curves: figures
-            .iter()
-            .map(|f| ErrorCurve { model: f.model.clone(), rmse: f.rmse, interval: Some(f.rmse_interval) })
-            .collect(),
+        curves: figures.iter().map(|f| ErrorCurve::new(f.model.clone(), f.rmse, f.rmse_interval)).collect(),
     };
     let all = CvFigures {
         dataset: args.dataset.display().to_string(),

@@ -149,3 +149,75 @@ fn a_dataset_without_validation_windows_is_refused() {
     let err = train(&data, run(tiny(), settings(1), dir.path(), false), &Quiet).unwrap_err();
     assert_eq!(err.to_string(), "the dataset has no validation windows");
 }
+
+fn cogtraj(args: &[&std::ffi::OsStr]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_cogtraj")).args(args).output().expect("cogtraj runs")
+}
+
+/// `eval cv` over four maps in two folds: every window is scored exactly once per model, each
+/// fold's fine-tuned weights are kept, every interval brackets its estimate, `plot errors`
+/// draws the result, and too many folds are refused.
+#[test]
+fn cross_validation_scores_every_window_once_and_brackets_its_estimates() {
+    let _turn = turn();
+    let recordings: Vec<_> = (0..4)
+        .map(|k| {
+            let mut r = synthetic();
+            r.name = format!("map-{k}");
+            r
+        })
+        .collect();
+    let dataset = Dataset::build(&recordings, DatasetSpec { window_stride: 4, ..DatasetSpec::default() });
+    let dir = tempfile::tempdir().unwrap();
+    let cache = dir.path().join("maps.cgds");
+    cogtraj_models::data::cache::save(&dataset, &cache).unwrap();
+    let pretrained = dir.path().join("pretrained");
+    train(&dataset, run(tiny(), settings(1), &pretrained, false), &Quiet).unwrap();
+    let out = dir.path().join("cv");
+    let args = |folds: &str| -> Vec<std::ffi::OsString> {
+        ["eval", "cv", "--folds", folds, "--epochs", "1", "--resamples", "50", "--dataset"]
+            .into_iter()
+            .map(Into::into)
+            .chain([cache.clone().into_os_string(), "--out".into(), out.clone().into_os_string()])
+            .chain([pretrained.clone().into_os_string()])
+            .collect()
+    };
+    let result = cogtraj(&args("2").iter().map(|a| a.as_os_str()).collect::<Vec<_>>());
+    assert!(result.status.success(), "{}", String::from_utf8_lossy(&result.stderr));
+    let figures: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("cv.json")).unwrap()).unwrap();
+    let models = figures["models"].as_array().unwrap();
+    assert_eq!(models.len(), 4, "three baselines and the model");
+    for m in models {
+        assert_eq!(m["windows"].as_u64().unwrap() as usize, dataset.windows.len(), "{}", m["model"]);
+        for h in 0..5 {
+            let (v, lo, hi) = (&m["rmse"][h], &m["rmse_interval"][h][0], &m["rmse_interval"][h][1]);
+            if let (Some(v), Some(lo), Some(hi)) = (v.as_f64(), lo.as_f64(), hi.as_f64()) {
+                assert!(lo <= v + 1e-9 && v <= hi + 1e-9, "{}: {lo} <= {v} <= {hi}", m["model"]);
+            }
+        }
+    }
+    let maps: Vec<&str> = figures["folds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .flat_map(|f| f.as_array().unwrap())
+        .map(|m| m.as_str().unwrap())
+        .collect();
+    assert_eq!(maps.len(), 4, "every map in exactly one fold: {maps:?}");
+    assert!(out.join("smoke/fold-0/model.json").exists() && out.join("smoke/fold-1/model.json").exists());
+    let png = dir.path().join("errors.png");
+    let plotted = cogtraj(&[
+        "plot".as_ref(),
+        "errors".as_ref(),
+        out.join("cv.json").as_os_str(),
+        "--out".as_ref(),
+        png.as_os_str(),
+    ]);
+    if std::path::Path::new(cogtraj_models::plot::FONT).exists() {
+        assert!(plotted.status.success() && png.exists(), "{}", String::from_utf8_lossy(&plotted.stderr));
+    }
+    let refused = cogtraj(&args("9").iter().map(|a| a.as_os_str()).collect::<Vec<_>>());
+    assert!(!refused.status.success());
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("--folds"));
+}

@@ -8,15 +8,23 @@ use serde::{Deserialize, Serialize};
 
 use super::{PlotError, draw_error, register_font};
 
-/// One model's RMSE curve (every value finite: JSON has no NaN).
+/// One model's RMSE curve; `None` where no window reaches a horizon (JSON has no NaN).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ErrorCurve {
     /// The model's name.
     pub model: String,
     /// RMSE at 1..5 s, metres.
-    pub rmse: [f64; 5],
+    pub rmse: [Option<f64>; 5],
     /// 95 % interval of each, metres.
-    pub interval: Option<[(f64, f64); 5]>,
+    pub interval: [Option<(f64, f64)>; 5],
+}
+
+impl ErrorCurve {
+    /// A curve from figures that may hold NaN where a horizon has no window.
+    pub fn new(model: String, rmse: [f64; 5], interval: [(f64, f64); 5]) -> Self {
+        let finite = |v: f64| v.is_finite().then_some(v);
+        Self { model, rmse: rmse.map(finite), interval: interval.map(|(lo, hi)| finite(lo).zip(finite(hi))) }
+    }
 }
 
 /// Curves of several models on the same windows, with what they were measured on.
@@ -52,8 +60,7 @@ pub fn draw(curves: &ErrorCurves, path: &Path) -> Result<(), PlotError> {
     let top = curves
         .curves
         .iter()
-        .flat_map(|c| c.rmse.iter().copied().chain(c.interval.iter().flat_map(|i| i.iter().map(|p| p.1))))
-        .filter(|v| v.is_finite())
+        .flat_map(|c| c.rmse.iter().flatten().copied().chain(c.interval.iter().flatten().map(|p| p.1)))
         .fold(1.0, f64::max)
         * 1.08;
     let root = BitMapBackend::new(path, (1100, 700)).into_drawing_area();
@@ -76,30 +83,23 @@ pub fn draw(curves: &ErrorCurves, path: &Path) -> Result<(), PlotError> {
         let colour = PALETTE[i % PALETTE.len()];
         // Each model a little to the side, so that error bars do not hide each other.
         let shift = (i as f64 - curves.curves.len() as f64 / 2.0) * 0.02;
-        let points: Vec<(f64, f64)> = curve
-            .rmse
-            .iter()
-            .enumerate()
-            .map(|(h, &r)| (h as f64 + 1.0 + shift, r))
-            .filter(|p| p.1.is_finite())
-            .collect();
+        let points: Vec<(f64, f64)> =
+            curve.rmse.iter().enumerate().filter_map(|(h, r)| r.map(|r| (h as f64 + 1.0 + shift, r))).collect();
         chart
             .draw_series([PathElement::new(points.clone(), colour.stroke_width(2))])
             .map_err(|e| err(&e))?
             .label(&curve.model)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(3)));
         chart.draw_series(points.iter().map(|&p| Circle::new(p, 3, colour.filled()))).map_err(|e| err(&e))?;
-        if let Some(interval) = &curve.interval {
-            // A vertical bar from the low to the high end with short caps.
-            for (h, &(lo, hi)) in interval.iter().enumerate().filter(|(_, (lo, hi))| lo.is_finite() && hi.is_finite()) {
-                let x = h as f64 + 1.0 + shift;
-                let cap = 0.03;
-                let lines =
-                    [vec![(x, lo), (x, hi)], vec![(x - cap, lo), (x + cap, lo)], vec![(x - cap, hi), (x + cap, hi)]];
-                chart
-                    .draw_series(lines.into_iter().map(|l| PathElement::new(l, colour.stroke_width(1))))
-                    .map_err(|e| err(&e))?;
-            }
+        // A vertical bar from the low to the high end with short caps.
+        for (h, (lo, hi)) in curve.interval.iter().enumerate().filter_map(|(h, i)| i.map(|i| (h, i))) {
+            let x = h as f64 + 1.0 + shift;
+            let cap = 0.03;
+            let lines =
+                [vec![(x, lo), (x, hi)], vec![(x - cap, lo), (x + cap, lo)], vec![(x - cap, hi), (x + cap, hi)]];
+            chart
+                .draw_series(lines.into_iter().map(|l| PathElement::new(l, colour.stroke_width(1))))
+                .map_err(|e| err(&e))?;
         }
     }
     chart
@@ -122,17 +122,18 @@ mod tests {
         let curves = ErrorCurves {
             title: "t".into(),
             curves: vec![
-                ErrorCurve { model: "a".into(), rmse: [0.5, 1.5, 2.5, 4.0, 6.0], interval: None },
-                ErrorCurve {
-                    model: "b".into(),
-                    rmse: [0.4, 1.2, 2.2, 3.5, 5.0],
-                    interval: Some([(0.3, 0.5), (1.0, 1.4), (2.0, 2.4), (3.0, 4.0), (4.5, 5.5)]),
-                },
+                ErrorCurve::new("a".into(), [0.5, 1.5, 2.5, 4.0, 6.0], [(f64::NAN, f64::NAN); 5]),
+                ErrorCurve::new(
+                    "b".into(),
+                    [0.4, 1.2, 2.2, 3.5, f64::NAN],
+                    [(0.3, 0.5), (1.0, 1.4), (2.0, 2.4), (3.0, 4.0), (f64::NAN, f64::NAN)],
+                ),
             ],
         };
         let json = serde_json::to_string(&curves).unwrap();
         let back: ErrorCurves = serde_json::from_str(&json).unwrap();
-        assert_eq!(back.curves[0], curves.curves[0]);
+        assert_eq!(back, curves);
+        assert_eq!(back.curves[1].rmse[4], None, "NaN is written as null and read back as None");
         if !Path::new(super::super::FONT).exists() {
             eprintln!("skipped drawing: the font is missing (scripts/setup installs it)");
             return;
