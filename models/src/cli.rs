@@ -359,6 +359,8 @@ pub fn eval_models(args: &EvalArgs) -> anyhow::Result<()> {
         .map(|d| weights::load(d, &device).with_context(|| d.display().to_string()))
         .collect::<Result<_, _>>()?;
     let mut out = table_header();
+    // Reports of models that share a name (the seeds of one variant), for the summary.
+    let mut by_name: Vec<(String, String, Vec<Report>)> = Vec::new();
     for set in &args.sets {
         let Some((name, drop)) = TEST_SETS.iter().find(|(n, _)| n == set) else {
             bail!("unknown test set '{set}': use complete, drop-3, drop-5 or drop-8");
@@ -367,12 +369,39 @@ pub fn eval_models(args: &EvalArgs) -> anyhow::Result<()> {
         let samples: Vec<Sample> = samples(&dataset, &windows, *drop, |_| {})?;
         tracing::info!(set = name, windows = samples.len(), seconds = started.elapsed().as_secs_f64(), "features");
         for (network, card) in &models {
-            out += &row(&card.name, name, &evaluate(network, &card.scale, &samples, 512, &device));
+            let report = evaluate(network, &card.scale, &samples, 512, &device);
+            out += &row(&card.name, name, &report);
+            match by_name.iter_mut().find(|(model, s, _)| *model == card.name && s == name) {
+                Some((_, _, reports)) => reports.push(report),
+                None => by_name.push((card.name.clone(), (*name).to_owned(), vec![report])),
+            }
         }
         if args.baselines {
             for (model, baseline) in baselines() {
                 out += &row(model, name, &physics(&dataset, &windows, &baseline));
             }
+        }
+    }
+    if by_name.iter().any(|(_, _, reports)| reports.len() > 1) {
+        out += &format!(
+            "\nModels that share a name (one per seed): mean and (min-max)\n\n| model | test set | runs | RMSE 1 s | 2 s | 3 s | 4 s | 5 s | minADE | NLL 5 s |\n|{}\n",
+            " --- |".repeat(10)
+        );
+        for (model, set, reports) in &by_name {
+            let cell = |metric: &dyn Fn(&Report) -> f64| {
+                let v: Vec<f64> = reports.iter().map(metric).collect();
+                let mean = v.iter().sum::<f64>() / v.len() as f64;
+                let (lo, hi) = v.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+                format!("{mean:.2} ({lo:.2}-{hi:.2})")
+            };
+            let rmse: Vec<String> = (0..5).map(|h| cell(&|r: &Report| r.rmse[h])).collect();
+            out += &format!(
+                "| {model} | {set} | {} | {} | {} | {} |\n",
+                reports.len(),
+                rmse.join(" | "),
+                cell(&|r: &Report| r.min_ade),
+                cell(&|r: &Report| r.nll[4])
+            );
         }
     }
     println!("{out}");
