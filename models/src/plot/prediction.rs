@@ -67,8 +67,10 @@ pub fn draw(
         .map_err(|e| err(&e))?;
     chart.configure_mesh().x_desc("s, along the road (m)").y_desc("d, across (m)").draw().map_err(|e| err(&e))?;
     let blue = RGBColor(31, 119, 180);
+    // Future lines start where the history ends, at the current position.
+    let now: Vec<(f32, f32)> = history.last().map(|p| (p[0], p[1])).into_iter().collect();
     for (i, (p, steps)) in modes.iter().enumerate() {
-        let line: Vec<(f32, f32)> = steps.iter().map(|s| (s.mu_s, s.mu_d)).collect();
+        let line: Vec<(f32, f32)> = now.iter().copied().chain(steps.iter().map(|s| (s.mu_s, s.mu_d))).collect();
         let width = 1 + (10.0 * p) as u32;
         let series =
             chart.draw_series([PathElement::new(line, blue.mix(0.35 + 0.65 * f64::from(*p)).stroke_width(width))]);
@@ -88,8 +90,9 @@ pub fn draw(
     }
     let path_of = |points: &[[f32; 2]]| points.iter().map(|p| (p[0], p[1])).collect::<Vec<_>>();
     let green = RGBColor(44, 160, 44);
+    let truth: Vec<(f32, f32)> = now.iter().copied().chain(path_of(future)).collect();
     chart
-        .draw_series([PathElement::new(path_of(future), green.stroke_width(3))])
+        .draw_series([PathElement::new(truth, green.stroke_width(3))])
         .map_err(|e| err(&e))?
         .label("true future (5 s)")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], green.stroke_width(3)));
