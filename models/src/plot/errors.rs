@@ -6,7 +6,7 @@ use std::path::Path;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::{PlotError, draw_error, register_font};
+use super::{PlotError, draw_error, draw_legend, register_font};
 
 /// One model's RMSE curve; `None` where no window reaches a horizon (JSON has no NaN).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -102,13 +102,7 @@ pub fn draw(curves: &ErrorCurves, path: &Path) -> Result<(), PlotError> {
                 .map_err(|e| err(&e))?;
         }
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| err(&e))?;
+    draw_legend(&mut chart, path)?;
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }

@@ -55,3 +55,18 @@ pub fn register_font() -> Result<(), PlotError> {
 pub(crate) fn draw_error(path: &std::path::Path) -> impl Fn(&dyn std::fmt::Display) -> PlotError + '_ {
     move |e| PlotError::Draw { path: path.display().to_string(), problem: e.to_string() }
 }
+
+/// The series labels of `chart` in its upper left corner, on a white box: the legend every line
+/// plot of the project draws.
+pub(crate) fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    path: &std::path::Path,
+) -> Result<(), PlotError> {
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|e| draw_error(path)(&e))
+}

@@ -8,7 +8,7 @@ use std::path::Path;
 use cogtraj_proto::TargetPrediction;
 use plotters::prelude::*;
 
-use super::{PlotError, draw_error, register_font};
+use super::{PlotError, draw_error, draw_legend, register_font};
 use crate::eval::HORIZON_STEPS;
 
 /// The points of the 1-sigma ellipse of a bivariate Gaussian centred at `mu` with deviations
@@ -101,13 +101,7 @@ pub fn draw(
         .map_err(|e| err(&e))?
         .label("history (3 s)")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(3)));
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| err(&e))?;
+    draw_legend(&mut chart, path)?;
     root.present().map_err(|e| err(&e))?;
     Ok(())
 }
