@@ -120,8 +120,7 @@ impl Samples {
 
     /// The `q`-quantile of `quantity` (nearest rank), 0 when there are no samples.
     pub fn quantile(&self, quantity: Quantity, q: f64) -> f32 {
-        let v = &self.values[quantity as usize];
-        v.get(((v.len().max(1) - 1) as f64 * q).round() as usize).copied().unwrap_or(0.0)
+        nearest_rank(&self.values[quantity as usize], q)
     }
 
     /// The mean of `quantity`, 0 when there are no samples.
@@ -129,6 +128,11 @@ impl Samples {
         let v = &self.values[quantity as usize];
         v.iter().map(|&x| f64::from(x)).sum::<f64>() / v.len().max(1) as f64
     }
+}
+
+/// The `q`-quantile of the ascending `sorted` by nearest rank, 0 when it is empty.
+pub fn nearest_rank(sorted: &[f32], q: f64) -> f32 {
+    sorted.get(((sorted.len().max(1) - 1) as f64 * q).round() as usize).copied().unwrap_or(0.0)
 }
 
 /// Two-sample Kolmogorov-Smirnov statistic of two ascending samples: the largest absolute

@@ -60,7 +60,7 @@ impl Stats {
             splits_of.entry((w.recording, vehicle)).or_default().insert(w.split);
         }
         speeds.sort_by(f32::total_cmp);
-        let pct = |q: f64| speeds.get(((speeds.len().max(1) - 1) as f64 * q).round() as usize).copied().unwrap_or(0.0);
+        let pct = |q: f64| super::compare::nearest_rank(&speeds, q);
         let n = vehicles.len().max(1) as f64;
         let share = |key: fn(&(String, String, bool)) -> &String| {
             let mut m = BTreeMap::new();

@@ -121,9 +121,11 @@ impl Road {
                     + &connect("weave", "off_ramp", 0, 0));
             }
             Road::LaneDrop => {
-                nodes += &(node("drop", 400.0, 0.0) + &node("end", 800.0, 0.0));
+                // The narrow section reaches x = 800 m: the bottleneck itself when there is one.
+                let end = if bottleneck.is_some() { "bottleneck" } else { "end" };
+                nodes += &(node("drop", 400.0, 0.0) + &node(end, 800.0, 0.0));
                 edges +=
-                    &(edge("approach", "study", "drop", LANES, 29.0) + &edge("narrow", "drop", "end", LANES - 1, 29.0));
+                    &(edge("approach", "study", "drop", LANES, 29.0) + &edge("narrow", "drop", end, LANES - 1, 29.0));
                 connections += &aligned("approach", "narrow", LANES, LANES - 1);
             }
             Road::OnRamp => {
@@ -145,11 +147,9 @@ impl Road {
         if let Some(neck_lanes) = bottleneck {
             let (last, lanes) = if self == Road::LaneDrop { ("narrow", LANES - 1) } else { ("beyond", LANES) };
             let neck_lanes = neck_lanes.clamp(1, lanes);
-            nodes += &(node("bottleneck", 800.0, 0.0) + &node("exit", 1400.0, 0.0));
-            if self == Road::LaneDrop {
-                nodes = nodes.replace("<node id=\"end\" x=\"800\"", "<node id=\"bottleneck\" x=\"800\"");
-                edges = edges.replace("to=\"end\"", "to=\"bottleneck\"");
-            } else {
+            nodes += &node("exit", 1400.0, 0.0);
+            if self != Road::LaneDrop {
+                nodes += &node("bottleneck", 800.0, 0.0);
                 edges += &edge("beyond", "end", "bottleneck", LANES, 29.0);
                 connections += &aligned("downstream", "beyond", LANES, LANES);
             }
