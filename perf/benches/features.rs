@@ -1,71 +1,137 @@
-//! The feature engine per frame, incremental against from scratch, for 50, 100, 200 and 256 agents.
+//! The server's features stage, and the work inside it, for 50 to 256 agents.
 //!
-//! A synthetic 5-lane highway (about 40 m between vehicles of a lane, so 5 to 8 neighbours
-//! within the 30 m radius) is stepped at 5 Hz. Per frame, measured over 40 frames after 20 of
-//! warm-up, median reported:
-//! - update: `OnlineFeatures::observe`, the step's graph and the per-agent rings;
-//! - windows: assembling the window features of every agent as a target;
-//! - from scratch: a new cache fed the last 18 frames (rebuilding every step's graph of the
-//!   16-step windows and the two before them), then the same windows.
+//! The demo's synthetic highway (4 lanes, 6 m of road per vehicle as in the demo's 100 agents on
+//! 600 m, so 8 to 12 neighbours within the 30 m radius; and the demo's 256 agents on its 600 m,
+//! a jam) sends frames at 10 Hz, every other one completing a 5 Hz step. Per frame, after 40
+//! frames of warm-up, over 120 frames:
+//! - stage: what the server times as its features stage, [`StreamFeatures::observe`] then the
+//!   cognitive predictor's `update_features` (each target's network input and scores) for 64
+//!   targets (all agents when fewer), p50 and p99 over the step frames (the others cost only
+//!   the frame's copy);
+//! - the same stage with every agent a target;
+//! - inside a step, medians: the scene graph (built and laid out), closeness and betweenness,
+//!   eigenvector, power and Katz; the whole update (the centralities and the rings);
+//! - from scratch: a new cache fed the 18 steps of a window, the cost the incremental update
+//!   avoids.
 
-use std::collections::VecDeque;
+use std::path::PathBuf;
 use std::time::Instant;
 
 use cogtraj_client::{HighwayConfig, HighwayScene};
+use cogtraj_models::cognitive::Backend;
 use cogtraj_models::data::windows::State;
+use cogtraj_models::engine::Precision;
+use cogtraj_models::features::behaviour::{KATZ_ALPHA, scene_graph};
+use cogtraj_models::features::centrality::Analysis;
 use cogtraj_models::features::online::OnlineFeatures;
+use cogtraj_models::features::stream::{STEP_NS, StreamFeatures};
+use cogtraj_models::{CognitivePredictor, Frame, Predictor, Scene};
 
-fn median(mut v: Vec<f64>) -> f64 {
+const WARM_UP: usize = 40;
+const MEASURED: usize = 120;
+const FRAME_NS: u64 = STEP_NS / 2;
+
+/// The value at `q` (0 to 1) of `v`, microseconds, nearest rank.
+fn quantile(v: &mut [f64], q: f64) -> f64 {
     v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1]
 }
 
-fn frame(scene: &HighwayScene) -> Vec<(u32, State)> {
-    scene.agents().map(|a| (a.id, State::from(a))).collect()
+fn micros(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e6
+}
+
+/// Stage p50 and p99 (step frames) with `targets` targets per frame, microseconds.
+fn stage(predictor: &mut CognitivePredictor, config: HighwayConfig, targets: usize) -> (f64, f64) {
+    let mut highway = HighwayScene::new(config);
+    let mut scene = Scene::new(config.vehicles as usize);
+    let mut stream = StreamFeatures::new(FRAME_NS);
+    let mut states = Vec::new();
+    let mut times = Vec::new();
+    for k in 0..(WARM_UP + MEASURED) as u64 {
+        highway.step(0.1);
+        let t_ns = 10 * STEP_NS + k * FRAME_NS;
+        scene.observe(t_ns, highway.agents());
+        let ids: Vec<u32> = highway.agents().map(|a| a.id).take(targets).collect();
+        let t = Instant::now();
+        states.clear();
+        states.extend(highway.agents().map(|a| (a.id, State::from(a))));
+        let new_steps = stream.observe(t_ns, &states).expect("finite states, time forward");
+        let frame = Frame { stream_id: 0, scene: &scene, targets: &ids, features: Some(stream.features()), new_steps };
+        predictor.update_features(&frame).expect("features");
+        let elapsed = micros(t);
+        if k as usize >= WARM_UP && new_steps > 0 {
+            times.push(elapsed);
+        }
+    }
+    (quantile(&mut times, 0.5), quantile(&mut times, 0.99))
+}
+
+/// Medians inside a 5 Hz step: graph, closeness and betweenness, eigenvector, power and Katz,
+/// the whole update, from scratch; microseconds.
+fn inside(config: HighwayConfig) -> [f64; 6] {
+    let mut highway = HighwayScene::new(config);
+    let mut online = OnlineFeatures::new();
+    let mut recent = std::collections::VecDeque::new();
+    let mut parts: [Vec<f64>; 6] = Default::default();
+    for step in 0..(WARM_UP + MEASURED / 2) as i64 {
+        highway.step(0.2);
+        let mut f: Vec<(u32, State)> = highway.agents().map(|a| (a.id, State::from(a))).collect();
+        f.sort_by_key(|(id, _)| *id);
+        recent.push_back((step, f.clone()));
+        if recent.len() > 18 {
+            recent.pop_front();
+        }
+        let t = Instant::now();
+        let (graph, _) = scene_graph(&f).expect("finite states");
+        let analysis = Analysis::new(&graph);
+        let t_graph = micros(t);
+        let t = Instant::now();
+        std::hint::black_box(analysis.closeness_betweenness());
+        let t_paths = micros(t);
+        let t = Instant::now();
+        std::hint::black_box(analysis.eigenvector());
+        let t_eigen = micros(t);
+        let t = Instant::now();
+        std::hint::black_box((analysis.power(), analysis.katz_below_one(KATZ_ALPHA)));
+        let t_spectral = micros(t);
+        let t = Instant::now();
+        online.observe(step, &f).expect("finite states");
+        let t_update = micros(t);
+        let t = Instant::now();
+        let mut fresh = OnlineFeatures::new();
+        for (s, frame) in &recent {
+            fresh.observe(*s, frame).expect("finite states");
+        }
+        std::hint::black_box(&fresh);
+        let t_scratch = micros(t);
+        if step as usize >= WARM_UP {
+            for (part, t) in parts.iter_mut().zip([t_graph, t_paths, t_eigen, t_spectral, t_update, t_scratch]) {
+                part.push(t);
+            }
+        }
+    }
+    parts.map(|mut p| quantile(&mut p, 0.5))
 }
 
 fn main() {
-    println!("feature engine per frame, microseconds (median of 40 frames)");
-    println!("{:>7} {:>10} {:>10} {:>8} {:>10}", "agents", "update", "rebuild", "ratio", "windows");
-    for agents in [50u32, 100, 200, 256] {
-        let mut scene = HighwayScene::new(HighwayConfig {
-            vehicles: agents,
-            lanes: 5,
-            road_length: agents as f32 * 8.0,
-            ..HighwayConfig::default()
-        });
-        let mut online = OnlineFeatures::new();
-        let mut recent: VecDeque<(i64, Vec<(u32, State)>)> = VecDeque::new();
-        let (mut update, mut windows, mut scratch) = (Vec::new(), Vec::new(), Vec::new());
-        for step in 0..60i64 {
-            scene.step(0.2);
-            let f = frame(&scene);
-            recent.push_back((step, f.clone()));
-            if recent.len() > 18 {
-                recent.pop_front();
-            }
-            let t = Instant::now();
-            online.observe(step, &f).expect("finite states");
-            let t_update = t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            for (id, _) in &f {
-                std::hint::black_box(online.window(*id).expect("target present"));
-            }
-            let t_windows = t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            let mut fresh = OnlineFeatures::new();
-            for (s, frame) in &recent {
-                fresh.observe(*s, frame).expect("finite states");
-            }
-            let t_scratch = t.elapsed().as_secs_f64();
-            std::hint::black_box(&fresh);
-            if step >= 20 {
-                update.push(t_update * 1e6);
-                windows.push(t_windows * 1e6);
-                scratch.push(t_scratch * 1e6);
-            }
-        }
-        let (u, w, s) = (median(update), median(windows), median(scratch));
-        println!("{agents:>7} {u:>10.1} {s:>10.1} {:>7.1}x {w:>10.1}", s / u);
+    let weights = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/weights/cognitive");
+    let mut predictor = CognitivePredictor::load(&weights, Backend::Engine, Precision::Int8).expect("shipped weights");
+    println!("features stage per step frame (10 Hz frames, 5 Hz steps), microseconds");
+    println!(
+        "{:>14} {:>9} {:>9} {:>9} {:>9} | {:>7} {:>7} {:>7} {:>8} {:>7} {:>8}",
+        "agents", "64 p50", "64 p99", "all p50", "all p99", "graph", "paths", "eigen", "pow+katz", "update", "scratch"
+    );
+    let demo = |vehicles: u32, road_length: f32| HighwayConfig { vehicles, road_length, ..HighwayConfig::default() };
+    let scenes = [(50, 300.0), (100, 600.0), (200, 1200.0), (256, 1536.0), (256, 600.0)];
+    for (agents, road) in scenes {
+        let config = demo(agents, road);
+        let (p50, p99) = stage(&mut predictor, config, 64);
+        let (all50, all99) = stage(&mut predictor, config, agents as usize);
+        let [graph, paths, eigen, spectral, update, scratch] = inside(config);
+        let label = format!("{agents} on {road:.0} m");
+        println!(
+            "{label:>14} {p50:>9.0} {p99:>9.0} {all50:>9.0} {all99:>9.0} | {graph:>7.0} {paths:>7.0} {eigen:>7.0} {spectral:>8.0} {update:>7.0} {scratch:>8.0}"
+        );
     }
 }

@@ -50,6 +50,33 @@ pub type Centralities = [f32; CENTRALITIES];
 /// # Errors
 /// [`FeatureError::NonFinite`] for a NaN or infinite state.
 pub fn step_centralities(agents: &[(u32, State)]) -> Result<Vec<Centralities>, FeatureError> {
+    let (g, degree) = scene_graph(agents)?;
+    let analysis = Analysis::new(&g);
+    let (closeness, betweenness) = analysis.closeness_betweenness();
+    let eigen = analysis.eigenvector();
+    let power = analysis.power();
+    // alpha 0.5 on the normalised adjacency (lambda_max <= 1) always converges.
+    let katz = analysis.katz_below_one(KATZ_ALPHA);
+    Ok((0..agents.len())
+        .map(|k| {
+            [
+                degree[k] as f32,
+                closeness[k] as f32,
+                eigen[k] as f32,
+                betweenness[k] as f32,
+                power[k] as f32,
+                katz[k] as f32,
+            ]
+        })
+        .collect())
+}
+
+/// The dynamic geometric graph of one step: a node per agent in the order of `agents` (sorted by
+/// id), an edge between agents closer than [`RADIUS_M`]; with each agent's neighbour count.
+///
+/// # Errors
+/// [`FeatureError::NonFinite`] for a NaN or infinite state.
+pub fn scene_graph(agents: &[(u32, State)]) -> Result<(SceneGraph, Vec<u32>), FeatureError> {
     debug_assert!(agents.windows(2).all(|w| w[0].0 < w[1].0), "agents sorted by id");
     for (id, s) in agents {
         check_finite(*id, s)?;
@@ -74,66 +101,57 @@ pub fn step_centralities(agents: &[(u32, State)]) -> Result<Vec<Centralities>, F
             }
         }
     }
-    let analysis = Analysis::new(&g);
-    let (closeness, betweenness) = analysis.closeness_betweenness();
-    let eigen = analysis.eigenvector();
-    let power = analysis.power();
-    // alpha 0.5 on the normalised adjacency (lambda_max <= 1) always converges.
-    let katz = analysis.katz_below_one(KATZ_ALPHA);
-    Ok((0..agents.len())
-        .map(|k| {
-            [
-                degree[k] as f32,
-                closeness[k] as f32,
-                eigen[k] as f32,
-                betweenness[k] as f32,
-                power[k] as f32,
-                katz[k] as f32,
-            ]
-        })
-        .collect())
+    Ok((g, degree))
 }
 
 /// BMI, BTI and BCI over a window, `[step][18]`, from the centralities of the window's steps
 /// preceded by the two steps before it (`c[0]`, `c[1]`; `c[2..]` are the window). The degree
 /// (index 0) is accumulated from the window's first step on.
 pub fn behaviour_window(c: &[Option<Centralities>]) -> Vec<[f32; BEHAVIOUR_FEATURES]> {
-    let dt = STEP_S as f32;
+    let mut out = vec![[0.0; BEHAVIOUR_FEATURES]; c.len().saturating_sub(2)];
+    behaviour_window_into(c, &mut out);
+    out
+}
+
+/// [`behaviour_window`] into `out`, one entry per step of `c` after its first two.
+pub fn behaviour_window_into(c: &[Option<Centralities>], out: &mut [[f32; BEHAVIOUR_FEATURES]]) {
     let mut cumulative = 0.0f32;
-    // The degree sequence as the model sees it: accumulated within the window, 0 before it.
-    let seq: Vec<Option<Centralities>> = c
-        .iter()
-        .enumerate()
-        .map(|(k, x)| {
-            x.map(|mut x| {
-                if k >= 2 {
-                    cumulative += x[0];
-                    x[0] = cumulative;
-                } else {
-                    x[0] = 0.0;
-                }
-                x
-            })
-        })
-        .collect();
-    (2..seq.len())
-        .map(|k| {
-            let mut out = [0.0f32; BEHAVIOUR_FEATURES];
-            let Some(now) = seq[k] else { return out };
-            for m in 0..CENTRALITIES {
-                // An unknown step differences against no change: it takes the value after it.
-                let prev = seq[k - 1].map_or(now[m], |p| p[m]);
-                let prev2 = match seq[k - 1] {
-                    Some(_) => seq[k - 2].map_or(prev, |p| p[m]),
-                    None => prev,
-                };
-                out[m] = now[m].abs();
-                out[CENTRALITIES + m] = (now[m] - prev).abs() / dt;
-                out[2 * CENTRALITIES + m] = (now[m] - 2.0 * prev + prev2).abs() / (dt * dt);
+    // The last two steps as the model sees them (the degree accumulated within the window, 0
+    // before it).
+    let (mut prev2, mut prev): (Option<Centralities>, Option<Centralities>) = (None, None);
+    for (k, x) in c.iter().enumerate() {
+        let seen = x.map(|mut x| {
+            if k >= 2 {
+                cumulative += x[0];
+                x[0] = cumulative;
+            } else {
+                x[0] = 0.0;
             }
-            out
-        })
-        .collect()
+            x
+        });
+        if let Some(slot) = k.checked_sub(2).and_then(|at| out.get_mut(at)) {
+            *slot = seen.map_or([0.0; BEHAVIOUR_FEATURES], |now| indices(&now, prev.as_ref(), prev2.as_ref()));
+        }
+        (prev2, prev) = (prev, seen);
+    }
+}
+
+/// BMI, BTI and BCI at a step from the centralities there and at the two steps before.
+fn indices(now: &Centralities, prev: Option<&Centralities>, prev2: Option<&Centralities>) -> [f32; BEHAVIOUR_FEATURES] {
+    let dt = STEP_S as f32;
+    let mut out = [0.0; BEHAVIOUR_FEATURES];
+    for m in 0..CENTRALITIES {
+        // An unknown step differences against no change: it takes the value after it.
+        let before = prev.map_or(now[m], |p| p[m]);
+        let before2 = match prev {
+            Some(_) => prev2.map_or(before, |p| p[m]),
+            None => before,
+        };
+        out[m] = now[m].abs();
+        out[CENTRALITIES + m] = (now[m] - before).abs() / dt;
+        out[2 * CENTRALITIES + m] = (now[m] - 2.0 * before + before2).abs() / (dt * dt);
+    }
+    out
 }
 
 #[cfg(test)]

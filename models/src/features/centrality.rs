@@ -41,6 +41,8 @@ pub struct Analysis {
     target: Vec<usize>,
     length: Vec<f64>,
     weight: Vec<f64>,
+    /// The normalised adjacency `D^-1/2 W D^-1/2` at each edge (eigenvalues in [-1, 1]).
+    normalised: Vec<f64>,
     components: Vec<Vec<usize>>,
     component_size: Vec<usize>,
     degree: Vec<f64>,
@@ -56,16 +58,18 @@ impl Analysis {
             target: Vec::new(),
             length: Vec::new(),
             weight: Vec::new(),
+            normalised: Vec::new(),
             components: Vec::new(),
             component_size: vec![1; n],
             degree: vec![0.0; n],
         };
+        let mut edges: Vec<(usize, Link)> = Vec::new();
         for v in 0..n {
             a.start.push(a.target.len());
-            let mut edges: Vec<(usize, Link)> =
-                g.edges(NodeIndex::new(v)).map(|e| (e.target().index(), *e.weight())).collect();
+            edges.clear();
+            edges.extend(g.edges(NodeIndex::new(v)).map(|e| (e.target().index(), *e.weight())));
             edges.sort_by_key(|(u, _)| *u);
-            for (u, link) in edges {
+            for &(u, link) in &edges {
                 a.target.push(u);
                 a.length.push(link.length);
                 a.weight.push(link.weight);
@@ -73,6 +77,10 @@ impl Analysis {
             }
         }
         a.start.push(a.target.len());
+        a.normalised = (0..n)
+            .flat_map(|v| a.edges(v).map(move |e| (v, e)))
+            .map(|(v, e)| a.weight[e] / (a.degree[v] * a.degree[a.target[e]]).sqrt())
+            .collect();
         a.components = a.find_components();
         for c in &a.components {
             for &v in c {
@@ -137,70 +145,51 @@ impl Analysis {
     /// - Betweenness: the share of shortest paths between other pairs of its component that pass
     ///   through `i` (Brandes 2001), normalised by the `(c - 1)(c - 2) / 2` pairs, so the centre
     ///   of a star is 1; 0 in components of fewer than 3 nodes.
+    ///
+    /// Graphs of [`PARALLEL_NODES`] nodes or more use a second thread for half the sources.
     pub fn closeness_betweenness(&self) -> (Vec<f64>, Vec<f64>) {
         let n = self.nodes();
-        let mut closeness = vec![0.0; n];
-        let mut betweenness = vec![0.0; n];
-        let mut dist = vec![f64::INFINITY; n];
-        let mut sigma = vec![0.0f64; n];
-        let mut delta = vec![0.0f64; n];
-        let mut preds: Vec<Vec<usize>> = vec![Vec::new(); n];
-        let mut order: Vec<usize> = Vec::with_capacity(n);
-        let mut heap = std::collections::BinaryHeap::new();
-        let mut settled = vec![false; n];
-        const TIE: f64 = 1e-9;
-        for s in 0..n {
-            if self.component_size[s] < 2 {
-                continue;
-            }
-            dist.fill(f64::INFINITY);
-            sigma.fill(0.0);
-            delta.fill(0.0);
-            settled.fill(false);
-            preds.iter_mut().for_each(Vec::clear);
-            order.clear();
-            dist[s] = 0.0;
-            sigma[s] = 1.0;
-            heap.push(std::cmp::Reverse((Ordered(0.0), s)));
-            while let Some(std::cmp::Reverse((Ordered(d), v))) = heap.pop() {
-                if settled[v] || d > dist[v] {
-                    continue;
-                }
-                settled[v] = true;
-                order.push(v);
-                for e in self.edges(v) {
-                    let u = self.target[e];
-                    let nd = d + self.length[e];
-                    if nd < dist[u] - TIE {
-                        dist[u] = nd;
-                        sigma[u] = sigma[v];
-                        preds[u].clear();
-                        preds[u].push(v);
-                        heap.push(std::cmp::Reverse((Ordered(nd), u)));
-                    } else if (nd - dist[u]).abs() <= TIE && !settled[u] && u != s {
-                        sigma[u] += sigma[v];
-                        preds[u].push(v);
-                    }
-                }
-            }
-            let reached = order.len() - 1;
-            let total: f64 = order.iter().map(|&v| dist[v]).sum();
-            closeness[s] = reached as f64 / total.max(0.1 * reached as f64);
-            for &w in order.iter().rev() {
-                for &v in &preds[w] {
-                    delta[v] += sigma[v] / sigma[w] * (1.0 + delta[w]);
-                }
-                if w != s {
-                    betweenness[w] += delta[w];
-                }
-            }
-        }
+        // The sources in two halves, each summing its own dependencies, added in a fixed order:
+        // the same numbers whether the halves run on one thread or two.
+        let half = n / 2;
+        let (first, second) = if n >= PARALLEL_NODES {
+            std::thread::scope(|scope| {
+                let second = scope.spawn(|| self.paths_from(half..n));
+                let first = self.paths_from(0..half);
+                // A panic of the second half is a bug; it resumes on this thread.
+                (first, second.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
+            })
+        } else {
+            (self.paths_from(0..half), self.paths_from(half..n))
+        };
+        let closeness: Vec<f64> = first.0.iter().zip(&second.0).map(|(a, b)| a + b).collect();
+        let mut betweenness: Vec<f64> = first.1.iter().zip(&second.1).map(|(a, b)| a + b).collect();
         for (v, b) in betweenness.iter_mut().enumerate() {
             let c = self.component_size[v] as f64;
             // Each unordered pair was counted from both ends.
             *b = if c >= 3.0 { *b / 2.0 / ((c - 1.0) * (c - 2.0) / 2.0) } else { 0.0 };
         }
         (closeness, betweenness)
+    }
+
+    /// Closeness of each source in `sources` (0 elsewhere) and every node's summed dependency
+    /// on those sources, unnormalised.
+    fn paths_from(&self, sources: std::ops::Range<usize>) -> (Vec<f64>, Vec<f64>) {
+        let n = self.nodes();
+        let mut closeness = vec![0.0; n];
+        let mut dependency = vec![0.0; n];
+        let mut paths = ShortestPaths::new(n, self.target.len());
+        for s in sources {
+            if self.component_size[s] < 2 {
+                continue;
+            }
+            paths.run(self, s);
+            let reached = paths.order.len() - 1;
+            let total: f64 = paths.order.iter().map(|&v| paths.dist[v]).sum();
+            closeness[s] = reached as f64 / total.max(0.1 * reached as f64);
+            paths.accumulate(self, s, &mut dependency);
+        }
+        (closeness, dependency)
     }
 
     /// Eigenvector centrality per component: the principal eigenvector of the tie strengths `W`,
@@ -232,14 +221,11 @@ impl Analysis {
         out
     }
 
-    /// The normalised adjacency `D^-1/2 W D^-1/2` (eigenvalues in [-1, 1]) at edge `e` of row `v`.
-    fn normalised(&self, v: usize, e: usize) -> f64 {
-        self.weight[e] / (self.degree[v] * self.degree[self.target[e]]).sqrt()
-    }
-
-    /// `A x` for the normalised adjacency `A`.
-    fn normalised_product(&self, x: &[f64]) -> Vec<f64> {
-        (0..self.nodes()).map(|v| self.edges(v).map(|e| self.normalised(v, e) * x[self.target[e]]).sum()).collect()
+    /// `y = A x` for the normalised adjacency `A`.
+    fn normalised_product(&self, x: &[f64], y: &mut [f64]) {
+        for (v, y) in y.iter_mut().enumerate() {
+            *y = self.edges(v).map(|e| self.normalised[e] * x[self.target[e]]).sum();
+        }
     }
 
     /// The largest eigenvalue of the normalised adjacency (1 for any graph with an edge, 0
@@ -249,16 +235,17 @@ impl Analysis {
             return 0.0;
         }
         let mut x = vec![1.0; self.nodes()];
+        let mut y = vec![0.0; self.nodes()];
         let mut lambda = 0.0;
         for _ in 0..MAX_ITERATIONS {
-            let y = self.normalised_product(&x);
+            self.normalised_product(&x, &mut y);
             let norm = y.iter().map(|v| v * v).sum::<f64>().sqrt();
             let xnorm = x.iter().map(|v| v * v).sum::<f64>().sqrt();
             if norm == 0.0 {
                 return 0.0;
             }
             let next = norm / xnorm;
-            x = y.iter().map(|v| v / norm).collect();
+            x.iter_mut().zip(&y).for_each(|(x, y)| *x = y / norm);
             if (next - lambda).abs() < TOLERANCE {
                 return next;
             }
@@ -289,12 +276,17 @@ impl Analysis {
     /// In debug builds, when `alpha` is outside [0, 1).
     pub fn katz_below_one(&self, alpha: f64) -> Vec<f64> {
         debug_assert!((0.0..1.0).contains(&alpha), "alpha {alpha} must be in [0, 1)");
-        let mut x = vec![0.0; self.nodes()];
+        let n = self.nodes();
+        let (mut x, mut ones_plus, mut y) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
         for _ in 0..MAX_ITERATIONS {
-            let ones_plus: Vec<f64> = x.iter().map(|v| 1.0 + v).collect();
-            let y: Vec<f64> = self.normalised_product(&ones_plus).into_iter().map(|v| alpha * v).collect();
-            let change = y.iter().zip(&x).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            x = y;
+            ones_plus.iter_mut().zip(&x).for_each(|(o, x)| *o = 1.0 + x);
+            self.normalised_product(&ones_plus, &mut y);
+            let mut change = 0.0f64;
+            for (x, y) in x.iter_mut().zip(&y) {
+                let next = alpha * y;
+                change = change.max((next - *x).abs());
+                *x = next;
+            }
             if change < TOLERANCE {
                 break;
             }
@@ -317,18 +309,18 @@ impl Analysis {
             }
             // Row i of A^2, sparse.
             for e in self.edges(i) {
-                let (k, aik) = (self.target[e], self.normalised(i, e));
+                let (k, aik) = (self.target[e], self.normalised[e]);
                 for f in self.edges(k) {
                     let j = self.target[f];
                     if row2[j] == 0.0 {
                         touched.push(j);
                     }
-                    row2[j] += aik * self.normalised(k, f);
+                    row2[j] += aik * self.normalised[f];
                 }
             }
             let a2 = row2[i];
             // (A^3)_ii = sum_j (A^2)_ij A_ji; (A^4)_ii = sum_j (A^2)_ij^2 (A symmetric).
-            let a3: f64 = self.edges(i).map(|e| row2[self.target[e]] * self.normalised(i, e)).sum();
+            let a3: f64 = self.edges(i).map(|e| row2[self.target[e]] * self.normalised[e]).sum();
             let a4: f64 = touched.iter().map(|&j| row2[j] * row2[j]).sum();
             *out_i = a2 / 2.0 + a3 / 6.0 + a4 / 24.0;
             for &j in &touched {
@@ -337,6 +329,177 @@ impl Analysis {
             touched.clear();
         }
         out
+    }
+}
+
+/// Graphs of at least this many nodes run the two halves of Brandes' sources on two threads:
+/// below it, starting a thread costs more than half the work.
+const PARALLEL_NODES: usize = 48;
+
+/// Two shortest paths whose lengths differ by at most this (metres) are taken as equally short.
+const TIE_M: f64 = 1e-9;
+
+/// The buffers of Brandes' algorithm from one source, sized once per graph and reused for every
+/// source: Dijkstra's distances, path counts and predecessors, then the dependencies.
+struct ShortestPaths {
+    dist: Vec<f64>,
+    /// Shortest paths from the source.
+    sigma: Vec<f64>,
+    delta: Vec<f64>,
+    settled: Vec<bool>,
+    /// Node `v`'s predecessors are `preds[start[v]..start[v] + pred_count[v]]`, with `start` the
+    /// adjacency's row offsets: a predecessor is a neighbour, so a row has room for all of them.
+    preds: Vec<usize>,
+    pred_count: Vec<usize>,
+    /// Nodes in the order Dijkstra settled them.
+    order: Vec<usize>,
+    heap: NodeHeap,
+}
+
+impl ShortestPaths {
+    fn new(nodes: usize, arcs: usize) -> Self {
+        ShortestPaths {
+            dist: vec![f64::INFINITY; nodes],
+            sigma: vec![0.0; nodes],
+            delta: vec![0.0; nodes],
+            settled: vec![false; nodes],
+            preds: vec![0; arcs],
+            pred_count: vec![0; nodes],
+            order: Vec::with_capacity(nodes),
+            heap: NodeHeap::new(nodes),
+        }
+    }
+
+    /// Dijkstra from `s` on the edge lengths of `a`, counting shortest paths and keeping
+    /// predecessors; nodes settle in the order of (distance, index).
+    fn run(&mut self, a: &Analysis, s: usize) {
+        self.dist.fill(f64::INFINITY);
+        self.sigma.fill(0.0);
+        self.delta.fill(0.0);
+        self.settled.fill(false);
+        self.pred_count.fill(0);
+        self.order.clear();
+        self.dist[s] = 0.0;
+        self.sigma[s] = 1.0;
+        self.heap.push_or_decrease(s, &self.dist);
+        while let Some(v) = self.heap.pop(&self.dist) {
+            self.settled[v] = true;
+            self.order.push(v);
+            let d = self.dist[v];
+            for e in a.edges(v) {
+                let u = a.target[e];
+                let nd = d + a.length[e];
+                if nd < self.dist[u] - TIE_M {
+                    self.dist[u] = nd;
+                    self.sigma[u] = self.sigma[v];
+                    self.preds[a.start[u]] = v;
+                    self.pred_count[u] = 1;
+                    self.heap.push_or_decrease(u, &self.dist);
+                } else if (nd - self.dist[u]).abs() <= TIE_M && !self.settled[u] && u != s {
+                    self.sigma[u] += self.sigma[v];
+                    self.preds[a.start[u] + self.pred_count[u]] = v;
+                    self.pred_count[u] += 1;
+                }
+            }
+        }
+    }
+
+    /// Adds every node's dependency on the source `s` (Brandes' back-propagation, from the
+    /// farthest settled node in) to `betweenness`.
+    fn accumulate(&mut self, a: &Analysis, s: usize, betweenness: &mut [f64]) {
+        for &w in self.order.iter().rev() {
+            let first = a.start[w];
+            for &v in &self.preds[first..first + self.pred_count[w]] {
+                self.delta[v] += self.sigma[v] / self.sigma[w] * (1.0 + self.delta[w]);
+            }
+            if w != s {
+                betweenness[w] += self.delta[w];
+            }
+        }
+    }
+}
+
+/// A binary min-heap of node indices keyed by `(distance, index)`, holding each node at most
+/// once: a shorter distance moves a node up where it is (Dijkstra's decrease-key).
+struct NodeHeap {
+    heap: Vec<usize>,
+    /// Where each node is in `heap`; `usize::MAX` when it is not there.
+    position: Vec<usize>,
+}
+
+impl NodeHeap {
+    fn new(nodes: usize) -> Self {
+        NodeHeap { heap: Vec::with_capacity(nodes), position: vec![usize::MAX; nodes] }
+    }
+
+    fn less(dist: &[f64], a: usize, b: usize) -> bool {
+        (dist[a], a) < (dist[b], b)
+    }
+
+    /// Inserts `v`, or moves it up after its distance fell.
+    fn push_or_decrease(&mut self, v: usize, dist: &[f64]) {
+        let at = match self.position[v] {
+            usize::MAX => {
+                self.heap.push(v);
+                self.heap.len() - 1
+            }
+            at => at,
+        };
+        self.sift_up(at, dist);
+    }
+
+    /// Removes and returns the node of the least `(distance, index)`.
+    fn pop(&mut self, dist: &[f64]) -> Option<usize> {
+        let top = *self.heap.first()?;
+        let last = self.heap.pop()?;
+        self.position[top] = usize::MAX;
+        if !self.heap.is_empty() {
+            self.heap[0] = last;
+            self.position[last] = 0;
+            self.sift_down(0, dist);
+        }
+        Some(top)
+    }
+
+    fn sift_up(&mut self, mut at: usize, dist: &[f64]) {
+        let v = self.heap[at];
+        while at > 0 {
+            let parent = (at - 1) / 2;
+            let p = self.heap[parent];
+            if !Self::less(dist, v, p) {
+                break;
+            }
+            self.heap[at] = p;
+            self.position[p] = at;
+            at = parent;
+        }
+        self.heap[at] = v;
+        self.position[v] = at;
+    }
+
+    fn sift_down(&mut self, mut at: usize, dist: &[f64]) {
+        let v = self.heap[at];
+        loop {
+            let left = 2 * at + 1;
+            if left >= self.heap.len() {
+                break;
+            }
+            let right = left + 1;
+            let child = if right < self.heap.len() && Self::less(dist, self.heap[right], self.heap[left]) {
+                right
+            } else {
+                left
+            };
+            let c = self.heap[child];
+            if !Self::less(dist, c, v) {
+                break;
+            }
+            self.heap[at] = c;
+            self.position[c] = at;
+            at = child;
+        }
+        self.heap[at] = v;
+        self.position[v] = at;
     }
 }
 
@@ -352,7 +515,8 @@ impl Analysis {
 /// is stable for an extreme eigenvalue); the residual `||W x - theta x||` of `x = Q s` is
 /// `beta |s_last|`. It stops when that residual is below [`EIGEN_TOLERANCE`] times `theta`, or
 /// when the Krylov space is invariant (`beta` vanishes), at the latest after `n` steps, where
-/// the space is the whole component and the answer exact.
+/// the space is the whole component and the answer exact. The residual is tested every
+/// [`CHECK_EVERY`] steps.
 fn principal_eigenvector(n: usize, product: impl Fn(&[f64], &mut [f64])) -> Vec<f64> {
     let mut basis: Vec<f64> = Vec::with_capacity(n * n.min(64));
     let mut alpha: Vec<f64> = Vec::new();
@@ -371,12 +535,15 @@ fn principal_eigenvector(n: usize, product: impl Fn(&[f64], &mut [f64])) -> Vec<
             }
         }
         let b = dot(&w, &w).sqrt();
-        let theta = largest_eigenvalue(&alpha, &beta);
-        ritz = ritz_vector(&alpha, &beta, theta);
-        let scale = alpha.iter().chain(&beta).fold(theta.abs(), |m, v| m.max(v.abs()));
-        let residual = b * ritz[j].abs();
-        if j + 1 == n || b <= f64::EPSILON * scale || residual <= EIGEN_TOLERANCE * scale {
-            break;
+        let scale = alpha.iter().chain(&beta).fold(0.0f64, |m, v| m.max(v.abs()));
+        let invariant = b <= f64::EPSILON * scale;
+        if j + 1 == n || invariant || j % CHECK_EVERY == CHECK_EVERY - 1 {
+            let theta = largest_eigenvalue(&alpha, &beta);
+            ritz = ritz_vector(&alpha, &beta, theta);
+            let residual = b * ritz[j].abs();
+            if j + 1 == n || invariant || residual <= EIGEN_TOLERANCE * scale.max(theta.abs()) {
+                break;
+            }
         }
         beta.push(b);
         basis.extend(w.iter().map(|w| w / b));
@@ -395,12 +562,25 @@ fn principal_eigenvector(n: usize, product: impl Fn(&[f64], &mut [f64])) -> Vec<
     x
 }
 
+/// Lanczos steps between two convergence tests: a test (the Ritz value by bisection) costs more
+/// than a step, and a few steps past convergence only make the answer more exact.
+const CHECK_EVERY: usize = 4;
+
 /// Relative residual at which the principal eigenvector is taken as converged: the eigenvector's
 /// error is about the residual over the spectral gap, far below the f32 the features keep.
 const EIGEN_TOLERANCE: f64 = 1e-13;
 
+/// `a . b`, in four interleaved partial sums so the compiler can use vector lanes.
 fn dot(a: &[f64], b: &[f64]) -> f64 {
-    a.iter().zip(b).map(|(a, b)| a * b).sum()
+    let mut lanes = [0.0f64; 4];
+    let (a4, b4) = (a.chunks_exact(4), b.chunks_exact(4));
+    let tail: f64 = a4.remainder().iter().zip(b4.remainder()).map(|(a, b)| a * b).sum();
+    for (a, b) in a4.zip(b4) {
+        for k in 0..4 {
+            lanes[k] += a[k] * b[k];
+        }
+    }
+    (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]) + tail
 }
 
 /// How many eigenvalues of the symmetric tridiagonal (diagonal `alpha`, off-diagonal `beta`)
@@ -459,21 +639,6 @@ fn ritz_vector(alpha: &[f64], beta: &[f64], theta: f64) -> Vec<f64> {
     let norm = dot(&s, &s).sqrt();
     s.iter_mut().for_each(|v| *v /= norm);
     s
-}
-
-/// A total order on finite f64 for the heap.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Ordered(f64);
-impl Eq for Ordered {}
-impl PartialOrd for Ordered {
-    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(other))
-    }
-}
-impl Ord for Ordered {
-    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
-        self.0.total_cmp(&other.0)
-    }
 }
 
 /// Iterations of the power methods at most, and their tolerance on the max-norm change of the

@@ -27,9 +27,9 @@ pub mod scores;
 pub mod stream;
 
 use crate::data::windows::{GRID_CELLS, HISTORY, State};
-use behaviour::{BEHAVIOUR_FEATURES, Centralities, behaviour_window};
+use behaviour::{BEHAVIOUR_FEATURES, Centralities, behaviour_window_into};
 use priority::{PRIORITY_FEATURES, relative, step_delta};
-use safety::{PAIR_FEATURES, pair_window};
+use safety::{PAIR_FEATURES, pair_steps};
 
 /// Agent slots of a window: the target and the 39 grid cells.
 pub const SLOTS: usize = 1 + GRID_CELLS;
@@ -130,15 +130,50 @@ impl SlotFeatures {
     /// The features of `agent` in the window of `target` (`is_target`: the agent is the target,
     /// which has no pair values against itself).
     pub fn new(target: &AgentSteps, agent: &AgentSteps, is_target: bool) -> SlotFeatures {
+        SlotFeatures::with_own(target, agent, &OwnFeatures::new(agent), is_target)
+    }
+
+    /// [`SlotFeatures::new`] with the agent's own features already computed (`own` is
+    /// `OwnFeatures::new(agent)`): what a server reuses for every target that sees the agent.
+    pub fn with_own(target: &AgentSteps, agent: &AgentSteps, own: &OwnFeatures, is_target: bool) -> SlotFeatures {
         let (target_window, window) = (&target.states[2..], &agent.states[2..]);
-        let behaviour = behaviour_window(&agent.centralities);
-        let pairs = (!is_target).then(|| pair_window(target_window, window));
+        let mut safety = [[0.0; PAIR_FEATURES]; HISTORY];
+        if !is_target {
+            safety.iter_mut().zip(pair_steps(target_window, window)).for_each(|(out, p)| *out = p);
+        }
         SlotFeatures {
-            present: std::array::from_fn(|k| f32::from(u8::from(window[k].is_some()))),
-            safety: std::array::from_fn(|k| pairs.as_ref().map_or([0.0; PAIR_FEATURES], |p| p[k])),
-            behaviour: std::array::from_fn(|k| behaviour[k]),
-            deltas: std::array::from_fn(|k| step_delta(agent.states[k + 2].as_ref(), agent.states[k + 1].as_ref())),
+            present: own.present,
+            safety,
+            behaviour: own.behaviour,
+            deltas: own.deltas,
             relative: std::array::from_fn(|k| relative(window[k].as_ref(), target_window[k].as_ref())),
+        }
+    }
+}
+
+/// The features of one agent's window that do not depend on the target: presence, behaviour
+/// indices and step deltas over the 16 history steps. The same in every window that holds the
+/// agent at the same step, so computed once per agent and step.
+#[derive(Debug, Clone, PartialEq)]
+pub struct OwnFeatures {
+    /// 1 where the agent is in the scene at the step.
+    pub present: [f32; HISTORY],
+    /// BMI, BTI, BCI of the six centralities.
+    pub behaviour: [[f32; BEHAVIOUR_FEATURES]; HISTORY],
+    /// S: the agent's own step deltas.
+    pub deltas: [[f32; PRIORITY_FEATURES]; HISTORY],
+}
+
+impl OwnFeatures {
+    /// The target-free features of `agent`'s last 16 steps.
+    pub fn new(agent: &AgentSteps) -> OwnFeatures {
+        let window = &agent.states[2..];
+        let mut behaviour = [[0.0; BEHAVIOUR_FEATURES]; HISTORY];
+        behaviour_window_into(&agent.centralities, &mut behaviour);
+        OwnFeatures {
+            present: std::array::from_fn(|k| f32::from(u8::from(window[k].is_some()))),
+            behaviour,
+            deltas: std::array::from_fn(|k| step_delta(agent.states[k + 2].as_ref(), agent.states[k + 1].as_ref())),
         }
     }
 }

@@ -14,7 +14,7 @@ use std::collections::{HashMap, VecDeque};
 
 use super::behaviour::{Centralities, step_centralities};
 use super::safety::check_finite;
-use super::{AgentSteps, FeatureError, SLOTS, STEPS_KEPT, SlotFeatures, WindowFeatures, assemble};
+use super::{AgentSteps, FeatureError, OwnFeatures, SLOTS, STEPS_KEPT, SlotFeatures, WindowFeatures, assemble};
 use crate::data::windows::{GRID_COLUMNS, HISTORY, State, neighbour_grid};
 
 /// The longest run of missed steps filled by interpolation (1.6 s at 5 Hz).
@@ -32,6 +32,9 @@ pub struct OnlineFeatures {
     last_step: Option<i64>,
     /// The last scene, sorted by id: where the grids of the windows are looked up.
     current: Vec<(u32, State)>,
+    /// For each agent of `current`, in the same order: its steps at the last step and the
+    /// features that do not depend on the target, shared by every window that holds it.
+    own: Vec<(AgentSteps, OwnFeatures)>,
 }
 
 impl OnlineFeatures {
@@ -95,6 +98,17 @@ impl OnlineFeatures {
         self.current = now;
         // Agents unseen for longer than the kept steps can no longer be in any window.
         self.agents.retain(|_, ring| ring.steps.back().is_some_and(|(s, _, _)| step - s < STEPS_KEPT as i64));
+        self.own.clear();
+        for &(id, _) in &self.current {
+            // Every agent of the scene was just pushed, so it has steps.
+            let steps = self.steps_of(id, step).unwrap_or(AgentSteps {
+                vehicle: id,
+                states: [None; STEPS_KEPT],
+                centralities: [None; STEPS_KEPT],
+            });
+            let own = OwnFeatures::new(&steps);
+            self.own.push((steps, own));
+        }
         Ok(())
     }
 
@@ -150,13 +164,15 @@ impl OnlineFeatures {
     /// [`FeatureError::UnknownTarget`] when the target is not in the last scene or has no steps.
     pub fn slot_features(&self, target: u32, out: &mut Vec<(u32, SlotFeatures)>) -> Result<(), FeatureError> {
         out.clear();
-        let slots = self.slots(target)?;
         let step = self.last_step.unwrap_or(0);
-        let me = slots[0].as_ref().ok_or(FeatureError::UnknownTarget { target, step })?;
-        for (slot, agent) in slots.iter().enumerate() {
-            if let Some(agent) = agent {
-                out.push((agent.vehicle, SlotFeatures::new(me, agent, slot == 0)));
-            }
+        let unknown = FeatureError::UnknownTarget { target, step };
+        let me = self.current.binary_search_by_key(&target, |(id, _)| *id).map_err(|_| unknown.clone())?;
+        let (target_steps, target_own) = self.own.get(me).ok_or(unknown)?;
+        out.push((target, SlotFeatures::with_own(target_steps, target_steps, target_own, true)));
+        let others = self.current.iter().enumerate().filter(|&(k, _)| k != me).map(|(k, (_, s))| (k, s));
+        for cell in neighbour_grid(&self.current[me].1, others).iter().flatten().flatten() {
+            let (steps, own) = &self.own[*cell];
+            out.push((steps.vehicle, SlotFeatures::with_own(target_steps, steps, own, false)));
         }
         Ok(())
     }

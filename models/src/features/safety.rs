@@ -83,24 +83,28 @@ pub fn check_finite(agent: u32, s: &State) -> Result<(), FeatureError> {
 /// target's and the neighbour's states; steps where either is absent are zero and do not count
 /// towards TET and TIT.
 pub fn pair_window(target: &[Option<State>], neighbour: &[Option<State>]) -> Vec<[f32; PAIR_FEATURES]> {
+    pair_steps(target, neighbour).collect()
+}
+
+/// [`pair_window`] step by step, without collecting.
+pub fn pair_steps<'a>(
+    target: &'a [Option<State>],
+    neighbour: &'a [Option<State>],
+) -> impl Iterator<Item = [f32; PAIR_FEATURES]> + 'a {
     let mut tet = 0.0f32;
     let mut tit = 0.0f32;
-    target
-        .iter()
-        .zip(neighbour)
-        .map(|(i, j)| match (i, j) {
-            (Some(i), Some(j)) => {
-                let inv = inverse_ttc(i, j);
-                // 0 <= TTC <= TTC*  <=>  1/TTC >= 1/TTC* (which is only reached when closing).
-                if inv >= 1.0 / TTC_CRITICAL_S {
-                    tet += STEP_S as f32;
-                    tit += (TTC_CRITICAL_S - 1.0 / inv) * STEP_S as f32;
-                }
-                [inv, tet, tit, spr(i, j), drv(i, j)]
+    target.iter().zip(neighbour).map(move |(i, j)| match (i, j) {
+        (Some(i), Some(j)) => {
+            let inv = inverse_ttc(i, j);
+            // 0 <= TTC <= TTC*  <=>  1/TTC >= 1/TTC* (which is only reached when closing).
+            if inv >= 1.0 / TTC_CRITICAL_S {
+                tet += STEP_S as f32;
+                tit += (TTC_CRITICAL_S - 1.0 / inv) * STEP_S as f32;
             }
-            _ => [0.0, tet, tit, 0.0, 0.0],
-        })
-        .collect()
+            [inv, tet, tit, spr(i, j), drv(i, j)]
+        }
+        _ => [0.0, tet, tit, 0.0, 0.0],
+    })
 }
 
 #[cfg(test)]
