@@ -29,6 +29,7 @@ pub mod data;
 pub mod engine;
 pub mod eval;
 pub mod features;
+pub mod helper;
 pub mod net;
 #[cfg(feature = "plot")]
 pub mod plot;

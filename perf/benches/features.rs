@@ -21,8 +21,8 @@ use cogtraj_client::{HighwayConfig, HighwayScene};
 use cogtraj_models::cognitive::Backend;
 use cogtraj_models::data::windows::State;
 use cogtraj_models::engine::Precision;
-use cogtraj_models::features::behaviour::{KATZ_ALPHA, scene_graph};
-use cogtraj_models::features::centrality::Analysis;
+use cogtraj_models::features::behaviour::{KATZ_ALPHA, scene_graph_into};
+use cogtraj_models::features::centrality::{Analysis, SceneGraph, Scratch};
 use cogtraj_models::features::online::OnlineFeatures;
 use cogtraj_models::features::stream::{STEP_NS, StreamFeatures};
 use cogtraj_models::{CognitivePredictor, Frame, Predictor, Scene};
@@ -45,7 +45,7 @@ fn micros(t: Instant) -> f64 {
 fn stage(predictor: &mut CognitivePredictor, config: HighwayConfig, targets: usize) -> (f64, f64) {
     let mut highway = HighwayScene::new(config);
     let mut scene = Scene::new(config.vehicles as usize);
-    let mut stream = StreamFeatures::new(FRAME_NS);
+    let mut stream = StreamFeatures::new(FRAME_NS).with_capacity(config.vehicles as usize);
     let mut states = Vec::new();
     let mut times = Vec::new();
     for k in 0..(WARM_UP + MEASURED) as u64 {
@@ -71,9 +71,13 @@ fn stage(predictor: &mut CognitivePredictor, config: HighwayConfig, targets: usi
 /// the whole update, from scratch; microseconds.
 fn inside(config: HighwayConfig) -> [f64; 6] {
     let mut highway = HighwayScene::new(config);
-    let mut online = OnlineFeatures::new();
+    let mut online = OnlineFeatures::with_capacity(config.vehicles as usize);
     let mut recent = std::collections::VecDeque::new();
     let mut parts: [Vec<f64>; 6] = Default::default();
+    // The buffers a feature cache keeps from step to step.
+    let (mut graph, mut degree, mut analysis, mut scratch) =
+        (SceneGraph::default(), Vec::new(), Analysis::default(), Scratch::default());
+    let mut measures: [Vec<f64>; 5] = Default::default();
     for step in 0..(WARM_UP + MEASURED / 2) as i64 {
         highway.step(0.2);
         let mut f: Vec<(u32, State)> = highway.agents().map(|a| (a.id, State::from(a))).collect();
@@ -82,19 +86,23 @@ fn inside(config: HighwayConfig) -> [f64; 6] {
         if recent.len() > 18 {
             recent.pop_front();
         }
+        measures.iter_mut().for_each(|m| m.resize(f.len(), 0.0));
+        let [closeness, betweenness, eigen, power, katz] = &mut measures;
         let t = Instant::now();
-        let (graph, _) = scene_graph(&f).expect("finite states");
-        let analysis = Analysis::new(&graph);
+        scene_graph_into(&f, &mut graph, &mut degree).expect("finite states");
+        analysis.lay_out(&graph);
         let t_graph = micros(t);
         let t = Instant::now();
-        std::hint::black_box(analysis.closeness_betweenness());
+        analysis.closeness_betweenness_into(&mut scratch, closeness, betweenness);
         let t_paths = micros(t);
         let t = Instant::now();
-        std::hint::black_box(analysis.eigenvector());
+        analysis.eigenvector_into(&mut scratch, eigen);
         let t_eigen = micros(t);
         let t = Instant::now();
-        std::hint::black_box((analysis.power(), analysis.katz_below_one(KATZ_ALPHA)));
+        analysis.power_into(&mut scratch, power);
+        analysis.katz_below_one_into(KATZ_ALPHA, &mut scratch, katz);
         let t_spectral = micros(t);
+        std::hint::black_box(&measures);
         let t = Instant::now();
         online.observe(step, &f).expect("finite states");
         let t_update = micros(t);

@@ -358,6 +358,7 @@ impl Engine {
             // not all land on the same frame time (stream 0 keeps the plain grid).
             features: features.map(|period| {
                 StreamFeatures::with_phase(nanos(period), StreamFeatures::phase_of_stream(frame.stream_id))
+                    .with_capacity(cogtraj_proto::AGENT_CAPACITY)
             }),
             scores: HashMap::new(),
             last_sequence: frame.sequence,

@@ -2,11 +2,11 @@
 //! asks the loop which stage it is in ([`cogtraj_server::metrics::current_stage`]). After a
 //! warm-up, over 1,000 frames of 100 agents at 10 Hz frame time (the cognitive model on
 //! engine-int8, shared memory and zenoh):
-//! - inference allocates nothing;
+//! - features and inference allocate nothing, and neither do the helper threads that take half
+//!   of their work (the shortest paths, half the network's targets);
 //! - publish allocates exactly once per frame: iceoryx2 0.10 puts the state of every loaned
 //!   sample in an `Rc` (`ChunkMutInnerSharedState`), which no use of its API avoids;
-//! - receive and features are counted and printed: the feature engine still allocates (its
-//!   graphs and windows; see `docs/performance.md`).
+//! - receive is counted and printed (new streams and iceoryx2's own receive path).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::Arc;
@@ -14,12 +14,13 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::Duration;
 
 use cogtraj_client::{HighwayConfig, HighwayScene, PerceptionPublisher, PlannerSubscriber};
+use cogtraj_models::helper::on_helper_thread;
 use cogtraj_server::Server;
 use cogtraj_server::config::{RawConfig, RawZenoh};
 use cogtraj_server::metrics::{Stage, current_stage};
 
-/// Allocations per stage: receive, features, inference, publish.
-static COUNTS: [AtomicU64; 4] = [const { AtomicU64::new(0) }; 4];
+/// Allocations per stage: receive, features, inference, publish; then on the helper threads.
+static COUNTS: [AtomicU64; 5] = [const { AtomicU64::new(0) }; 5];
 /// Counting is on only between warm-up and the end of the measured frames.
 static COUNTING: AtomicBool = AtomicBool::new(false);
 
@@ -54,10 +55,12 @@ fn count() {
         Some(Stage::Features) => 1,
         Some(Stage::Inference) => 2,
         Some(Stage::Publish) => 3,
+        // Helpers work only for the frame loop's features and inference.
+        _ if on_helper_thread() => 4,
         _ => return,
     };
     if COUNTS[slot].fetch_add(1, Ordering::Relaxed) == 0
-        && slot >= 2
+        && slot >= 1
         && std::env::var_os("COGTRAJ_ALLOC_TRACE").is_some()
     {
         COUNTING.store(false, Ordering::Relaxed);
@@ -70,7 +73,7 @@ fn count() {
 static ALLOCATOR: Counting = Counting;
 
 #[test]
-fn inference_and_publish_allocate_nothing_after_warm_up() {
+fn features_inference_and_helpers_allocate_nothing_and_publish_once_per_frame() {
     let namespace = format!("alloc-{}", std::process::id());
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let config = RawConfig {
@@ -125,9 +128,11 @@ fn inference_and_publish_allocate_nothing_after_warm_up() {
     assert_eq!(report.counters.frames_answered, warm_up + frames);
     let counts: Vec<u64> = COUNTS.iter().map(|c| c.load(Ordering::Relaxed)).collect();
     eprintln!(
-        "allocations over {frames} frames: receive {}, features {}, inference {}, publish {}",
-        counts[0], counts[1], counts[2], counts[3]
+        "allocations over {frames} frames: receive {}, features {}, inference {}, publish {}, helper threads {}",
+        counts[0], counts[1], counts[2], counts[3], counts[4]
     );
+    assert_eq!(counts[1], 0, "features allocated: {counts:?}");
     assert_eq!(counts[2], 0, "inference allocated: {counts:?}");
+    assert_eq!(counts[4], 0, "a helper thread allocated: {counts:?}");
     assert_eq!(counts[3], frames, "publish allocated other than iceoryx2's one Rc per loan: {counts:?}");
 }

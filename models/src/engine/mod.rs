@@ -33,7 +33,6 @@
 pub mod attention;
 pub mod behaviour;
 pub mod decoder;
-pub mod helper;
 pub mod input;
 pub mod kernels;
 pub mod leanformer;
@@ -49,6 +48,7 @@ use std::path::Path;
 
 use cogtraj_proto::TargetPrediction;
 
+use crate::helper::Helper;
 use crate::net::NetworkConfig;
 use crate::net::input::{InputScale, Sample};
 use crate::weights::{self, SAFETENSORS_FILE};
@@ -98,7 +98,7 @@ pub struct Engine {
     /// One set of buffers per thread; the frame's targets are split evenly between them.
     lanes: Vec<Scratch>,
     /// The second thread, when there are two lanes.
-    helper: Option<helper::Helper>,
+    helper: Option<Helper>,
 }
 
 /// Every buffer of one forward pass, kept from frame to frame.
@@ -169,7 +169,7 @@ impl Engine {
     }
 
     /// Splits each frame's targets over two threads (`threads` 2: the caller's and a
-    /// [`helper::Helper`] of the engine's own) when there are at least
+    /// [`Helper`] of the engine's own) when there are at least
     /// [`MIN_TARGETS_PER_THREAD`] per thread; 1 keeps every frame on the caller's thread. By
     /// default, one. If the helper thread cannot be started the engine stays on one thread and
     /// says so in the log.
@@ -181,7 +181,7 @@ impl Engine {
     /// See [`Engine::with_threads`].
     pub fn set_threads(&mut self, threads: usize) {
         self.helper = if threads >= 2 {
-            helper::Helper::new()
+            Helper::new()
                 .inspect_err(|error| tracing::warn!(%error, "the engine's second thread did not start; one thread"))
                 .ok()
         } else {
@@ -221,7 +221,7 @@ impl Engine {
         assert!(ids.len() >= samples.len() && out.len() >= samples.len(), "one id and one slot per sample");
         let (network, scale, isa) = (&self.network, &self.scale, self.isa);
         let n = samples.len();
-        match (self.lanes.as_mut_slice(), &self.helper) {
+        match (self.lanes.as_mut_slice(), &mut self.helper) {
             ([first, second], Some(helper)) if n >= 2 * MIN_TARGETS_PER_THREAD => {
                 let half = n.div_ceil(2);
                 let (out_a, out_b) = out[..n].split_at_mut(half);

@@ -21,7 +21,7 @@
 use petgraph::graph::NodeIndex;
 
 use super::FeatureError;
-use super::centrality::{Analysis, Link, SceneGraph};
+use super::centrality::{Analysis, Link, SceneGraph, Scratch};
 use super::safety::check_finite;
 use crate::data::windows::{STEP_S, State};
 
@@ -45,30 +45,65 @@ pub fn tie_strength(distance_m: f32) -> f32 {
 pub type Centralities = [f32; CENTRALITIES];
 
 /// Builds the graph of one step and returns every agent's centralities, in the order of
-/// `agents`, which must be sorted by id.
+/// `agents`, which must be sorted by id ([`StepGraph::centralities_into`] with new buffers).
 ///
 /// # Errors
 /// [`FeatureError::NonFinite`] for a NaN or infinite state.
 pub fn step_centralities(agents: &[(u32, State)]) -> Result<Vec<Centralities>, FeatureError> {
-    let (g, degree) = scene_graph(agents)?;
-    let analysis = Analysis::new(&g);
-    let (closeness, betweenness) = analysis.closeness_betweenness();
-    let eigen = analysis.eigenvector();
-    let power = analysis.power();
-    // alpha 0.5 on the normalised adjacency (lambda_max <= 1) always converges.
-    let katz = analysis.katz_below_one(KATZ_ALPHA);
-    Ok((0..agents.len())
-        .map(|k| {
+    let mut out = Vec::new();
+    StepGraph::default().centralities_into(agents, &mut out)?;
+    Ok(out)
+}
+
+/// The graph of a step and the buffers of its centralities, kept from step to step: a feature
+/// cache that keeps one computes its steps without allocating once it has seen its largest scene.
+#[derive(Debug, Clone, Default)]
+pub struct StepGraph {
+    graph: SceneGraph,
+    degree: Vec<u32>,
+    analysis: Analysis,
+    scratch: Scratch,
+    /// Closeness, betweenness, eigenvector, power and Katz of each node.
+    measures: [Vec<f64>; 5],
+}
+
+impl StepGraph {
+    /// Builds the graph of the step whose agents are `agents` (sorted by id) and writes every
+    /// agent's centralities, in that order, into `out` (cleared first).
+    ///
+    /// # Errors
+    /// [`FeatureError::NonFinite`] for a NaN or infinite state; `out` is empty then.
+    pub fn centralities_into(
+        &mut self,
+        agents: &[(u32, State)],
+        out: &mut Vec<Centralities>,
+    ) -> Result<(), FeatureError> {
+        out.clear();
+        scene_graph_into(agents, &mut self.graph, &mut self.degree)?;
+        let n = agents.len();
+        self.analysis.lay_out(&self.graph);
+        let [closeness, betweenness, eigen, power, katz] = &mut self.measures;
+        for m in [&mut *closeness, &mut *betweenness, &mut *eigen, &mut *power, &mut *katz] {
+            m.resize(n, 0.0);
+        }
+        let (a, scratch) = (&self.analysis, &mut self.scratch);
+        a.closeness_betweenness_into(scratch, closeness, betweenness);
+        a.eigenvector_into(scratch, eigen);
+        a.power_into(scratch, power);
+        // alpha 0.5 on the normalised adjacency (lambda_max <= 1) always converges.
+        a.katz_below_one_into(KATZ_ALPHA, scratch, katz);
+        out.extend((0..n).map(|k| {
             [
-                degree[k] as f32,
+                self.degree[k] as f32,
                 closeness[k] as f32,
                 eigen[k] as f32,
                 betweenness[k] as f32,
                 power[k] as f32,
                 katz[k] as f32,
             ]
-        })
-        .collect())
+        }));
+        Ok(())
+    }
 }
 
 /// The dynamic geometric graph of one step: a node per agent in the order of `agents` (sorted by
@@ -77,15 +112,32 @@ pub fn step_centralities(agents: &[(u32, State)]) -> Result<Vec<Centralities>, F
 /// # Errors
 /// [`FeatureError::NonFinite`] for a NaN or infinite state.
 pub fn scene_graph(agents: &[(u32, State)]) -> Result<(SceneGraph, Vec<u32>), FeatureError> {
+    let (mut g, mut degree) = (SceneGraph::default(), Vec::new());
+    scene_graph_into(agents, &mut g, &mut degree)?;
+    Ok((g, degree))
+}
+
+/// [`scene_graph`] into `g` and `degree`, replacing what they held and keeping their capacity.
+///
+/// # Errors
+/// [`FeatureError::NonFinite`] for a NaN or infinite state.
+pub fn scene_graph_into(
+    agents: &[(u32, State)],
+    g: &mut SceneGraph,
+    degree: &mut Vec<u32>,
+) -> Result<(), FeatureError> {
     debug_assert!(agents.windows(2).all(|w| w[0].0 < w[1].0), "agents sorted by id");
     for (id, s) in agents {
         check_finite(*id, s)?;
     }
-    let mut g = SceneGraph::with_capacity(agents.len(), agents.len() * 8);
+    g.clear();
+    g.reserve_nodes(agents.len());
+    g.reserve_edges(agents.len() * 8);
     for _ in agents {
         g.add_node(());
     }
-    let mut degree = vec![0u32; agents.len()];
+    degree.clear();
+    degree.resize(agents.len(), 0);
     for (a, (_, si)) in agents.iter().enumerate() {
         for (b, (_, sj)) in agents.iter().enumerate().skip(a + 1) {
             let (ds, dd) = (si.s - sj.s, si.d - sj.d);
@@ -101,7 +153,7 @@ pub fn scene_graph(agents: &[(u32, State)]) -> Result<(SceneGraph, Vec<u32>), Fe
             }
         }
     }
-    Ok((g, degree))
+    Ok(())
 }
 
 /// BMI, BTI and BCI over a window, `[step][18]`, from the centralities of the window's steps
@@ -174,6 +226,25 @@ mod tests {
         assert_eq!(c[3], [0.0; 6], "an isolated agent has no centrality");
         let triangle = step_centralities(&[(1, at(0.0, 0.0)), (2, at(20.0, 0.0)), (3, at(25.0, 0.0))]).unwrap();
         assert!(triangle.iter().all(|c| c[0] == 2.0));
+    }
+
+    /// A step graph kept across scenes of 60, 5, 0, 1 and 60 agents (in two groups, through
+    /// the two-thread paths and the component search) gives bit for bit what fresh buffers give:
+    /// nothing of a larger scene leaks into a smaller one.
+    #[test]
+    fn kept_buffers_give_the_numbers_of_fresh_ones() {
+        let scene = |n: u32, shift: f32| -> Vec<(u32, State)> {
+            (0..n)
+                .map(|k| (k, at(11.0 * k as f32 + shift + if k >= n / 2 { 40.0 } else { 0.0 }, (k % 3) as f32 * 3.5)))
+                .collect()
+        };
+        let mut kept = StepGraph::default();
+        let mut out = Vec::new();
+        for (n, shift) in [(60, 0.0), (5, 1.5), (0, 0.0), (1, 0.0), (60, 2.5)] {
+            let agents = scene(n, shift);
+            kept.centralities_into(&agents, &mut out).unwrap();
+            assert_eq!(out, step_centralities(&agents).unwrap(), "{n} agents");
+        }
     }
 
     #[test]

@@ -34,7 +34,9 @@ pub enum CentralityError {
     },
 }
 
-/// A scene graph laid out for the measures: built once per step, read by each of them.
+/// A scene graph laid out for the measures: laid out once per step, read by each of them. One
+/// kept from step to step ([`Analysis::lay_out`]) reuses its buffers.
+#[derive(Debug, Clone, Default)]
 pub struct Analysis {
     /// Row `v` of the adjacency is `start[v]..start[v + 1]` in `target`, `length`, `weight`.
     start: Vec<usize>,
@@ -43,92 +45,130 @@ pub struct Analysis {
     weight: Vec<f64>,
     /// The normalised adjacency `D^-1/2 W D^-1/2` at each edge (eigenvalues in [-1, 1]).
     normalised: Vec<f64>,
-    components: Vec<Vec<usize>>,
+    /// Component `c`'s nodes, ascending, are `members[component_start[c]..component_start[c + 1]]`.
+    members: Vec<usize>,
+    component_start: Vec<usize>,
     component_size: Vec<usize>,
     degree: Vec<f64>,
+    /// One node's edges while the layout sorts them; the nodes a component search has seen.
+    row: Vec<(usize, Link)>,
+    seen: Vec<bool>,
+}
+
+/// The buffers of the measures, kept from one graph to the next: once they have seen the
+/// largest graph, computing the measures allocates nothing.
+#[derive(Debug, Clone, Default)]
+pub struct Scratch {
+    /// Brandes' work for each half of the sources.
+    halves: [Half; 2],
+    lanczos: Lanczos,
+    /// Each node's index inside its component.
+    local: Vec<usize>,
+    /// Vectors of the Katz iteration, and row 2 of the adjacency's square for the power measure.
+    vectors: [Vec<f64>; 3],
+    touched: Vec<usize>,
+}
+
+/// One half of Brandes' sources: closeness of its sources and every node's dependency on them.
+#[derive(Debug, Clone, Default)]
+struct Half {
+    paths: ShortestPaths,
+    closeness: Vec<f64>,
+    dependency: Vec<f64>,
 }
 
 impl Analysis {
-    /// Lays out `g`: adjacency rows sorted by neighbour (so every sum runs in the same order on
-    /// every path), connected components, weighted degrees `sum_j w_ij`.
+    /// Lays out `g` (see [`Analysis::lay_out`]).
     pub fn new(g: &SceneGraph) -> Self {
-        let n = g.node_count();
-        let mut a = Analysis {
-            start: Vec::with_capacity(n + 1),
-            target: Vec::new(),
-            length: Vec::new(),
-            weight: Vec::new(),
-            normalised: Vec::new(),
-            components: Vec::new(),
-            component_size: vec![1; n],
-            degree: vec![0.0; n],
-        };
-        let mut edges: Vec<(usize, Link)> = Vec::new();
-        for v in 0..n {
-            a.start.push(a.target.len());
-            edges.clear();
-            edges.extend(g.edges(NodeIndex::new(v)).map(|e| (e.target().index(), *e.weight())));
-            edges.sort_by_key(|(u, _)| *u);
-            for &(u, link) in &edges {
-                a.target.push(u);
-                a.length.push(link.length);
-                a.weight.push(link.weight);
-                a.degree[v] += link.weight;
-            }
-        }
-        a.start.push(a.target.len());
-        a.normalised = (0..n)
-            .flat_map(|v| a.edges(v).map(move |e| (v, e)))
-            .map(|(v, e)| a.weight[e] / (a.degree[v] * a.degree[a.target[e]]).sqrt())
-            .collect();
-        a.components = a.find_components();
-        for c in &a.components {
-            for &v in c {
-                a.component_size[v] = c.len();
-            }
-        }
+        let mut a = Analysis::default();
+        a.lay_out(g);
         a
     }
 
+    /// Lays out `g` in place of the last graph, reusing the buffers: adjacency rows sorted by
+    /// neighbour (so every sum runs in the same order on every path), connected components,
+    /// weighted degrees `sum_j w_ij`.
+    pub fn lay_out(&mut self, g: &SceneGraph) {
+        let n = g.node_count();
+        self.start.clear();
+        self.target.clear();
+        self.length.clear();
+        self.weight.clear();
+        self.degree.clear();
+        self.degree.resize(n, 0.0);
+        for v in 0..n {
+            self.start.push(self.target.len());
+            self.row.clear();
+            self.row.extend(g.edges(NodeIndex::new(v)).map(|e| (e.target().index(), *e.weight())));
+            self.row.sort_unstable_by_key(|(u, _)| *u);
+            for &(u, link) in &self.row {
+                self.target.push(u);
+                self.length.push(link.length);
+                self.weight.push(link.weight);
+                self.degree[v] += link.weight;
+            }
+        }
+        self.start.push(self.target.len());
+        self.normalised.clear();
+        for v in 0..n {
+            for e in self.edges(v) {
+                self.normalised.push(self.weight[e] / (self.degree[v] * self.degree[self.target[e]]).sqrt());
+            }
+        }
+        self.find_components();
+        self.component_size.clear();
+        self.component_size.resize(n, 1);
+        for c in 0..self.component_start.len() - 1 {
+            let members = self.component_start[c]..self.component_start[c + 1];
+            for k in members.clone() {
+                self.component_size[self.members[k]] = members.len();
+            }
+        }
+    }
+
     fn nodes(&self) -> usize {
-        self.start.len() - 1
+        self.start.len().saturating_sub(1)
     }
 
     fn edges(&self, v: usize) -> std::ops::Range<usize> {
         self.start[v]..self.start[v + 1]
     }
 
-    fn find_components(&self) -> Vec<Vec<usize>> {
+    /// Breadth-first search from each node not yet seen, in node order.
+    fn find_components(&mut self) {
         let n = self.nodes();
-        let mut seen = vec![false; n];
-        let mut out = Vec::new();
+        self.seen.clear();
+        self.seen.resize(n, false);
+        self.members.clear();
+        self.component_start.clear();
         for first in 0..n {
-            if seen[first] {
+            if self.seen[first] {
                 continue;
             }
-            seen[first] = true;
-            let mut members = vec![first];
-            let mut k = 0;
-            while k < members.len() {
-                let v = members[k];
+            self.seen[first] = true;
+            let begin = self.members.len();
+            self.component_start.push(begin);
+            self.members.push(first);
+            let mut k = begin;
+            while k < self.members.len() {
+                let v = self.members[k];
                 k += 1;
-                for e in self.edges(v) {
+                for e in self.start[v]..self.start[v + 1] {
                     let u = self.target[e];
-                    if !seen[u] {
-                        seen[u] = true;
-                        members.push(u);
+                    if !self.seen[u] {
+                        self.seen[u] = true;
+                        self.members.push(u);
                     }
                 }
             }
-            members.sort_unstable();
-            out.push(members);
+            self.members[begin..].sort_unstable();
         }
-        out
+        self.component_start.push(self.members.len());
     }
 
     /// Connected components as lists of node indices, in order of their smallest node.
-    pub fn components(&self) -> &[Vec<usize>] {
-        &self.components
+    pub fn components(&self) -> impl Iterator<Item = &[usize]> {
+        self.component_start.windows(2).map(|w| &self.members[w[0]..w[1]])
     }
 
     /// Weighted degrees `sum_j w_ij`.
@@ -136,8 +176,16 @@ impl Analysis {
         &self.degree
     }
 
+    /// Closeness and betweenness, new vectors (see [`Analysis::closeness_betweenness_into`]).
+    pub fn closeness_betweenness(&self) -> (Vec<f64>, Vec<f64>) {
+        let n = self.nodes();
+        let (mut closeness, mut betweenness) = (vec![0.0; n], vec![0.0; n]);
+        self.closeness_betweenness_into(&mut Scratch::default(), &mut closeness, &mut betweenness);
+        (closeness, betweenness)
+    }
+
     /// Closeness and betweenness from one pass of Brandes' algorithm with Dijkstra on edge
-    /// lengths.
+    /// lengths, into `closeness` and `betweenness` (one entry per node).
     ///
     /// - Closeness of `i` in a component of `c` nodes: `(c - 1) / sum_j dist(i, j)` over the
     ///   nodes it reaches (1/m), with the sum floored at 0.1 m per reached node so coincident
@@ -146,39 +194,43 @@ impl Analysis {
     ///   through `i` (Brandes 2001), normalised by the `(c - 1)(c - 2) / 2` pairs, so the centre
     ///   of a star is 1; 0 in components of fewer than 3 nodes.
     ///
-    /// Graphs of [`PARALLEL_NODES`] nodes or more use a second thread for half the sources.
-    pub fn closeness_betweenness(&self) -> (Vec<f64>, Vec<f64>) {
+    /// Graphs of [`PARALLEL_NODES`] nodes or more give half the sources to the process's shared
+    /// helper thread ([`crate::helper::shared`]) when it is free.
+    pub fn closeness_betweenness_into(&self, scratch: &mut Scratch, closeness: &mut [f64], betweenness: &mut [f64]) {
         let n = self.nodes();
         // The sources in two halves, each summing its own dependencies, added in a fixed order:
         // the same numbers whether the halves run on one thread or two.
         let half = n / 2;
-        let (first, second) = if n >= PARALLEL_NODES {
-            std::thread::scope(|scope| {
-                let second = scope.spawn(|| self.paths_from(half..n));
-                let first = self.paths_from(0..half);
-                // A panic of the second half is a bug; it resumes on this thread.
-                (first, second.join().unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
-            })
-        } else {
-            (self.paths_from(0..half), self.paths_from(half..n))
-        };
-        let closeness: Vec<f64> = first.0.iter().zip(&second.0).map(|(a, b)| a + b).collect();
-        let mut betweenness: Vec<f64> = first.1.iter().zip(&second.1).map(|(a, b)| a + b).collect();
-        for (v, b) in betweenness.iter_mut().enumerate() {
+        let [first, second] = &mut scratch.halves;
+        let helper = if n >= PARALLEL_NODES { crate::helper::shared() } else { None };
+        match helper {
+            Some(mut helper) => {
+                helper.join(|| self.paths_from(0..half, first), || self.paths_from(half..n, second));
+            }
+            None => {
+                self.paths_from(0..half, first);
+                self.paths_from(half..n, second);
+            }
+        }
+        for v in 0..n {
+            closeness[v] = first.closeness[v] + second.closeness[v];
             let c = self.component_size[v] as f64;
             // Each unordered pair was counted from both ends.
-            *b = if c >= 3.0 { *b / 2.0 / ((c - 1.0) * (c - 2.0) / 2.0) } else { 0.0 };
+            let b = first.dependency[v] + second.dependency[v];
+            betweenness[v] = if c >= 3.0 { b / 2.0 / ((c - 1.0) * (c - 2.0) / 2.0) } else { 0.0 };
         }
-        (closeness, betweenness)
     }
 
     /// Closeness of each source in `sources` (0 elsewhere) and every node's summed dependency
-    /// on those sources, unnormalised.
-    fn paths_from(&self, sources: std::ops::Range<usize>) -> (Vec<f64>, Vec<f64>) {
+    /// on those sources, unnormalised, into `half`.
+    fn paths_from(&self, sources: std::ops::Range<usize>, half: &mut Half) {
         let n = self.nodes();
-        let mut closeness = vec![0.0; n];
-        let mut dependency = vec![0.0; n];
-        let mut paths = ShortestPaths::new(n, self.target.len());
+        let Half { paths, closeness, dependency } = half;
+        closeness.clear();
+        closeness.resize(n, 0.0);
+        dependency.clear();
+        dependency.resize(n, 0.0);
+        paths.reset(n, self.target.len());
         for s in sources {
             if self.component_size[s] < 2 {
                 continue;
@@ -187,24 +239,32 @@ impl Analysis {
             let reached = paths.order.len() - 1;
             let total: f64 = paths.order.iter().map(|&v| paths.dist[v]).sum();
             closeness[s] = reached as f64 / total.max(0.1 * reached as f64);
-            paths.accumulate(self, s, &mut dependency);
+            paths.accumulate(self, s, dependency);
         }
-        (closeness, dependency)
     }
 
-    /// Eigenvector centrality per component: the principal eigenvector of the tie strengths `W`,
-    /// scaled so the component's most central node is 1; 0 for an isolated node.
+    /// Eigenvector centrality, a new vector (see [`Analysis::eigenvector_into`]).
+    pub fn eigenvector(&self) -> Vec<f64> {
+        let mut out = vec![0.0; self.nodes()];
+        self.eigenvector_into(&mut Scratch::default(), &mut out);
+        out
+    }
+
+    /// Eigenvector centrality per component into `out`: the principal eigenvector of the tie
+    /// strengths `W`, scaled so the component's most central node is 1; 0 for an isolated node.
     ///
     /// Solved per component by Lanczos with full reorthogonalisation ([`principal_eigenvector`]),
     /// which converges to a residual tolerance and is exact once its Krylov space spans the
     /// component. A fixed number of power iterations is not enough: on a lane whose ties weaken
     /// slowly the two largest eigenvalues are `O(1 / n^2)` apart, and 300 iterations left errors
     /// of 0.1 at 40 vehicles.
-    pub fn eigenvector(&self) -> Vec<f64> {
+    pub fn eigenvector_into(&self, scratch: &mut Scratch, out: &mut [f64]) {
         let n = self.nodes();
-        let mut out = vec![0.0; n];
-        let mut local = vec![usize::MAX; n];
-        for c in self.components.iter().filter(|c| c.len() > 1) {
+        out[..n].fill(0.0);
+        let Scratch { lanczos, local, .. } = scratch;
+        local.clear();
+        local.resize(n, usize::MAX);
+        for c in self.components().filter(|c| c.len() > 1) {
             for (k, &v) in c.iter().enumerate() {
                 local[v] = k;
             }
@@ -213,12 +273,11 @@ impl Analysis {
                     y[k] = self.edges(v).map(|e| self.weight[e] * x[local[self.target[e]]]).sum();
                 }
             };
-            let x = principal_eigenvector(c.len(), product);
+            let x = principal_eigenvector(c.len(), product, lanczos);
             for (k, &v) in c.iter().enumerate() {
                 out[v] = x[k];
             }
         }
-        out
     }
 
     /// `y = A x` for the normalised adjacency `A`.
@@ -268,21 +327,34 @@ impl Analysis {
         Ok(self.katz_below_one(alpha))
     }
 
-    /// Katz centrality for an `alpha` in [0, 1): the normalised adjacency's lambda_max is at
-    /// most 1, so such an alpha always converges and needs no eigenvalue estimate (which costs
-    /// more than the centrality itself).
+    /// Katz centrality for an `alpha` in [0, 1), a new vector (see
+    /// [`Analysis::katz_below_one_into`]).
+    pub fn katz_below_one(&self, alpha: f64) -> Vec<f64> {
+        let mut out = vec![0.0; self.nodes()];
+        self.katz_below_one_into(alpha, &mut Scratch::default(), &mut out);
+        out
+    }
+
+    /// Katz centrality for an `alpha` in [0, 1) into `out`: the normalised adjacency's
+    /// lambda_max is at most 1, so such an alpha always converges and needs no eigenvalue
+    /// estimate (which costs more than the centrality itself).
     ///
     /// # Panics
     /// In debug builds, when `alpha` is outside [0, 1).
-    pub fn katz_below_one(&self, alpha: f64) -> Vec<f64> {
+    pub fn katz_below_one_into(&self, alpha: f64, scratch: &mut Scratch, out: &mut [f64]) {
         debug_assert!((0.0..1.0).contains(&alpha), "alpha {alpha} must be in [0, 1)");
         let n = self.nodes();
-        let (mut x, mut ones_plus, mut y) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        let x = &mut out[..n];
+        x.fill(0.0);
+        let [ones_plus, y, _] = &mut scratch.vectors;
+        ones_plus.resize(n, 0.0);
+        y.resize(n, 0.0);
+        let (ones_plus, y) = (&mut ones_plus[..n], &mut y[..n]);
         for _ in 0..MAX_ITERATIONS {
-            ones_plus.iter_mut().zip(&x).for_each(|(o, x)| *o = 1.0 + x);
-            self.normalised_product(&ones_plus, &mut y);
+            ones_plus.iter_mut().zip(x.iter()).for_each(|(o, x)| *o = 1.0 + x);
+            self.normalised_product(ones_plus, y);
             let mut change = 0.0f64;
-            for (x, y) in x.iter_mut().zip(&y) {
+            for (x, y) in x.iter_mut().zip(y.iter()) {
                 let next = alpha * y;
                 change = change.max((next - *x).abs());
                 *x = next;
@@ -291,19 +363,28 @@ impl Analysis {
                 break;
             }
         }
-        x
     }
 
-    /// Power centrality: `sum_{k=1}^{4} (A^k)_ii / k!` on the normalised adjacency `A`, the
-    /// diagonal of `exp(A) - I` cut after the fourth power. Every `|(A^k)_ii| <= 1`, so the terms
-    /// left out add less than `sum_{k >= 5} 1/k! < 0.01`; the cut keeps the cost at one pass over
-    /// each node's two-step neighbourhood instead of matrix powers.
+    /// Power centrality, a new vector (see [`Analysis::power_into`]).
     pub fn power(&self) -> Vec<f64> {
+        let mut out = vec![0.0; self.nodes()];
+        self.power_into(&mut Scratch::default(), &mut out);
+        out
+    }
+
+    /// Power centrality into `out`: `sum_{k=1}^{4} (A^k)_ii / k!` on the normalised adjacency
+    /// `A`, the diagonal of `exp(A) - I` cut after the fourth power. Every `|(A^k)_ii| <= 1`, so
+    /// the terms left out add less than `sum_{k >= 5} 1/k! < 0.01`; the cut keeps the cost at one
+    /// pass over each node's two-step neighbourhood instead of matrix powers.
+    pub fn power_into(&self, scratch: &mut Scratch, out: &mut [f64]) {
         let n = self.nodes();
-        let mut out = vec![0.0; n];
-        let mut row2 = vec![0.0f64; n];
-        let mut touched = Vec::new();
-        for (i, out_i) in out.iter_mut().enumerate() {
+        let [_, _, row2] = &mut scratch.vectors;
+        row2.clear();
+        row2.resize(n, 0.0);
+        let touched = &mut scratch.touched;
+        touched.clear();
+        for (i, out_i) in out[..n].iter_mut().enumerate() {
+            *out_i = 0.0;
             if self.degree[i] <= 0.0 {
                 continue;
             }
@@ -323,17 +404,16 @@ impl Analysis {
             let a3: f64 = self.edges(i).map(|e| row2[self.target[e]] * self.normalised[e]).sum();
             let a4: f64 = touched.iter().map(|&j| row2[j] * row2[j]).sum();
             *out_i = a2 / 2.0 + a3 / 6.0 + a4 / 24.0;
-            for &j in &touched {
+            for &j in touched.iter() {
                 row2[j] = 0.0;
             }
             touched.clear();
         }
-        out
     }
 }
 
 /// Graphs of at least this many nodes run the two halves of Brandes' sources on two threads:
-/// below it, starting a thread costs more than half the work.
+/// below it, waking the helper costs more than half the work.
 const PARALLEL_NODES: usize = 48;
 
 /// Two shortest paths whose lengths differ by at most this (metres) are taken as equally short.
@@ -341,6 +421,7 @@ const TIE_M: f64 = 1e-9;
 
 /// The buffers of Brandes' algorithm from one source, sized once per graph and reused for every
 /// source: Dijkstra's distances, path counts and predecessors, then the dependencies.
+#[derive(Debug, Clone, Default)]
 struct ShortestPaths {
     dist: Vec<f64>,
     /// Shortest paths from the source.
@@ -357,17 +438,17 @@ struct ShortestPaths {
 }
 
 impl ShortestPaths {
-    fn new(nodes: usize, arcs: usize) -> Self {
-        ShortestPaths {
-            dist: vec![f64::INFINITY; nodes],
-            sigma: vec![0.0; nodes],
-            delta: vec![0.0; nodes],
-            settled: vec![false; nodes],
-            preds: vec![0; arcs],
-            pred_count: vec![0; nodes],
-            order: Vec::with_capacity(nodes),
-            heap: NodeHeap::new(nodes),
-        }
+    /// Sizes the buffers for a graph of `nodes` nodes and `arcs` directed edges.
+    fn reset(&mut self, nodes: usize, arcs: usize) {
+        self.dist.resize(nodes, f64::INFINITY);
+        self.sigma.resize(nodes, 0.0);
+        self.delta.resize(nodes, 0.0);
+        self.settled.resize(nodes, false);
+        self.preds.resize(arcs, 0);
+        self.pred_count.resize(nodes, 0);
+        self.order.clear();
+        self.order.reserve(nodes);
+        self.heap.reset(nodes);
     }
 
     /// Dijkstra from `s` on the edge lengths of `a`, counting shortest paths and keeping
@@ -421,6 +502,7 @@ impl ShortestPaths {
 
 /// A binary min-heap of node indices keyed by `(distance, index)`, holding each node at most
 /// once: a shorter distance moves a node up where it is (Dijkstra's decrease-key).
+#[derive(Debug, Clone, Default)]
 struct NodeHeap {
     heap: Vec<usize>,
     /// Where each node is in `heap`; `usize::MAX` when it is not there.
@@ -428,8 +510,12 @@ struct NodeHeap {
 }
 
 impl NodeHeap {
-    fn new(nodes: usize) -> Self {
-        NodeHeap { heap: Vec::with_capacity(nodes), position: vec![usize::MAX; nodes] }
+    /// Empties the heap for a graph of `nodes` nodes.
+    fn reset(&mut self, nodes: usize) {
+        self.heap.clear();
+        self.heap.reserve(nodes);
+        self.position.clear();
+        self.position.resize(nodes, usize::MAX);
     }
 
     fn less(dist: &[f64], a: usize, b: usize) -> bool {
@@ -505,7 +591,7 @@ impl NodeHeap {
 
 /// The principal eigenvector of a symmetric `n x n` matrix with non-negative entries whose
 /// graph is connected (its Perron vector, unique and positive), given as the product
-/// `product(x, y)`: `y = W x`. Scaled so its largest entry is 1.
+/// `product(x, y)`: `y = W x`. Scaled so its largest entry is 1; in `lz`'s buffers.
 ///
 /// Lanczos from the uniform vector (which overlaps the Perron vector, as every positive vector
 /// does), reorthogonalised twice against every earlier basis vector so the basis stays
@@ -517,29 +603,37 @@ impl NodeHeap {
 /// when the Krylov space is invariant (`beta` vanishes), at the latest after `n` steps, where
 /// the space is the whole component and the answer exact. The residual is tested every
 /// [`CHECK_EVERY`] steps.
-fn principal_eigenvector(n: usize, product: impl Fn(&[f64], &mut [f64])) -> Vec<f64> {
-    let mut basis: Vec<f64> = Vec::with_capacity(n * n.min(64));
-    let mut alpha: Vec<f64> = Vec::new();
-    let mut beta: Vec<f64> = Vec::new();
-    let mut w = vec![0.0; n];
+fn principal_eigenvector(n: usize, product: impl Fn(&[f64], &mut [f64]), lz: &mut Lanczos) -> &[f64] {
+    let Lanczos { basis, alpha, beta, w, ritz, x } = lz;
+    basis.clear();
+    // Room for every step the component can take, so the steps never reallocate.
+    basis.reserve(n * n);
+    alpha.clear();
+    alpha.reserve(n);
+    beta.clear();
+    beta.reserve(n);
+    ritz.reserve(n);
+    w.clear();
+    w.resize(n, 0.0);
     basis.extend(std::iter::repeat_n(1.0 / (n as f64).sqrt(), n));
-    let mut ritz = vec![1.0];
+    ritz.clear();
+    ritz.push(1.0);
     for j in 0..n {
-        product(&basis[j * n..(j + 1) * n], &mut w);
-        alpha.push(dot(&w, &basis[j * n..(j + 1) * n]));
+        product(&basis[j * n..(j + 1) * n], w);
+        alpha.push(dot(w, &basis[j * n..(j + 1) * n]));
         for _ in 0..2 {
             for i in 0..=j {
                 let q = &basis[i * n..(i + 1) * n];
-                let c = dot(&w, q);
+                let c = dot(w, q);
                 w.iter_mut().zip(q).for_each(|(w, q)| *w -= c * q);
             }
         }
-        let b = dot(&w, &w).sqrt();
-        let scale = alpha.iter().chain(&beta).fold(0.0f64, |m, v| m.max(v.abs()));
+        let b = dot(w, w).sqrt();
+        let scale = alpha.iter().chain(beta.iter()).fold(0.0f64, |m, v| m.max(v.abs()));
         let invariant = b <= f64::EPSILON * scale;
         if j + 1 == n || invariant || j % CHECK_EVERY == CHECK_EVERY - 1 {
-            let theta = largest_eigenvalue(&alpha, &beta);
-            ritz = ritz_vector(&alpha, &beta, theta);
+            let theta = largest_eigenvalue(alpha, beta);
+            ritz_vector(alpha, beta, theta, ritz);
             let residual = b * ritz[j].abs();
             if j + 1 == n || invariant || residual <= EIGEN_TOLERANCE * scale.max(theta.abs()) {
                 break;
@@ -548,7 +642,8 @@ fn principal_eigenvector(n: usize, product: impl Fn(&[f64], &mut [f64])) -> Vec<
         beta.push(b);
         basis.extend(w.iter().map(|w| w / b));
     }
-    let mut x = vec![0.0; n];
+    x.clear();
+    x.resize(n, 0.0);
     for (i, s) in ritz.iter().enumerate() {
         x.iter_mut().zip(&basis[i * n..(i + 1) * n]).for_each(|(x, q)| *x += s * q);
     }
@@ -560,6 +655,18 @@ fn principal_eigenvector(n: usize, product: impl Fn(&[f64], &mut [f64])) -> Vec<
         x.iter_mut().for_each(|v| *v /= max);
     }
     x
+}
+
+/// The buffers of [`principal_eigenvector`]: the Krylov basis (`[steps, n]`), the tridiagonal's
+/// diagonal and off-diagonal, the next direction, the Ritz vector and the answer.
+#[derive(Debug, Clone, Default)]
+struct Lanczos {
+    basis: Vec<f64>,
+    alpha: Vec<f64>,
+    beta: Vec<f64>,
+    w: Vec<f64>,
+    ritz: Vec<f64>,
+    x: Vec<f64>,
 }
 
 /// Lanczos steps between two convergence tests: a test (the Ritz value by bisection) costs more
@@ -624,10 +731,11 @@ fn largest_eigenvalue(alpha: &[f64], beta: &[f64]) -> f64 {
 
 /// The unit eigenvector of the symmetric tridiagonal for its eigenvalue `theta`, from the last
 /// row up: `s_last = 1`, then each row `beta_{k-1} s_{k-1} + alpha_k s_k + beta_k s_{k+1} =
-/// theta s_k` gives `s_{k-1}`. Rescaled as it grows so it cannot overflow.
-fn ritz_vector(alpha: &[f64], beta: &[f64], theta: f64) -> Vec<f64> {
+/// theta s_k` gives `s_{k-1}`. Rescaled as it grows so it cannot overflow. Into `s`.
+fn ritz_vector(alpha: &[f64], beta: &[f64], theta: f64, s: &mut Vec<f64>) {
     let m = alpha.len();
-    let mut s = vec![0.0; m];
+    s.clear();
+    s.resize(m, 0.0);
     s[m - 1] = 1.0;
     for k in (1..m).rev() {
         let next = if k + 1 < m { beta[k] * s[k + 1] } else { 0.0 };
@@ -636,9 +744,8 @@ fn ritz_vector(alpha: &[f64], beta: &[f64], theta: f64) -> Vec<f64> {
             s.iter_mut().for_each(|v| *v *= 1e-150);
         }
     }
-    let norm = dot(&s, &s).sqrt();
+    let norm = dot(s, s).sqrt();
     s.iter_mut().for_each(|v| *v /= norm);
-    s
 }
 
 /// Iterations of the power methods at most, and their tolerance on the max-norm change of the
@@ -827,6 +934,6 @@ mod tests {
     #[test]
     fn components_are_found() {
         let g = graph(5, &[(0, 1, 1.0), (3, 4, 1.0)]);
-        assert_eq!(Analysis::new(&g).components(), [vec![0, 1], vec![2], vec![3, 4]]);
+        assert_eq!(Analysis::new(&g).components().collect::<Vec<_>>(), [&[0, 1][..], &[2], &[3, 4]]);
     }
 }

@@ -3,9 +3,14 @@
 //! [`OnlineFeatures`] takes one scene per 5 Hz step. For that step it builds the step's graph once
 //! (all agents) and appends every agent's state and centralities to its ring of the last
 //! [`STEPS_KEPT`] steps: work independent of the history length, dominated by the step's
-//! shortest paths (about agents x edges, see `perf/benches/features.rs`). It also computes, once per agent, the features that do not depend on the target
-//! ([`OwnFeatures`]), which every window holding the agent shares. A window is then assembled
-//! from the rings of the target and its grid neighbours.
+//! shortest paths (about agents x edges, see `perf/benches/features.rs`). It also computes,
+//! once per agent, the features that do not depend on the target ([`OwnFeatures`]), which every
+//! window holding the agent shares. A window is then assembled from the rings of the target and
+//! its grid neighbours.
+//!
+//! Every buffer is kept from step to step (the step's [`StepGraph`], the rings of agents that
+//! left, the scenes being sorted and filled): once a cache has seen its largest scene, or was
+//! made [`OnlineFeatures::with_capacity`] for it, a step allocates nothing.
 //!
 //! Missed perception frames: when the step jumps by up to [`MAX_GAP_STEPS`] + 1, every agent seen
 //! both before and after the gap is filled in by linear interpolation, and the filled steps get
@@ -14,7 +19,7 @@
 
 use std::collections::{HashMap, VecDeque};
 
-use super::behaviour::{Centralities, step_centralities};
+use super::behaviour::{Centralities, StepGraph};
 use super::safety::check_finite;
 use super::{AgentSteps, FeatureError, OwnFeatures, SLOTS, STEPS_KEPT, SlotFeatures, WindowFeatures, assemble};
 use crate::data::windows::{GRID_COLUMNS, HISTORY, State, neighbour_grid};
@@ -37,12 +42,37 @@ pub struct OnlineFeatures {
     /// For each agent of `current`, in the same order: its steps at the last step and the
     /// features that do not depend on the target, shared by every window that holds it.
     own: Vec<(AgentSteps, OwnFeatures)>,
+    /// Buffers kept from step to step, so that a step allocates nothing once the cache has seen
+    /// its largest scene: the step's graph and centralities, the next scene, the scenes that
+    /// fill a gap, the rings of agents that left and the ids leaving.
+    graph: StepGraph,
+    centralities: Vec<Centralities>,
+    scene: Vec<(u32, State)>,
+    before: Vec<(u32, State)>,
+    filled: Vec<(u32, State)>,
+    spare_rings: Vec<Ring>,
+    leaving: Vec<u32>,
 }
 
 impl OnlineFeatures {
     /// An empty cache.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// An empty cache with room for scenes of `agents` agents (and as many again that left
+    /// within the kept steps), so that it does not grow while serving them.
+    pub fn with_capacity(agents: usize) -> Self {
+        let mut cache = Self::default();
+        cache.agents.reserve(2 * agents);
+        cache.spare_rings.reserve(2 * agents);
+        cache.leaving.reserve(2 * agents);
+        for buffer in [&mut cache.current, &mut cache.scene, &mut cache.before, &mut cache.filled] {
+            buffer.reserve(agents);
+        }
+        cache.own.reserve(agents);
+        cache.centralities.reserve(agents);
+        cache
     }
 
     /// The last step observed.
@@ -73,33 +103,46 @@ impl OnlineFeatures {
         for (id, s) in agents {
             check_finite(*id, s)?;
         }
-        let mut now: Vec<(u32, State)> = agents.to_vec();
-        now.sort_by_key(|(id, _)| *id);
+        let mut now = std::mem::take(&mut self.scene);
+        now.clear();
+        now.extend_from_slice(agents);
+        // Ids are unique in a scene: an unstable sort (which needs no buffer) orders them the same.
+        now.sort_unstable_by_key(|(id, _)| *id);
         if let Some(last) = self.last_step.filter(|&l| step - l > 1 && step - l - 1 <= MAX_GAP_STEPS) {
-            let before: Vec<(u32, State)> = now
-                .iter()
-                .filter_map(|(id, _)| {
-                    let ring = self.agents.get(id)?;
-                    let &(s, state, _) = ring.steps.back()?;
-                    (s == last).then_some((*id, state))
-                })
-                .collect();
+            let mut before = std::mem::take(&mut self.before);
+            before.clear();
+            before.extend(now.iter().filter_map(|(id, _)| {
+                let ring = self.agents.get(id)?;
+                let &(s, state, _) = ring.steps.back()?;
+                (s == last).then_some((*id, state))
+            }));
+            let mut filled = std::mem::take(&mut self.filled);
             for k in last + 1..step {
                 let w = (k - last) as f32 / (step - last) as f32;
-                let filled: Vec<(u32, State)> = before
-                    .iter()
-                    .map(|(id, b)| {
-                        let after = now.iter().find(|(j, _)| j == id).map(|(_, s)| s).unwrap_or(b);
-                        (*id, b.lerp(after, w))
-                    })
-                    .collect();
+                filled.clear();
+                filled.extend(before.iter().map(|(id, b)| {
+                    let after = now.iter().find(|(j, _)| j == id).map(|(_, s)| s).unwrap_or(b);
+                    (*id, b.lerp(after, w))
+                }));
                 self.push(k, &filled)?;
             }
+            (self.before, self.filled) = (before, filled);
         }
         self.push(step, &now)?;
-        self.current = now;
-        // Agents unseen for longer than the kept steps can no longer be in any window.
-        self.agents.retain(|_, ring| ring.steps.back().is_some_and(|(s, _, _)| step - s < STEPS_KEPT as i64));
+        // The old scene's buffer takes the next one.
+        std::mem::swap(&mut self.current, &mut now);
+        self.scene = now;
+        // Agents unseen for longer than the kept steps can no longer be in any window; their
+        // rings are kept for the agents that come.
+        self.leaving.clear();
+        let gone = |ring: &Ring| ring.steps.back().is_none_or(|(s, _, _)| step - s >= STEPS_KEPT as i64);
+        self.leaving.extend(self.agents.iter().filter(|(_, ring)| gone(ring)).map(|(id, _)| *id));
+        for id in &self.leaving {
+            if let Some(mut ring) = self.agents.remove(id) {
+                ring.steps.clear();
+                self.spare_rings.push(ring);
+            }
+        }
         self.own.clear();
         for &(id, _) in &self.current {
             // Every agent of the scene was just pushed, so it has steps.
@@ -115,13 +158,17 @@ impl OnlineFeatures {
     }
 
     fn push(&mut self, step: i64, agents: &[(u32, State)]) -> Result<(), FeatureError> {
-        let centralities = step_centralities(agents)?;
-        for ((id, state), c) in agents.iter().zip(centralities) {
-            let ring = self.agents.entry(*id).or_insert_with(|| Ring { steps: VecDeque::with_capacity(STEPS_KEPT) });
+        self.graph.centralities_into(agents, &mut self.centralities)?;
+        for ((id, state), c) in agents.iter().zip(&self.centralities) {
+            let spare = &mut self.spare_rings;
+            let ring = self
+                .agents
+                .entry(*id)
+                .or_insert_with(|| spare.pop().unwrap_or_else(|| Ring { steps: VecDeque::with_capacity(STEPS_KEPT) }));
             if ring.steps.len() == STEPS_KEPT {
                 ring.steps.pop_front();
             }
-            ring.steps.push_back((step, *state, c));
+            ring.steps.push_back((step, *state, *c));
         }
         self.last_step = Some(step);
         Ok(())

@@ -21,7 +21,12 @@ pub struct StreamFeatures {
     features: OnlineFeatures,
     /// Offset of this stream's grid: step `k` is the time `phase_ns + k * 0.2 s`.
     phase_ns: u64,
-    previous: Option<(u64, Vec<(u32, State)>)>,
+    /// The last frame's time on the stream's grid, and its agents sorted by id.
+    previous_ns: Option<u64>,
+    previous: Vec<(u32, State)>,
+    /// Buffers kept from frame to frame: the frame's agents sorted, an interpolated scene.
+    now: Vec<(u32, State)>,
+    scene: Vec<(u32, State)>,
     max_gap_ns: u64,
 }
 
@@ -40,7 +45,10 @@ impl StreamFeatures {
         Self {
             features: OnlineFeatures::new(),
             phase_ns: phase_ns % STEP_NS,
-            previous: None,
+            previous_ns: None,
+            previous: Vec::new(),
+            now: Vec::new(),
+            scene: Vec::new(),
             max_gap_ns: frame_period_ns.saturating_mul(3) / 2,
         }
     }
@@ -52,6 +60,16 @@ impl StreamFeatures {
         // Fractional parts of k / phi, scaled to the step.
         let fraction = u64::from(stream_id).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32;
         (fraction * STEP_NS) >> 32
+    }
+
+    /// Room for frames of `agents` agents (see [`OnlineFeatures::with_capacity`]), so that the
+    /// cache does not grow while serving them.
+    pub fn with_capacity(mut self, agents: usize) -> Self {
+        self.features = OnlineFeatures::with_capacity(agents);
+        for buffer in [&mut self.previous, &mut self.now, &mut self.scene] {
+            buffer.reserve(agents);
+        }
+        self
     }
 
     /// The 5 Hz cache.
@@ -70,45 +88,47 @@ impl StreamFeatures {
     pub fn observe(&mut self, t_ns: u64, agents: &[(u32, State)]) -> Result<usize, FeatureError> {
         // On the stream's own grid: its phase is time zero.
         let t_ns = t_ns.saturating_sub(self.phase_ns);
-        if let Some((t_prev, _)) = self.previous.as_ref().filter(|(p, _)| t_ns <= *p) {
+        if let Some(t_prev) = self.previous_ns.filter(|&p| t_ns <= p) {
             let ms = |ns: u64| (ns / 1_000_000) as i64;
             let phase = self.phase_ns;
-            return Err(FeatureError::TimeBackwards { previous: ms(*t_prev + phase), got: ms(t_ns + phase) });
+            return Err(FeatureError::TimeBackwards { previous: ms(t_prev + phase), got: ms(t_ns + phase) });
         }
         for (id, s) in agents {
             super::safety::check_finite(*id, s)?;
         }
-        let mut now = agents.to_vec();
-        now.sort_by_key(|(id, _)| *id);
+        self.now.clear();
+        self.now.extend_from_slice(agents);
+        // Ids are unique in a frame: an unstable sort (which needs no buffer) orders them the same.
+        self.now.sort_unstable_by_key(|(id, _)| *id);
         let last_k = t_ns / STEP_NS;
-        let first_k = match &self.previous {
-            Some((t_prev, _)) => t_prev / STEP_NS + 1,
+        let first_k = match self.previous_ns {
+            Some(t_prev) => t_prev / STEP_NS + 1,
             None => t_ns.div_ceil(STEP_NS),
         };
         let mut steps = 0;
         for k in first_k..=last_k {
             let t = k * STEP_NS;
             if t == t_ns {
-                self.features.observe(k as i64, &now)?;
+                self.features.observe(k as i64, &self.now)?;
                 steps += 1;
                 continue;
             }
-            let Some((t_prev, before)) = &self.previous else { continue };
+            let Some(t_prev) = self.previous_ns else { continue };
             if t_ns - t_prev > self.max_gap_ns {
                 continue;
             }
             let w = ((t - t_prev) as f64 / (t_ns - t_prev) as f64) as f32;
-            let scene: Vec<(u32, State)> = before
-                .iter()
-                .filter_map(|(id, b)| {
-                    let after = &now[now.binary_search_by_key(id, |(j, _)| *j).ok()?].1;
-                    Some((*id, b.lerp(after, w)))
-                })
-                .collect();
-            self.features.observe(k as i64, &scene)?;
+            let now = &self.now;
+            self.scene.clear();
+            self.scene.extend(self.previous.iter().filter_map(|(id, b)| {
+                let after = &now[now.binary_search_by_key(id, |(j, _)| *j).ok()?].1;
+                Some((*id, b.lerp(after, w)))
+            }));
+            self.features.observe(k as i64, &self.scene)?;
             steps += 1;
         }
-        self.previous = Some((t_ns, now));
+        self.previous_ns = Some(t_ns);
+        std::mem::swap(&mut self.previous, &mut self.now);
         Ok(steps)
     }
 }

@@ -37,7 +37,7 @@ const DELTAS_AT: usize = BEHAVIOUR_AT + BEHAVIOUR_FEATURES;
 const RELATIVE_AT: usize = DELTAS_AT + PRIORITY_FEATURES;
 
 /// One window as the network reads it.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct Sample {
     /// Agents stored: the target first, then neighbours by distance.
     pub agents: usize,
@@ -96,26 +96,46 @@ impl Sample {
         future: &[Option<State>; FUTURE],
         maneuver: usize,
     ) -> Sample {
+        let mut sample = Sample::default();
+        sample.fill_from_slots(slots, target_history, future, maneuver);
+        sample
+    }
+
+    /// [`Sample::from_slots`] into `self`, reusing its buffers: a server's samples allocate
+    /// nothing once each has held a full window. `slots` holds at most [`SLOTS`] entries, the
+    /// target first.
+    pub fn fill_from_slots(
+        &mut self,
+        slots: &[(u32, SlotFeatures)],
+        target_history: &[Option<State>; HISTORY],
+        future: &[Option<State>; FUTURE],
+        maneuver: usize,
+    ) {
         let now = HISTORY - 1;
         let distance = |i: usize| slots[i].1.relative[now][0].hypot(slots[i].1.relative[now][1]);
-        let mut neighbours: Vec<usize> = (1..slots.len()).collect();
-        neighbours.sort_by(|&a, &b| distance(a).total_cmp(&distance(b)));
-        neighbours.truncate(MAX_NEIGHBOURS);
-        let chosen: Vec<usize> = std::iter::once(0).chain(neighbours).collect();
-        let mut steps = Vec::with_capacity(chosen.len() * HISTORY * STEP_VALUES);
-        for &i in &chosen {
-            let f = &slots[i].1;
+        // The neighbours by distance, ties in slot order (a stable sort, on the stack).
+        let others = slots.len().saturating_sub(1).min(SLOTS - 1);
+        let mut order = [0usize; SLOTS - 1];
+        order.iter_mut().enumerate().for_each(|(k, o)| *o = k + 1);
+        order[..others].sort_by(|&a, &b| distance(a).total_cmp(&distance(b)));
+        self.vehicles.clear();
+        self.vehicles.reserve(MAX_AGENTS);
+        self.steps.clear();
+        self.steps.reserve(MAX_AGENTS * HISTORY * STEP_VALUES);
+        for i in std::iter::once(0).chain(order[..others.min(MAX_NEIGHBOURS)].iter().copied()) {
+            let (vehicle, f) = &slots[i];
+            self.vehicles.push(*vehicle);
             for k in 0..HISTORY {
-                steps.push(f.present[k]);
-                steps.extend_from_slice(&f.safety[k]);
-                steps.extend_from_slice(&f.behaviour[k]);
-                steps.extend_from_slice(&f.deltas[k]);
-                steps.extend_from_slice(&f.relative[k]);
+                self.steps.push(f.present[k]);
+                self.steps.extend_from_slice(&f.safety[k]);
+                self.steps.extend_from_slice(&f.behaviour[k]);
+                self.steps.extend_from_slice(&f.deltas[k]);
+                self.steps.extend_from_slice(&f.relative[k]);
             }
         }
-        let vehicles = chosen.iter().map(|&i| slots[i].0).collect();
-        let (target_history, future) = history_and_future(target_history, future);
-        Sample { agents: chosen.len(), vehicles, steps, target_history, future, maneuver }
+        self.agents = self.vehicles.len();
+        (self.target_history, self.future) = history_and_future(target_history, future);
+        self.maneuver = maneuver;
     }
 
     pub(crate) fn value(&self, agent: usize, step: usize, at: usize) -> f32 {

@@ -4,11 +4,23 @@
 //! which the frame loop must not).
 //!
 //! The helper sleeps on a condition variable between jobs, so it costs no CPU while the server
-//! waits for frames.
+//! waits for frames. The engine keeps one of its own; the feature engine's shortest paths borrow
+//! the process's [`shared`] one.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, OnceLock, PoisonError, TryLockError};
 use std::thread::JoinHandle;
+
+thread_local! {
+    /// Set on every helper thread, for [`on_helper_thread`].
+    static ON_HELPER: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Whether the calling thread is a [`Helper`]'s: lets a profiler or a test's counting allocator
+/// see the work helpers do for other threads.
+pub fn on_helper_thread() -> bool {
+    ON_HELPER.with(std::cell::Cell::get)
+}
 
 /// A job with its lifetime erased; [`Helper::join`] keeps the borrow alive until it has run.
 struct Job(*mut (dyn FnMut() + Send + 'static));
@@ -42,7 +54,7 @@ impl State {
     }
 }
 
-/// A second thread for the engine.
+/// A second thread for the engine and the feature engine.
 pub struct Helper {
     state: Arc<State>,
     thread: Option<JoinHandle<()>>,
@@ -55,14 +67,15 @@ impl std::fmt::Debug for Helper {
 }
 
 impl Helper {
-    /// Starts the thread (named `cogtraj-engine`).
+    /// Starts the thread (named `cogtraj-helper`).
     ///
     /// # Errors
     /// When the operating system cannot start a thread.
     pub fn new() -> std::io::Result<Helper> {
         let state = Arc::new(State { slot: Mutex::new(Slot::Idle), changed: Condvar::new() });
         let shared = Arc::clone(&state);
-        let thread = std::thread::Builder::new().name("cogtraj-engine".into()).spawn(move || {
+        let thread = std::thread::Builder::new().name("cogtraj-helper".into()).spawn(move || {
+            ON_HELPER.with(|on| on.set(true));
             let mut slot = shared.lock();
             loop {
                 match std::mem::replace(&mut *slot, Slot::Running) {
@@ -86,11 +99,11 @@ impl Helper {
     }
 
     /// Runs `here` on the calling thread and `there` on the helper, and returns when both have
-    /// finished.
+    /// finished. (`&mut`: one job at a time.)
     ///
     /// # Panics
     /// When either job panicked.
-    pub fn join(&self, here: impl FnOnce(), mut there: impl FnMut() + Send) {
+    pub fn join(&mut self, here: impl FnOnce(), mut there: impl FnMut() + Send) {
         let job: *mut (dyn FnMut() + Send + '_) = &mut there;
         // SAFETY: only the lifetime is erased; the guard below does not return (or unwind) past
         // this frame before the helper has finished with `there`.
@@ -103,7 +116,7 @@ impl Helper {
         let finished = Finished(&self.state);
         here();
         if finished.wait() {
-            panic!("the engine's helper thread panicked");
+            panic!("the helper thread's job panicked");
         }
     }
 }
@@ -147,13 +160,35 @@ impl Drop for Helper {
     }
 }
 
+/// The process's shared helper, started at its first use, for work that may use a second core
+/// but has no thread of its own (the feature engine's shortest paths); `None` while another
+/// thread holds it or when no thread could be started, and the caller then does both halves
+/// itself. Holding the guard allocates nothing.
+pub fn shared() -> Option<MutexGuard<'static, Helper>> {
+    static SHARED: OnceLock<Option<Mutex<Helper>>> = OnceLock::new();
+    let helper = SHARED
+        .get_or_init(|| {
+            Helper::new()
+                .inspect_err(|error| tracing::warn!(%error, "the shared helper thread did not start; one thread"))
+                .ok()
+                .map(Mutex::new)
+        })
+        .as_ref()?;
+    match helper.try_lock() {
+        Ok(guard) => Some(guard),
+        // The helper's state survives a panicked job (`join` resumes the panic in its caller).
+        Err(TryLockError::Poisoned(poisoned)) => Some(poisoned.into_inner()),
+        Err(TryLockError::WouldBlock) => None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
     fn both_jobs_run_and_their_writes_are_seen_after_the_join() {
-        let helper = Helper::new().unwrap();
+        let mut helper = Helper::new().unwrap();
         for round in 0..100u64 {
             let (mut a, mut b) = (0u64, 0u64);
             helper.join(|| a = round, || b = round * 2);
@@ -163,11 +198,29 @@ mod tests {
 
     #[test]
     fn a_panic_on_the_helper_reaches_the_caller_and_the_helper_goes_on() {
-        let helper = Helper::new().unwrap();
+        let mut helper = Helper::new().unwrap();
         let result = catch_unwind(AssertUnwindSafe(|| helper.join(|| {}, || panic!("job"))));
         assert!(result.is_err());
         let mut b = 0;
         helper.join(|| {}, || b = 1);
         assert_eq!(b, 1);
+    }
+
+    /// The shared helper goes to one holder at a time; the others are told to work alone.
+    #[test]
+    fn the_shared_helper_has_one_holder_at_a_time() {
+        // Other tests of this process may hold it for a moment.
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        let mut first = loop {
+            if let Some(helper) = shared() {
+                break helper;
+            }
+            assert!(std::time::Instant::now() < deadline, "the shared helper never became free");
+            std::thread::yield_now();
+        };
+        assert!(shared().is_none(), "held by `first`");
+        let (mut a, mut b) = (0, 0);
+        first.join(|| a = 1, || b = 2);
+        assert_eq!((a, b), (1, 2));
     }
 }
