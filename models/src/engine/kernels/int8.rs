@@ -6,7 +6,7 @@
 //! instruction below can saturate, and every path gives the same integers:
 //! - AVX-512 VNNI: `vpdpbusd` multiplies unsigned by signed bytes, so the row is shifted to
 //!   `q_x + 128` and `128 sum_k q_n[k]` (kept per column) is subtracted once;
-//! - AVX2: `vpmaddubsw(|q_n|, q_x sign(q_n))` gives pairs of at most `2 * 127 * 127` (no i16
+//! - AVX2: `vpmaddubsw(|q_x|, q_n sign(q_x))` gives pairs of at most `2 * 127 * 127` (no i16
 //!   saturation), `vpmaddwd` with ones sums them into i32;
 //! - portable: plain i32 loops.
 //!
@@ -99,6 +99,11 @@ pub fn quantize_rows(isa: Isa, x: &[f32], k: usize, q: &mut [i8], scales: &mut [
         // SAFETY: `Isa::detect` chose this only where the CPU has the features.
         return unsafe { x86::quantize_rows_avx512(x, k, q, scales) };
     }
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx2 {
+        // SAFETY: as above.
+        return unsafe { x86::quantize_rows_avx2(x, k, q, scales) };
+    }
     dispatch!(isa, (x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
         let padded = k.div_ceil(4) * 4;
         for ((row, qr), s) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(scales.iter_mut()) {
@@ -115,8 +120,8 @@ pub fn quantize_rows(isa: Isa, x: &[f32], k: usize, q: &mut [i8], scales: &mut [
 }
 
 /// `out [rows, n] = (q [rows, k4 * 4] · W) * scales_x * scales_w + bias`, from rows quantised
-/// by [`quantize_rows`]. `acc` is scratch of at least `rows * n16` i32 (unused on AVX-512 VNNI,
-/// whose kernel keeps the sums in registers and scales them as it stores).
+/// by [`quantize_rows`]. `acc` is scratch of at least `rows * n16` i32 for the portable path
+/// (the AVX-512 VNNI and AVX2 kernels keep the sums in registers and scale them as they store).
 ///
 /// # Panics
 /// If the lengths do not fit.
@@ -129,16 +134,14 @@ pub fn matmul(isa: Isa, q: &[i8], row_scales: &[f32], w: &QuantWeights, out: &mu
         // SAFETY: `Isa::detect` chose this only where the CPU has the features.
         return unsafe { x86::matmul_vnni(q, row_scales, w, out) };
     }
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx2 {
+        // SAFETY: as above.
+        return unsafe { x86::matmul_avx2(q, row_scales, w, out) };
+    }
     assert!(acc.len() >= rows * n16, "int8 matmul scratch");
     for r in 0..rows {
-        let qr = &q[r * k4 * 4..(r + 1) * k4 * 4];
-        let acc = &mut acc[r * n16..(r + 1) * n16];
-        match isa {
-            // SAFETY: as above.
-            #[cfg(target_arch = "x86_64")]
-            Isa::Avx2 => unsafe { x86::row_avx2(qr, w, acc) },
-            _ => row_portable(qr, w, acc),
-        }
+        row_portable(&q[r * k4 * 4..(r + 1) * k4 * 4], w, &mut acc[r * n16..(r + 1) * n16]);
     }
     let (scales, bias) = (&w.scales[..n], &w.bias[..n]);
     dispatch!(isa, (acc: &[i32], row_scales: &[f32], scales: &[f32], bias: &[f32], out: &mut [f32], n16: usize) {
@@ -200,6 +203,48 @@ mod x86 {
                     let bytes = _mm512_cvtsepi32_epi8(_mm512_cvtps_epi32(v));
                     _mm_mask_storeu_epi8(qr.as_mut_ptr().add(p * 16), mask, bytes);
                 }
+            }
+            qr[k..].fill(0);
+            *s = scale;
+        }
+    }
+
+    /// [`super::quantize_rows`] on AVX2: each row in 8-lane pieces (the last `k % 8` values one
+    /// by one, as the portable path does them), rounding to nearest even by the conversion itself
+    /// and saturating packs to bytes. The same numbers as the portable path.
+    #[target_feature(enable = "avx2")]
+    pub(super) fn quantize_rows_avx2(x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
+        let padded = k.div_ceil(4) * 4;
+        let whole = k / 8 * 8;
+        let magnitude = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
+        let (low, high) = (_mm256_set1_ps(-127.0), _mm256_set1_ps(127.0));
+        for ((row, qr), s) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(scales.iter_mut()) {
+            let mut max = _mm256_setzero_ps();
+            for piece in row[..whole].chunks_exact(8) {
+                // SAFETY: 8 readable f32.
+                let v = unsafe { _mm256_loadu_ps(piece.as_ptr()) };
+                max = _mm256_max_ps(max, _mm256_and_ps(v, magnitude));
+            }
+            let mut lanes = [0f32; 8];
+            // SAFETY: 8 writable f32.
+            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), max) };
+            let max = row[whole..].iter().chain(&lanes).fold(0f32, |m, v| m.max(v.abs()));
+            let scale = if max > 0.0 && max.is_finite() { max / 127.0 } else { 1.0 };
+            let inverse = 1.0 / scale;
+            let wide = _mm256_set1_ps(inverse);
+            for (piece, out) in row[..whole].chunks_exact(8).zip(qr.chunks_exact_mut(8)) {
+                // SAFETY: 8 readable f32.
+                let v = unsafe { _mm256_loadu_ps(piece.as_ptr()) };
+                let v = _mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(v, wide), low), high);
+                let ints = _mm256_cvtps_epi32(v);
+                let words = _mm_packs_epi32(_mm256_castsi256_si128(ints), _mm256_extracti128_si256::<1>(ints));
+                let bytes = _mm_packs_epi16(words, words);
+                let out: &mut [i8; 8] = out.try_into().expect("8 bytes");
+                // SAFETY: 8 writable bytes.
+                unsafe { _mm_storel_epi64(out.as_mut_ptr().cast(), bytes) };
+            }
+            for (qv, &v) in qr[whole..k].iter_mut().zip(&row[whole..]) {
+                *qv = super::quantize(v, inverse);
             }
             qr[k..].fill(0);
             *s = scale;
@@ -295,33 +340,73 @@ mod x86 {
         }
     }
 
-    /// One row on AVX2: 8-column blocks, four at a time.
+    /// The whole product on AVX2: each row against up to 32 columns at a time (four 8-lane
+    /// sums in registers), then scaled, biased and stored, rounding as the portable path does.
+    /// Each group of four `q_x` is broadcast with its absolute value computed once, and each
+    /// weight vector signed by it: `|q_x| (q_n sign(q_x)) = q_x q_n`.
     #[target_feature(enable = "avx2")]
-    pub(super) fn row_avx2(q: &[i8], w: &QuantWeights, acc: &mut [i32]) {
-        let blocks = w.n16 / 8;
-        let ones = _mm256_set1_epi16(1);
-        let mut b = 0;
-        while b < blocks {
-            let width = (blocks - b).min(4);
-            let mut sum = [_mm256_setzero_si256(); 4];
-            for (g, x) in q.chunks_exact(4).enumerate() {
-                let x = _mm256_set1_epi32(i32::from_le_bytes([x[0] as u8, x[1] as u8, x[2] as u8, x[3] as u8]));
-                for (i, s) in sum.iter_mut().enumerate().take(width) {
-                    let at = (g * w.n16 + (b + i) * 8) * 4;
-                    let wv: &[i8; 32] = w.packed[at..at + 32].try_into().expect("32 bytes");
-                    // SAFETY: `wv` is 32 readable bytes; unaligned loads are allowed.
-                    let wv = unsafe { _mm256_loadu_si256(wv.as_ptr().cast()) };
-                    let pairs = _mm256_maddubs_epi16(_mm256_abs_epi8(wv), _mm256_sign_epi8(x, wv));
-                    *s = _mm256_add_epi32(*s, _mm256_madd_epi16(pairs, ones));
+    pub(super) fn matmul_avx2(q: &[i8], row_scales: &[f32], w: &QuantWeights, out: &mut [f32]) {
+        // Blocks past the last column (the padding to 16) are not computed.
+        let (row_len, blocks, n) = (w.k4 * 4, w.n.div_ceil(8), w.n);
+        let rows = out.len() / n;
+        for r in 0..rows {
+            let (qr, row) = (&q[r * row_len..(r + 1) * row_len], &mut out[r * n..(r + 1) * n]);
+            let scale = row_scales[r];
+            let mut b = 0;
+            while b < blocks {
+                match blocks - b {
+                    4.. => block::<4>(qr, scale, w, row, b),
+                    3 => block::<3>(qr, scale, w, row, b),
+                    2 => block::<2>(qr, scale, w, row, b),
+                    _ => block::<1>(qr, scale, w, row, b),
                 }
+                b += (blocks - b).min(4);
             }
-            for (i, s) in sum.iter().enumerate().take(width) {
-                let at = (b + i) * 8;
-                let out: &mut [i32; 8] = (&mut acc[at..at + 8]).try_into().expect("8 lanes");
-                // SAFETY: `out` is 8 writable i32.
-                unsafe { _mm256_storeu_si256(out.as_mut_ptr().cast(), *s) };
+        }
+    }
+
+    /// One row's 8-column blocks `b0 .. b0 + NB`.
+    // The block index addresses the weights, the sums and the outputs alike.
+    #[allow(clippy::needless_range_loop)]
+    #[inline]
+    #[target_feature(enable = "avx2")]
+    fn block<const NB: usize>(qr: &[i8], row_scale: f32, w: &QuantWeights, row: &mut [f32], b0: usize) {
+        let (n16, n) = (w.n16, w.n);
+        let ones = _mm256_set1_epi16(1);
+        let mut sum = [_mm256_setzero_si256(); NB];
+        for (g, x) in qr.chunks_exact(4).enumerate().take(w.k4) {
+            let x = _mm256_set1_epi32(i32::from_le_bytes([x[0] as u8, x[1] as u8, x[2] as u8, x[3] as u8]));
+            let magnitude = _mm256_abs_epi8(x);
+            let group = &w.packed[(g * n16 + b0 * 8) * 4..(g * n16 + (b0 + NB) * 8) * 4];
+            for bb in 0..NB {
+                let wv: &[i8; 32] = group[bb * 32..(bb + 1) * 32].try_into().expect("32 bytes");
+                // SAFETY: `wv` is 32 readable bytes; unaligned loads are allowed.
+                let wv = unsafe { _mm256_loadu_si256(wv.as_ptr().cast()) };
+                let pairs = _mm256_maddubs_epi16(magnitude, _mm256_sign_epi8(wv, x));
+                sum[bb] = _mm256_add_epi32(sum[bb], _mm256_madd_epi16(pairs, ones));
             }
-            b += width;
+        }
+        let row_scale = _mm256_set1_ps(row_scale);
+        for bb in 0..NB {
+            let col = (b0 + bb) * 8;
+            let lanes = |v: &[f32]| -> __m256 {
+                let v: &[f32; 8] = v[col..col + 8].try_into().expect("8 lanes");
+                // SAFETY: 8 readable f32.
+                unsafe { _mm256_loadu_ps(v.as_ptr()) }
+            };
+            let (scale, bias) = (lanes(&w.scales), lanes(&w.bias));
+            // `a * (s_x * s_n) + b`, unfused, as the portable path computes it.
+            let y = _mm256_add_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(sum[bb]), _mm256_mul_ps(row_scale, scale)), bias);
+            if col + 8 <= n {
+                let o: &mut [f32; 8] = (&mut row[col..col + 8]).try_into().expect("8 lanes");
+                // SAFETY: 8 writable f32.
+                unsafe { _mm256_storeu_ps(o.as_mut_ptr(), y) };
+            } else {
+                let mut last = [0f32; 8];
+                // SAFETY: 8 writable f32.
+                unsafe { _mm256_storeu_ps(last.as_mut_ptr(), y) };
+                row[col..n].copy_from_slice(&last[..n - col]);
+            }
         }
     }
 }
