@@ -8,6 +8,13 @@
 //! multiply-accumulates the engine counted, the rate it achieved, and the peak of the same
 //! kernels on a large well-shaped product (`2048 x 128 x 128`), for each precision.
 //! Weights: `models/weights/cognitive` or the directory in `COGTRAJ_WEIGHTS`.
+//!
+//! Then the server end to end with the shipped model (engine-int8, the server's default) at 100
+//! agents and 64 targets, 10 and 100 frames/s, through the load harness ([`cogtraj_perf::load`],
+//! this package's `cogtraj-perf serve` as the server): 4 s of warm-up, 10 s measured, latency at
+//! the planner against each frame's intended send time (coordinated omission corrected), and
+//! the per-stage times of the same frames from their set headers. `COGTRAJ_BENCH_NO_SERVER=1`
+//! skips this part.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -19,6 +26,8 @@ use cogtraj_models::net::input::{Batch, Sample};
 use cogtraj_models::net::to_predictions;
 use cogtraj_models::weights;
 use cogtraj_perf::highway_windows;
+use cogtraj_perf::load::run::{LoadConfig, ServerCommand, run};
+use cogtraj_perf::load::traffic::TrafficSource;
 use cogtraj_proto::TargetPrediction;
 
 const RUNS: usize = 25;
@@ -127,6 +136,35 @@ fn main() -> anyhow::Result<()> {
             rate(int8_1[k].0) / 1e9,
             100.0 * rate(int8_1[k].0) / peaks[1],
         );
+    }
+    if std::env::var_os("COGTRAJ_BENCH_NO_SERVER").is_none() {
+        end_to_end()?;
+    }
+    Ok(())
+}
+
+/// The server end to end at 10 and 100 frames/s (see the module docs), microseconds.
+fn end_to_end() -> anyhow::Result<()> {
+    let server = ServerCommand { program: env!("CARGO_BIN_EXE_cogtraj-perf").into(), prefix: Vec::new() };
+    let recordings = TrafficSource::Synthetic.load()?;
+    println!("\nserver end to end, cognitive/engine-int8, 100 agents, 64 targets, WaitSet, microseconds:\n");
+    println!("| frames/s | measured | lost | path or stage | p50 | p90 | p99 | p99.9 |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
+    for rate_hz in [10.0, 100.0] {
+        let config = LoadConfig { rate_hz, seconds: 10.0, subscribers: 0, ..LoadConfig::default() };
+        let r = run(&config, &recordings, &server, &|_| {})?;
+        let planner = r.planner();
+        let rows = std::iter::once(("planner (shared memory)".to_string(), &planner.latency))
+            .chain(r.stages.iter().map(|s| (format!("stage {}", s.stage), s)));
+        for (name, s) in rows {
+            println!(
+                "| {rate_hz} | {} | {} | {name} | {:.0} | {:.0} | {:.0} | {:.0} |",
+                r.sent, planner.lost, s.p50_us, s.p90_us, s.p99_us, s.p999_us
+            );
+        }
+        if !r.valid {
+            println!("(the harness missed its schedule: {})", r.invalid_reason.as_deref().unwrap_or("unknown"));
+        }
     }
     Ok(())
 }
