@@ -237,7 +237,7 @@ mod tests {
     use cogtraj_proto::{AgentKind, AgentState};
 
     fn shipped() -> std::path::PathBuf {
-        std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights/cognitive")
+        cogtraj_proto::package_dir!().join("weights/cognitive")
     }
 
     /// Six cars on three lanes at 20 to 25 m/s, at time `t` seconds, shifted by `ds` metres and

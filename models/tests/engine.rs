@@ -22,7 +22,7 @@ use cogtraj_proto::TargetPrediction;
 const BATCH: usize = 64;
 
 fn shipped() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("weights/cognitive")
+    cogtraj_proto::package_dir!().join("weights/cognitive")
 }
 
 fn windows_of(dataset: &Dataset, most: usize) -> Vec<Sample> {
@@ -146,7 +146,7 @@ fn engine_f32_matches_burn_on_synthetic_windows() {
 fn engine_matches_burn_and_int8_keeps_accuracy_on_sumo_traffic() {
     let recordings = {
         let dir = tempfile::tempdir().unwrap();
-        let venv = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.venv/sumo");
+        let venv = cogtraj_proto::package_dir!().join("../.venv/sumo");
         let spec = SumoSpec { runs: 1, first_seed: 21, seconds: 120.0, warmup_s: 60.0, ..SumoSpec::default() };
         sumo::generate(&spec, dir.path(), &venv, |_| {}).expect("SUMO runs")
     };

@@ -18,7 +18,7 @@ use cogtraj_models::data::windows::{Dataset, DatasetSpec, Drop};
 static SUMO: Mutex<()> = Mutex::new(());
 
 fn venv() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.venv/sumo")
+    cogtraj_proto::package_dir!().join("../.venv/sumo")
 }
 
 fn cogtraj(args: &[&str]) -> std::process::Output {

@@ -71,7 +71,7 @@ fn peak(isa: Isa, precision: Precision) -> f64 {
 
 fn main() -> anyhow::Result<()> {
     let dir = std::env::var_os("COGTRAJ_WEIGHTS")
-        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/weights/cognitive"), PathBuf::from);
+        .map_or_else(|| cogtraj_proto::package_dir!().join("../models/weights/cognitive"), PathBuf::from);
     let device = Device::flex();
     let (network, card) = weights::load(&dir, &device)?;
     let mut f32_engine = Engine::load(&dir, Precision::F32)?;

@@ -14,7 +14,6 @@
 //! - from scratch: a new cache fed the 18 steps of a window, the cost the incremental update
 //!   avoids.
 
-use std::path::PathBuf;
 use std::time::Instant;
 
 use cogtraj_client::{HighwayConfig, HighwayScene};
@@ -123,7 +122,7 @@ fn inside(config: HighwayConfig) -> [f64; 6] {
 }
 
 fn main() {
-    let weights = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/weights/cognitive");
+    let weights = cogtraj_proto::package_dir!().join("../models/weights/cognitive");
     let mut predictor = CognitivePredictor::load(&weights, Backend::Engine, Precision::Int8).expect("shipped weights");
     println!("features stage per step frame (10 Hz frames, 5 Hz steps), microseconds");
     println!(

@@ -27,7 +27,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 fn main() -> anyhow::Result<()> {
     let dir = std::env::var_os("COGTRAJ_WEIGHTS")
-        .map_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/weights/cognitive"), PathBuf::from);
+        .map_or_else(|| cogtraj_proto::package_dir!().join("../models/weights/cognitive"), PathBuf::from);
     let device = Device::flex();
     let (network, card) = weights::load(&dir, &device)?;
     let samples = highway_windows(128, 400.0)?;

@@ -4,7 +4,6 @@
 //! between passes, one thread). A pause shows what a server idle between frames pays: each pass
 //! is timed alone and the median and 90th percentile printed.
 
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use cogtraj_models::engine::{Engine, Precision};
@@ -24,7 +23,7 @@ fn main() -> anyhow::Result<()> {
     let samples = &samples[..targets];
     let ids: Vec<u32> = samples.iter().map(|s| s.vehicles[0]).collect();
     let refs: Vec<&Sample> = samples.iter().collect();
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/weights/cognitive");
+    let dir = cogtraj_proto::package_dir!().join("../models/weights/cognitive");
     let mut engine = Engine::load(&dir, precision)?.with_threads(threads);
     let mut out = vec![TargetPrediction::default(); targets];
     let start = Instant::now();

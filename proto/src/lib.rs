@@ -40,3 +40,17 @@ pub use prediction::{
 pub fn now_ns() -> u64 {
     std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(0)
 }
+
+/// The directory of the calling package, as a `PathBuf`: cargo's `CARGO_MANIFEST_DIR` of the
+/// running process (set by `cargo test`, `cargo bench` and `cargo run`), else the one the caller
+/// was compiled in. The run-time value comes first because cargo reuses compiled artifacts
+/// across checkouts at other paths that share a target directory, where the compile-time path
+/// names the checkout that built them. For tests, benchmarks and examples that read the
+/// repository's files.
+#[macro_export]
+macro_rules! package_dir {
+    () => {
+        ::std::env::var_os("CARGO_MANIFEST_DIR")
+            .map_or_else(|| ::std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")), ::std::path::PathBuf::from)
+    };
+}

@@ -265,9 +265,9 @@ mod tests {
 
     #[test]
     fn the_shipped_message_file_is_the_definition() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/ros2/cogtraj_msgs/msg/PredictionSet.msg");
-        let shipped = std::fs::read_to_string(path).expect("the shipped .msg");
-        assert_eq!(shipped, message_definition(), "regenerate {path} from ros2::message_definition()");
+        let path = crate::package_dir!().join("ros2/cogtraj_msgs/msg/PredictionSet.msg");
+        let shipped = std::fs::read_to_string(&path).expect("the shipped .msg");
+        assert_eq!(shipped, message_definition(), "regenerate {} from ros2::message_definition()", path.display());
     }
 
     #[test]

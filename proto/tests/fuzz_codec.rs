@@ -8,7 +8,7 @@
 //! `cargo test -p cogtraj-proto --test fuzz_codec -- --ignored write_the_seed_corpus` rewrites the
 //! generated seeds.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use cogtraj_proto::codec::{self, DecodeError};
 use cogtraj_proto::{GaussianStep, ModelId, PredictionHeader, PredictionSet, TargetPrediction};
@@ -35,7 +35,7 @@ fn a_set(targets: usize, seed: u32) -> PredictionSet {
 }
 
 fn corpus_dir() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/corpus/codec")
+    cogtraj_proto::package_dir!().join("tests/corpus/codec")
 }
 
 /// Every corpus file, by name, sorted.

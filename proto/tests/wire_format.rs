@@ -19,7 +19,7 @@ struct Section {
 }
 
 fn document() -> Vec<Section> {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/wire-format.md");
+    let path = cogtraj_proto::package_dir!().join("../docs/wire-format.md");
     let text = std::fs::read_to_string(path).expect("docs/wire-format.md is in the repository");
     let mut sections: Vec<Section> = Vec::new();
     for line in text.lines() {

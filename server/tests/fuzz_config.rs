@@ -68,7 +68,7 @@ fn check(text: &str) -> Result<(), TestCaseError> {
 }
 
 fn corpus() -> Vec<(String, String)> {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/corpus/config");
+    let dir = cogtraj_proto::package_dir!().join("tests/corpus/config");
     let mut files: Vec<(String, String)> = std::fs::read_dir(dir)
         .expect("the committed corpus")
         .map(|e| e.unwrap().path())

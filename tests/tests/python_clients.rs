@@ -5,7 +5,6 @@
 
 mod support;
 
-use std::path::PathBuf;
 use std::process::Command;
 
 use std::time::Duration;
@@ -14,7 +13,7 @@ use support::{ChildGuard, free_port, unique_namespace};
 
 #[test]
 fn python_clients_publish_and_receive_through_the_server() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let root = cogtraj_proto::package_dir!().join("..");
     let python = root.join(".venv/python/bin/python");
     assert!(python.exists(), "{} is missing: run scripts/setup (it makes the Python environment)", python.display());
     let namespace = unique_namespace("python");

@@ -6,7 +6,6 @@
 
 mod support;
 
-use std::path::PathBuf;
 use std::process::Command;
 use std::time::Duration;
 
@@ -16,7 +15,7 @@ use support::{ChildGuard, free_port, start_server, unique_namespace};
 
 #[test]
 fn ros2_messages_decode_with_rosbags_to_the_same_sets() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let root = cogtraj_proto::package_dir!().join("..");
     let python = root.join(".venv/python/bin/python");
     assert!(python.exists(), "{} is missing: run scripts/setup (it makes the Python environment)", python.display());
     let namespace = unique_namespace("ros2");

@@ -81,7 +81,7 @@ pub fn replay(dataset: &Dataset, drop: Option<(Drop, usize)>) -> Comparison {
 /// The real NGSIM US-101 CommonRoad files beside the project's checkout, if they are there (a
 /// user's fresh clone has none: the caller then skips, saying so).
 pub fn shared_commonroad() -> Option<PathBuf> {
-    let dir = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data/ngsim-us101-commonroad");
+    let dir = cogtraj_proto::package_dir!().join("../../shared/data/ngsim-us101-commonroad");
     if dir.is_dir() {
         Some(dir)
     } else {
