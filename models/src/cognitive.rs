@@ -63,10 +63,10 @@ pub struct CognitivePredictor {
     runner: Runner,
     model: ModelId,
     answers: HashMap<u32, HashMap<u32, Answer>>,
-    /// The frame's network inputs are `samples[..used]`; the rest keep their buffers for later
-    /// frames.
+    /// The frame's network inputs are `samples[..ids.len()]`; the rest keep their buffers for
+    /// later frames.
     samples: Vec<Sample>,
-    used: usize,
+    /// The target of each of the frame's samples.
     ids: Vec<u32>,
     /// Each sample's target scores, from the same window.
     scores: Vec<(SafetyScores, BehaviourScores)>,
@@ -109,7 +109,6 @@ impl CognitivePredictor {
             model: ModelId::new(&format!("cognitive/{backend_name}-{}", precision.name())),
             answers: HashMap::new(),
             samples: Vec::new(),
-            used: 0,
             ids: Vec::new(),
             scores: Vec::new(),
             slots: Vec::new(),
@@ -130,7 +129,7 @@ impl CognitivePredictor {
     }
 
     fn run_network(&mut self) {
-        let n = self.used;
+        let n = self.ids.len();
         if self.fresh.len() < n {
             self.fresh.resize(n, TargetPrediction::default());
         }
@@ -159,17 +158,16 @@ impl Predictor for CognitivePredictor {
     fn update_features(&mut self, frame: &Frame<'_>) -> Result<(), PredictError> {
         self.pending = false;
         let Some(features) = frame.features.filter(|_| frame.new_steps > 0) else { return Ok(()) };
-        self.used = 0;
         self.ids.clear();
         self.scores.clear();
         for &id in frame.targets {
             if features.slot_features(id, &mut self.slots).is_ok() {
                 self.scores.push(slot_scores(&self.slots));
-                if self.used == self.samples.len() {
+                let at = self.ids.len();
+                if at == self.samples.len() {
                     self.samples.push(Sample::default());
                 }
-                self.samples[self.used].fill_from_slots(&self.slots, &features.history(id), &[None; FUTURE], 0);
-                self.used += 1;
+                self.samples[at].fill_from_slots(&self.slots, &features.history(id), &[None; FUTURE], 0);
                 self.ids.push(id);
             }
         }
@@ -184,12 +182,12 @@ impl Predictor for CognitivePredictor {
         let now_ns = frame.scene.latest_ns().unwrap_or(0);
         if self.pending {
             self.pending = false;
-            if self.used > 0 {
+            if !self.ids.is_empty() {
                 self.run_network();
             }
             let answers = self.answers.entry(frame.stream_id).or_default();
             answers.clear();
-            let fresh = self.samples[..self.used].iter().zip(&self.ids).zip(&mut self.fresh).zip(&self.scores);
+            let fresh = self.samples[..self.ids.len()].iter().zip(&self.ids).zip(&mut self.fresh).zip(&self.scores);
             for (((sample, &id), prediction), &(safety, behaviour)) in fresh {
                 (prediction.safety, prediction.behaviour) = (safety, behaviour);
                 answers.insert(id, Answer { prediction: *prediction, velocity: sample.velocity(), at_ns: now_ns });

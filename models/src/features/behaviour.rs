@@ -106,18 +106,9 @@ impl StepGraph {
     }
 }
 
-/// The dynamic geometric graph of one step: a node per agent in the order of `agents` (sorted by
-/// id), an edge between agents closer than [`RADIUS_M`]; with each agent's neighbour count.
-///
-/// # Errors
-/// [`FeatureError::NonFinite`] for a NaN or infinite state.
-pub fn scene_graph(agents: &[(u32, State)]) -> Result<(SceneGraph, Vec<u32>), FeatureError> {
-    let (mut g, mut degree) = (SceneGraph::default(), Vec::new());
-    scene_graph_into(agents, &mut g, &mut degree)?;
-    Ok((g, degree))
-}
-
-/// [`scene_graph`] into `g` and `degree`, replacing what they held and keeping their capacity.
+/// The dynamic geometric graph of one step, into `g` (replacing what it held, keeping its
+/// capacity): a node per agent in the order of `agents` (sorted by id), an edge between agents
+/// closer than [`RADIUS_M`]; each agent's neighbour count into `degree`.
 ///
 /// # Errors
 /// [`FeatureError::NonFinite`] for a NaN or infinite state.
