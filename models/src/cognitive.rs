@@ -2,7 +2,8 @@
 //! inference engine (f32 or int8) or on burn (the f32 reference).
 //!
 //! The network reads the 5 Hz feature windows, which change only when a frame completes a 5 Hz
-//! step. So the network runs once per step, for every target of that frame in one batch, and
+//! step. So the network runs once per step, for every target of that frame in one batch (on the
+//! engine, with each stream's past-step input projections cached, [`ProjectionCache`]), and
 //! its answer is kept per target as offsets from the target's position at the step. Frames in
 //! between (10 Hz perception gives one in two; 100 Hz gives nine in ten) are answered from that
 //! answer, re-anchored to the target's state in the frame itself: with the decoder's own form
@@ -20,7 +21,7 @@ use burn::tensor::Device;
 use cogtraj_proto::{BehaviourScores, FUTURE_STEPS, ModelId, STEP_SECONDS, SafetyScores, TargetPrediction};
 
 use crate::data::windows::FUTURE;
-use crate::engine::{Engine, EngineError, Precision};
+use crate::engine::{Engine, EngineError, Precision, ProjectionCache};
 use crate::features::SlotFeatures;
 use crate::features::scores::slot_scores;
 use crate::features::stream::STEP_NS;
@@ -63,6 +64,8 @@ pub struct CognitivePredictor {
     runner: Runner,
     model: ModelId,
     answers: HashMap<u32, HashMap<u32, Answer>>,
+    /// Per stream, the engine's input projections of past steps.
+    projections: HashMap<u32, ProjectionCache>,
     /// The frame's network inputs are `samples[..ids.len()]`; the rest keep their buffers for
     /// later frames.
     samples: Vec<Sample>,
@@ -108,6 +111,7 @@ impl CognitivePredictor {
             runner,
             model: ModelId::new(&format!("cognitive/{backend_name}-{}", precision.name())),
             answers: HashMap::new(),
+            projections: HashMap::new(),
             samples: Vec::new(),
             ids: Vec::new(),
             scores: Vec::new(),
@@ -128,13 +132,16 @@ impl CognitivePredictor {
         self
     }
 
-    fn run_network(&mut self) {
+    fn run_network(&mut self, stream_id: u32) {
         let n = self.ids.len();
         if self.fresh.len() < n {
             self.fresh.resize(n, TargetPrediction::default());
         }
         match &mut self.runner {
-            Runner::Engine(engine) => engine.forward(&self.samples[..n], &self.ids, &mut self.fresh[..n]),
+            Runner::Engine(engine) => {
+                let cache = self.projections.entry(stream_id).or_default();
+                engine.forward_cached(cache, &self.samples[..n], &self.ids, &mut self.fresh[..n]);
+            }
             Runner::Burn { network, scale, device } => {
                 let refs: Vec<&Sample> = self.samples[..n].iter().collect();
                 let output = network.forward(&Batch::new(&refs, scale, device));
@@ -183,7 +190,7 @@ impl Predictor for CognitivePredictor {
         if self.pending {
             self.pending = false;
             if !self.ids.is_empty() {
-                self.run_network();
+                self.run_network(frame.stream_id);
             }
             let answers = self.answers.entry(frame.stream_id).or_default();
             answers.clear();
@@ -223,6 +230,7 @@ impl Predictor for CognitivePredictor {
 
     fn forget_stream(&mut self, stream_id: u32) {
         self.answers.remove(&stream_id);
+        self.projections.remove(&stream_id);
     }
 }
 

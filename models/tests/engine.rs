@@ -12,8 +12,9 @@ use burn::tensor::Device;
 use cogtraj_models::data::State;
 use cogtraj_models::data::sumo::{self, SumoSpec};
 use cogtraj_models::data::windows::{Dataset, DatasetSpec, FUTURE};
-use cogtraj_models::engine::{Engine, EngineError, Isa, Precision};
+use cogtraj_models::engine::{Engine, EngineError, Isa, Precision, ProjectionCache};
 use cogtraj_models::eval::{Accumulator, Report};
+use cogtraj_models::net::budget::Projections;
 use cogtraj_models::net::input::{Batch, Sample, samples};
 use cogtraj_models::net::to_predictions;
 use cogtraj_models::weights;
@@ -180,12 +181,75 @@ fn the_budget_is_the_work_the_engine_performs() {
     let cogtraj_models::net::NetworkConfig::Cognitive(config) = &card.network else { panic!("the shipped model") };
     let agents: Vec<usize> = samples.iter().map(|s| s.agents).collect();
     let distinct = samples.iter().flat_map(|s| s.vehicles.iter()).collect::<std::collections::BTreeSet<_>>().len();
-    let budget = config.frame_macs(&agents, distinct);
+    let rows = agents.iter().sum();
+    let budget = config.frame_macs(&agents, distinct, Projections::every_step(rows, distinct));
     for precision in [Precision::F32, Precision::Int8] {
         let mut engine = Engine::load(&shipped(), precision).unwrap();
         let ids: Vec<u32> = samples.iter().map(|s| s.vehicles[0]).collect();
         engine.forward(&samples, &ids, &mut vec![TargetPrediction::default(); samples.len()]);
         assert_eq!(engine.macs() as f64, budget.total(), "{precision:?}: {budget:?}");
+    }
+}
+
+/// The windows of recording 0 at each of the steps `steps`, one frame per step.
+fn frames_at(dataset: &Dataset, steps: &[i64]) -> Vec<Vec<Sample>> {
+    steps
+        .iter()
+        .map(|&step| {
+            let windows: Vec<_> = dataset.windows.iter().filter(|w| w.recording == 0 && w.step == step).collect();
+            samples(dataset, &windows, None, |_| {}).unwrap()
+        })
+        .collect()
+}
+
+/// Past steps' projections reused across a stream's frames change no answer, bit for bit, in
+/// both precisions, on one and two threads: over consecutive steps (one-step slides), the same
+/// step again, a skipped step and a frame without targets. A slide reuses at least 80 % of the
+/// projections (agents that enter a window need all 16 steps), the same step all of them, and
+/// the budget counts exactly the work the engine did (on one thread; two share the DBP LSTM
+/// within each thread's windows only).
+#[test]
+fn cached_projections_change_no_answer() {
+    let dataset = Dataset::build(&[support::synthetic()], DatasetSpec { window_stride: 1, ..DatasetSpec::default() });
+    let middle = dataset.windows[dataset.windows.len() / 2].step;
+    let steps = [middle, middle + 1, middle + 2, middle + 2, middle + 4, middle + 5, middle + 6];
+    let mut frames = frames_at(&dataset, &steps);
+    frames.insert(5, Vec::new());
+    let card = weights::ModelCard::read(&shipped().join("model.json")).unwrap();
+    let cogtraj_models::net::NetworkConfig::Cognitive(config) = &card.network else { panic!("the shipped model") };
+    for precision in [Precision::F32, Precision::Int8] {
+        for threads in [1, 2] {
+            let mut plain = Engine::load(&shipped(), precision).unwrap().with_threads(threads);
+            let mut cached = Engine::load(&shipped(), precision).unwrap().with_threads(threads);
+            let mut cache = ProjectionCache::new();
+            for (k, frame) in frames.iter().enumerate() {
+                let ids: Vec<u32> = frame.iter().map(|s| s.vehicles[0]).collect();
+                let mut want = vec![TargetPrediction::default(); frame.len()];
+                let mut got = want.clone();
+                plain.forward(frame, &ids, &mut want);
+                cached.forward_cached(&mut cache, frame, &ids, &mut got);
+                let what = format!("{precision:?}, {threads} threads, frame {k}");
+                assert!(want == got, "{what}: cached answers differ");
+                let ((projected, behaviour_projected), (reused, _)) = (cache.projected(), cache.reused());
+                let rows: usize = frame.iter().map(|s| s.agents).sum();
+                assert_eq!(projected + reused, 16 * rows, "{what}");
+                match k {
+                    0 => assert_eq!(reused, 0, "{what}: nothing to reuse yet"),
+                    3 => assert_eq!(projected, 0, "{what}: the same step again"),
+                    1 | 2 | 7 => assert!(reused * 5 >= 4 * 16 * rows, "{what}: {reused} of {}", 16 * rows),
+                    _ => {}
+                }
+                if threads == 2 {
+                    // Each thread shares the DBP LSTM among its own windows only.
+                    continue;
+                }
+                let agents: Vec<usize> = frame.iter().map(|s| s.agents).collect();
+                let distinct = frame.iter().flat_map(|s| s.vehicles.iter()).collect::<std::collections::BTreeSet<_>>();
+                let projections = Projections { priority: projected, behaviour: behaviour_projected };
+                let budget = config.frame_macs(&agents, distinct.len(), projections);
+                assert_eq!(cached.macs() as f64, budget.total(), "{what}");
+            }
+        }
     }
 }
 

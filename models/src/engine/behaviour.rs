@@ -4,6 +4,7 @@
 
 use super::Precision;
 use super::attention::{AgentAttention, TailScratch, relu};
+use super::cache::StepCache;
 use super::input::Packed;
 use super::kernels::Isa;
 use super::linear::{Linear, Work, grow};
@@ -47,21 +48,34 @@ impl BehaviourEncoder {
     }
 
     /// The DBP token of every packed row from the rows' QSA tokens `safety [rows, d]`:
-    /// `out [rows, d]`.
-    pub fn forward(
+    /// `out [rows, d]`; with a `cache`, the input projections of past steps come from it
+    /// (keyed by vehicle).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn forward(
         &self,
         isa: Isa,
         input: &Packed,
         safety: &[f32],
         out: &mut [f32],
+        cache: Option<&mut StepCache>,
         s: &mut BehaviourScratch,
         q: &mut Work,
     ) {
         let (u, rows, h, d) = (input.unique, input.rows, self.lstm.recurrence.d_hidden, self.join.n);
-        grow(&mut s.projected, HISTORY * u * 4 * h);
-        let projected = &mut s.projected[..HISTORY * u * 4 * h];
-        self.lstm.input.forward(isa, &input.behaviour[..HISTORY * u * BEHAVIOUR_FEATURES], projected, q);
-        let e = self.lstm.recurrence.run(isa, Projected::PerStep(projected), u, HISTORY, None, &mut s.lstm, q);
+        let x = &input.behaviour[..HISTORY * u * BEHAVIOUR_FEATURES];
+        let projected = match cache {
+            Some(cache) => {
+                let key = |j: usize| u64::from(input.vehicle_of_unique[j]);
+                Projected::Rings(cache.project(isa, &self.lstm.input, x, u, key, q))
+            }
+            None => {
+                grow(&mut s.projected, HISTORY * u * 4 * h);
+                let projected = &mut s.projected[..HISTORY * u * 4 * h];
+                self.lstm.input.forward(isa, x, projected, q);
+                Projected::PerStep(projected)
+            }
+        };
+        let e = self.lstm.recurrence.run(isa, projected, u, HISTORY, None, &mut s.lstm, q);
         grow(&mut s.joined, rows * (h + d));
         let joined = &mut s.joined[..rows * (h + d)];
         for r in 0..rows {

@@ -45,6 +45,10 @@ pub struct Packed {
     pub velocity: Vec<f32>,
     /// The window of each row, `[rows]`.
     pub window_of: Vec<u32>,
+    /// The vehicle id of each row, `[rows]` (a window's first row is its target).
+    pub vehicle_of_row: Vec<u32>,
+    /// The vehicle id of each distinct agent, `[unique]`.
+    pub vehicle_of_unique: Vec<u32>,
     first_of_vehicle: HashMap<u32, u32>,
     next_same_vehicle: Vec<u32>,
     /// Per distinct agent: its standardised behaviour inputs, `[unique, 16 * 18]`, agent-major
@@ -69,8 +73,10 @@ impl Packed {
         grow(&mut self.window_of, rows);
         self.safety[..rows * t * PAIR_FEATURES].fill(0.0);
         self.priority[..t * rows * PRIORITY_INPUTS].fill(0.0);
+        grow(&mut self.vehicle_of_row, rows);
         self.first_of_vehicle.clear();
         self.next_same_vehicle.clear();
+        self.vehicle_of_unique.clear();
         self.unique = 0;
         let adjacency_len: usize = samples.iter().map(|s| s.borrow().agents.pow(2)).sum();
         grow(&mut self.adjacency, adjacency_len);
@@ -129,6 +135,7 @@ impl Packed {
             }
         }
         let vehicle = s.vehicles.get(agent).copied().unwrap_or(0);
+        self.vehicle_of_row[row] = vehicle;
         let len = t * BEHAVIOUR_FEATURES;
         let mut previous = END;
         let mut at = self.first_of_vehicle.get(&vehicle).copied().unwrap_or(END);
@@ -148,6 +155,7 @@ impl Packed {
             self.next_same_vehicle[previous as usize] = u as u32;
         }
         self.next_same_vehicle.push(END);
+        self.vehicle_of_unique.push(vehicle);
         self.unique_of_row[row] = u as u32;
         self.unique += 1;
     }
@@ -155,6 +163,12 @@ impl Packed {
     /// The rows of window `i`.
     pub fn window(&self, i: usize) -> std::ops::Range<usize> {
         self.offsets[i]..self.offsets[i + 1]
+    }
+
+    /// The cache key of row `r`'s pair: its window's target and its own vehicle id.
+    pub fn pair_key(&self, r: usize) -> u64 {
+        let target = self.vehicle_of_row[self.offsets[self.window_of[r] as usize]];
+        (u64::from(target) << 32) | u64::from(self.vehicle_of_row[r])
     }
 
     /// The rows of the window that holds row `r`.

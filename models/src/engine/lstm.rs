@@ -3,6 +3,7 @@
 //! so each step is one `[n, h] x [h, 4h]` product.
 
 use super::Precision;
+use super::cache::Rings;
 use super::kernels::{Isa, dispatch, math};
 use super::linear::{Linear, Work, grow};
 use super::tensors::{EngineError, Tensors};
@@ -39,6 +40,8 @@ pub enum Projected<'a> {
     PerStep(&'a [f32]),
     /// `[n, 4h]`, the same at every step.
     Constant(&'a [f32]),
+    /// Each sequence's steps in its ring of a [`super::cache::ProjectionCache`].
+    Rings(Rings<'a>),
 }
 
 /// The element-wise LSTM step, on the chosen instruction set.
@@ -107,13 +110,18 @@ impl Recurrence {
         c.fill(0.0);
         let mut last = 0;
         for t in 0..steps {
-            let x = match projected {
-                Projected::PerStep(x) => &x[t * n * 4 * h..(t + 1) * n * 4 * h],
-                Projected::Constant(x) => &x[..n * 4 * h],
-            };
             // The hidden state of step t goes to slot t (all steps kept) or t % 2 (two slots).
             let slot = if keep_all { t } else { t % 2 };
             if t == 0 {
+                let x: &[f32] = match &projected {
+                    Projected::PerStep(x) | Projected::Constant(x) => &x[..n * 4 * h],
+                    Projected::Rings(rings) => {
+                        for (row, g) in gates.chunks_exact_mut(4 * h).enumerate() {
+                            g.copy_from_slice(rings.at(row, 0));
+                        }
+                        gates
+                    }
+                };
                 cell(isa, x, None, c, &mut hidden[slot * size..(slot + 1) * size], h);
             } else {
                 let (before, after) = hidden.split_at_mut(slot.max(last) * size);
@@ -123,7 +131,18 @@ impl Recurrence {
                     (&after[..size], &mut before[slot * size..(slot + 1) * size])
                 };
                 self.recurrent.forward(isa, previous, gates, q);
-                cell(isa, gates, Some(x), c, current, h);
+                let x = match &projected {
+                    Projected::PerStep(x) => Some(&x[t * n * 4 * h..(t + 1) * n * 4 * h]),
+                    Projected::Constant(x) => Some(&x[..n * 4 * h]),
+                    Projected::Rings(rings) => {
+                        // The sum the cell forms from a contiguous input, formed here instead.
+                        for (row, g) in gates.chunks_exact_mut(4 * h).enumerate() {
+                            g.iter_mut().zip(rings.at(row, t)).for_each(|(g, x)| *g += x);
+                        }
+                        None
+                    }
+                };
+                cell(isa, gates, x, c, current, h);
             }
             last = slot;
         }

@@ -32,6 +32,7 @@
 
 pub mod attention;
 pub mod behaviour;
+pub mod cache;
 pub mod decoder;
 pub mod input;
 pub mod kernels;
@@ -53,6 +54,8 @@ use crate::net::NetworkConfig;
 use crate::net::input::{InputScale, Sample};
 use crate::weights::{self, SAFETENSORS_FILE};
 use behaviour::{BehaviourEncoder, BehaviourScratch};
+use cache::LaneCache;
+pub use cache::ProjectionCache;
 use decoder::{Decoder, DecoderScratch};
 use input::Packed;
 pub use kernels::Isa;
@@ -213,29 +216,67 @@ impl Engine {
 
     /// Predicts the windows `samples` (one per target, ids `ids`; `Sample`s or references to
     /// them), writing `out[i]` as offsets from target `i`'s current position (metres, road
-    /// frame), like [`crate::net::to_predictions`] with zero positions.
+    /// frame), like [`crate::net::to_predictions`] with zero positions. Every step of every
+    /// window is projected; [`Engine::forward_cached`] reuses past steps' projections.
     ///
     /// # Panics
     /// If `ids` or `out` are shorter than `samples`.
     pub fn forward<S: Borrow<Sample> + Sync>(&mut self, samples: &[S], ids: &[u32], out: &mut [TargetPrediction]) {
+        self.run(samples, ids, out, None);
+    }
+
+    /// [`Engine::forward`] for one stream's consecutive 5 Hz steps: the input projections of
+    /// past steps that `cache` holds from this stream's previous step are reused, and only the
+    /// newest step of each sequence is projected (see [`cache`]). The answers are those of
+    /// [`Engine::forward`], bit for bit. One cache per stream, used with one engine.
+    ///
+    /// # Panics
+    /// If `ids` or `out` are shorter than `samples`.
+    pub fn forward_cached<S: Borrow<Sample> + Sync>(
+        &mut self,
+        cache: &mut ProjectionCache,
+        samples: &[S],
+        ids: &[u32],
+        out: &mut [TargetPrediction],
+    ) {
+        self.run(samples, ids, out, Some(cache));
+    }
+
+    fn run<S: Borrow<Sample> + Sync>(
+        &mut self,
+        samples: &[S],
+        ids: &[u32],
+        out: &mut [TargetPrediction],
+        cache: Option<&mut ProjectionCache>,
+    ) {
         assert!(ids.len() >= samples.len() && out.len() >= samples.len(), "one id and one slot per sample");
         let (network, scale, isa) = (&self.network, &self.scale, self.isa);
         let n = samples.len();
+        let caches = cache.map(|c| c.lanes(self.lanes.len()));
         match (self.lanes.as_mut_slice(), &mut self.helper) {
             ([first, second], Some(helper)) if n >= 2 * MIN_TARGETS_PER_THREAD => {
                 let half = n.div_ceil(2);
                 let (out_a, out_b) = out[..n].split_at_mut(half);
                 let (ids_a, ids_b) = (&ids[..half], &ids[half..n]);
+                let (cache_a, mut cache_b) = match caches {
+                    Some([a, b]) => (Some(a), Some(b)),
+                    _ => (None, None),
+                };
                 helper.join(
-                    || network.forward(isa, scale, &samples[..half], ids_a, out_a, first),
-                    || network.forward(isa, scale, &samples[half..], ids_b, out_b, second),
+                    || network.forward(isa, scale, &samples[..half], ids_a, out_a, cache_a, first),
+                    || network.forward(isa, scale, &samples[half..], ids_b, out_b, cache_b.as_deref_mut(), second),
                 );
             }
             (lanes, _) => {
-                network.forward(isa, scale, samples, ids, out, &mut lanes[0]);
+                let (cache, rest) = match caches {
+                    Some([first, rest @ ..]) => (Some(first), rest),
+                    _ => (None, &mut [][..]),
+                };
+                network.forward(isa, scale, samples, ids, out, cache, &mut lanes[0]);
                 for lane in &mut lanes[1..] {
                     lane.work.macs = 0;
                 }
+                rest.iter_mut().for_each(LaneCache::idle);
             }
         }
     }
@@ -243,6 +284,7 @@ impl Engine {
 
 impl Cognitive {
     /// The forward pass of one thread's share of a frame.
+    #[allow(clippy::too_many_arguments)]
     fn forward<S: Borrow<Sample>>(
         &self,
         isa: Isa,
@@ -250,10 +292,14 @@ impl Cognitive {
         samples: &[S],
         ids: &[u32],
         out: &mut [TargetPrediction],
+        mut cache: Option<&mut LaneCache>,
         s: &mut Scratch,
     ) {
         s.work.macs = 0;
         if samples.is_empty() {
+            if let Some(cache) = cache {
+                cache.idle();
+            }
             return;
         }
         s.packed.fill(samples, scale);
@@ -278,13 +324,15 @@ impl Cognitive {
             safety.forward(isa, input, q, &mut s.safety, &mut s.work);
             if let Some(behaviour) = &self.behaviour {
                 let token = &mut s.stream[..rows * d];
-                behaviour.forward(isa, input, q, token, &mut s.behaviour, &mut s.work);
+                let cache = cache.as_deref_mut().map(|c| &mut c.behaviour);
+                behaviour.forward(isa, input, q, token, cache, &mut s.behaviour, &mut s.work);
                 place(&mut s.streams, token, &mut column);
             }
             place(&mut s.streams, q, &mut column);
         }
         let token = &mut s.stream[..rows * d];
-        self.priority.forward(isa, input, token, &mut s.priority, &mut s.work);
+        let cache = cache.map(|c| &mut c.priority);
+        self.priority.forward(isa, input, token, cache, &mut s.priority, &mut s.work);
         place(&mut s.streams, token, &mut column);
         let tokens = &mut s.tokens[..rows * d];
         self.interaction.fuse(isa, &s.streams[..rows * streams * d], tokens, &mut s.work);

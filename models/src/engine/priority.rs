@@ -3,6 +3,7 @@
 
 use super::Precision;
 use super::attention::{AgentAttention, TailScratch, relu};
+use super::cache::StepCache;
 use super::input::Packed;
 use super::kernels::Isa;
 use super::linear::{Linear, Work, grow};
@@ -44,13 +45,29 @@ impl PriorityEncoder {
         })
     }
 
-    /// The priority token of every packed row, `out [rows, d]`.
-    pub fn forward(&self, isa: Isa, input: &Packed, out: &mut [f32], s: &mut PriorityScratch, q: &mut Work) {
+    /// The priority token of every packed row, `out [rows, d]`; with a `cache`, the input
+    /// projections of past steps come from it (keyed by target and agent).
+    pub(crate) fn forward(
+        &self,
+        isa: Isa,
+        input: &Packed,
+        out: &mut [f32],
+        cache: Option<&mut StepCache>,
+        s: &mut PriorityScratch,
+        q: &mut Work,
+    ) {
         let (rows, h, d) = (input.rows, self.lstm.recurrence.d_hidden, self.embed.n);
-        grow(&mut s.projected, HISTORY * rows * 4 * h);
-        let projected = &mut s.projected[..HISTORY * rows * 4 * h];
-        self.lstm.input.forward(isa, &input.priority[..HISTORY * rows * PRIORITY_INPUTS], projected, q);
-        let e = self.lstm.recurrence.run(isa, Projected::PerStep(projected), rows, HISTORY, None, &mut s.lstm, q);
+        let x = &input.priority[..HISTORY * rows * PRIORITY_INPUTS];
+        let projected = match cache {
+            Some(cache) => Projected::Rings(cache.project(isa, &self.lstm.input, x, rows, |r| input.pair_key(r), q)),
+            None => {
+                grow(&mut s.projected, HISTORY * rows * 4 * h);
+                let projected = &mut s.projected[..HISTORY * rows * 4 * h];
+                self.lstm.input.forward(isa, x, projected, q);
+                Projected::PerStep(projected)
+            }
+        };
+        let e = self.lstm.recurrence.run(isa, projected, rows, HISTORY, None, &mut s.lstm, q);
         grow(&mut s.x, rows * d);
         let x = &mut s.x[..rows * d];
         self.embed.forward(isa, e, x, q);

@@ -3,7 +3,9 @@
 //! against the engine's own tally of the work it did.
 //!
 //! What the engine does (`MODEL.md`, "Serving-aware structure"): windows packed by their real
-//! agents (no padding); the DBP LSTM once per distinct agent of the frame; the decoder's
+//! agents (no padding); the DBP LSTM once per distinct agent of the frame; the input
+//! projections of past steps cached across a stream's frames ([`crate::engine::cache`]), so in
+//! steady state only each sequence's newest step is projected; the decoder's
 //! constant input projected once per target (the context part) with the maneuver rows added per
 //! mode; LSTMs skip the recurrent product at their first step (the state is zero). Per window
 //! of `A` agents with `d` the token size: the QSA, DBP and priority tails (`10 d^2` per agent and
@@ -54,16 +56,39 @@ impl Budget {
     }
 }
 
-/// An LSTM over `steps` steps of `d_input` inputs and `h` units, `projected` of them projected:
-/// the input projection plus the recurrence (none at the first step).
-fn lstm(projected: usize, steps: usize, d_input: usize, h: usize) -> f64 {
-    (projected * d_input * 4 * h + steps.saturating_sub(1) * h * 4 * h) as f64
+/// Sequence-steps whose input projection a frame computes, per recurrent encoder.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Projections {
+    /// Priority LSTM: one sequence per window row.
+    pub priority: usize,
+    /// DBP LSTM: one sequence per distinct agent.
+    pub behaviour: usize,
+}
+
+impl Projections {
+    /// Without a cache: every step of every sequence.
+    pub fn every_step(rows: usize, distinct_agents: usize) -> Projections {
+        Projections { priority: rows * HISTORY, behaviour: distinct_agents * HISTORY }
+    }
+
+    /// A cache in steady state (every sequence was in the stream's previous step): the newest
+    /// step of each.
+    pub fn newest_step(rows: usize, distinct_agents: usize) -> Projections {
+        Projections { priority: rows, behaviour: distinct_agents }
+    }
+}
+
+/// `sequences` LSTMs over `steps` steps of `d_input` inputs and `h` units, with `projected`
+/// sequence-steps projected: the input projections plus the recurrence (none at the first step).
+fn lstm(sequences: usize, projected: usize, steps: usize, d_input: usize, h: usize) -> f64 {
+    (projected * d_input * 4 * h + sequences * steps.saturating_sub(1) * h * 4 * h) as f64
 }
 
 impl CognitiveConfig {
     /// Multiply-accumulates of one frame as the engine runs it: windows of `window_agents`
-    /// agents each (the target included), `distinct_agents` distinct agents among them.
-    pub fn frame_macs(&self, window_agents: &[usize], distinct_agents: usize) -> Budget {
+    /// agents each (the target included), `distinct_agents` distinct agents among them, with
+    /// `projected` input projections computed.
+    pub fn frame_macs(&self, window_agents: &[usize], distinct_agents: usize, projected: Projections) -> Budget {
         let (d, sw) = (self.d_model, &self.switches);
         let behaviour = sw.safety_module && sw.behaviour_profiling;
         let rows: usize = window_agents.iter().sum();
@@ -78,11 +103,11 @@ impl CognitiveConfig {
             pairs += rows_f * ((HISTORY * PAIR_FEATURES * d) + d * d) as f64 + squares_f * d as f64 + tail;
         }
         if behaviour {
-            shared += distinct_agents as f64 * lstm(HISTORY, HISTORY, BEHAVIOUR_FEATURES, self.d_behaviour);
+            shared += lstm(distinct_agents, projected.behaviour, HISTORY, BEHAVIOUR_FEATURES, self.d_behaviour);
             pairs += rows_f * ((self.d_behaviour + d) * d) as f64 + tail;
         }
         let hp = self.d_priority;
-        pairs += rows_f * (lstm(HISTORY, HISTORY, PRIORITY_INPUTS, hp) + (hp * d) as f64) + tail;
+        pairs += lstm(rows, projected.priority, HISTORY, PRIORITY_INPUTS, hp) + rows_f * (hp * d) as f64 + tail;
         let streams = 1 + usize::from(sw.safety_module) + usize::from(behaviour);
         pairs += rows_f * (streams * d * d) as f64;
         let windows = window_agents.len() as f64;
@@ -98,18 +123,21 @@ impl CognitiveConfig {
         Budget { shared, pairs, decoder }
     }
 
-    /// Multiply-accumulates per target in a uniform `scene`: as the engine runs it
-    /// (`serving`), or for a direct per-target implementation on padded windows.
+    /// Multiply-accumulates per target in a uniform `scene`: as the engine serves a stream in
+    /// steady state (`serving`: past steps' projections cached), or for a direct per-target
+    /// implementation on padded windows.
     pub fn budget(&self, scene: Scene, serving: bool) -> Budget {
         let targets = scene.targets.max(1);
         let windows = vec![scene.window_agents; targets];
-        let engine = self.frame_macs(&windows, scene.agents.min(targets * scene.window_agents));
+        let rows = targets * scene.window_agents;
         if serving {
+            let distinct = scene.agents.min(rows);
+            let engine = self.frame_macs(&windows, distinct, Projections::newest_step(rows, distinct));
             return engine.scaled(1.0 / targets as f64);
         }
-        // Direct: the DBP LSTM of every window agent, and the decoder's input projected at
-        // every step of every mode instead of once per target.
-        let direct = self.frame_macs(&windows, targets * scene.window_agents).scaled(1.0 / targets as f64);
+        // Direct: the DBP LSTM of every window agent, every step projected, and the decoder's
+        // input projected at every step of every mode instead of once per target.
+        let direct = self.frame_macs(&windows, rows, Projections::every_step(rows, rows)).scaled(1.0 / targets as f64);
         let (m, h, d) = (if self.switches.multimodal { 9 } else { 1 }, self.d_decoder, self.d_model);
         let projection = (m * FUTURE_STEPS * (d + LATERAL + LONGITUDINAL) * 4 * h) as f64;
         Budget { decoder: direct.decoder - (d * 4 * h) as f64 + projection, ..direct }
