@@ -4,7 +4,9 @@
 //! (for 128 and 256 targets), stepped at 5 Hz through the server's `OnlineFeatures` for 20
 //! steps; each target's window is built once, outside the timing. Timed: the network alone,
 //! from the windows to the wire form (burn: batch building, forward, conversion; engine:
-//! packing, forward), median of 25 runs after 3 of warm-up, one thread. Also: the
+//! packing, forward), median of 25 runs after 3 of warm-up, one thread. "Cached": the engine as
+//! the server runs it, each run on the next 5 Hz step of the scene with the input projections
+//! of past steps kept from the step before (`Engine::forward_cached`). Also: the
 //! multiply-accumulates the engine counted, the rate it achieved, and the peak of the same
 //! kernels on a large well-shaped product (`2048 x 128 x 128`), for each precision.
 //! Weights: `models/weights/cognitive` or the directory in `COGTRAJ_WEIGHTS`.
@@ -21,11 +23,11 @@ use std::time::Instant;
 
 use burn::tensor::Device;
 use cogtraj_models::engine::kernels::{f32 as kf32, int8};
-use cogtraj_models::engine::{Engine, Isa, Precision};
+use cogtraj_models::engine::{Engine, Isa, Precision, ProjectionCache};
 use cogtraj_models::net::input::{Batch, Sample};
 use cogtraj_models::net::to_predictions;
 use cogtraj_models::weights;
-use cogtraj_perf::highway_windows;
+use cogtraj_perf::highway_frames;
 use cogtraj_perf::load::run::{LoadConfig, ServerCommand, run};
 use cogtraj_perf::load::traffic::TrafficSource;
 use cogtraj_proto::TargetPrediction;
@@ -79,15 +81,18 @@ fn main() -> anyhow::Result<()> {
     let mut f32_two = Engine::load(&dir, Precision::F32)?.with_threads(2);
     let mut int8_two = Engine::load(&dir, Precision::Int8)?.with_threads(2);
     let isa = f32_engine.isa();
-    let (small, large) = (highway_windows(100, 320.0)?, highway_windows(256, 820.0)?);
+    // The first step for the runs without a cache; the next ones, a step per run, for the cache.
+    let (small_steps, large_steps) = (highway_frames(100, 320.0, RUNS + 4)?, highway_frames(256, 820.0, RUNS + 4)?);
+    let (small, large) = (&small_steps[0], &large_steps[0]);
     println!("network {} ({}); engine kernels on {}, one thread", card.name, dir.display(), isa.name());
     let peaks = [peak(isa, Precision::F32), peak(isa, Precision::Int8)];
     println!("kernel peak (2048 x 128 x 128): f32 {:.1} G MAC/s, int8 {:.1} G MAC/s\n", peaks[0] / 1e9, peaks[1] / 1e9);
     println!(
-        "| scene | targets | agents/window | burn-f32 ms | engine-f32 ms | engine-int8 ms | f32, 2 threads | int8, 2 threads | burn / int8 (2 threads) | M MAC/target | f32 G MAC/s (of peak) | int8 G MAC/s (of peak) |"
+        "| scene | targets | agents/window | burn-f32 ms | engine-f32 ms | engine-int8 ms | f32, 2 threads | int8, 2 threads | f32 cached, 2 threads | int8 cached, 2 threads | burn / int8 (best) | M MAC/target | cached | f32 G MAC/s (of peak) | int8 G MAC/s (of peak) |"
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
-    let cases = [(1, &small), (16, &small), (64, &small), (128, &large), (256, &large)];
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    let cases = [(1, small), (16, small), (64, small), (128, large), (256, large)];
+    let steps = [&small_steps, &small_steps, &small_steps, &large_steps, &large_steps];
     // Each implementation over every case before the next: burn and the two-thread engine leave
     // rayon's workers spinning for a while, which would slow a one-thread run right after them.
     let measure = |engine: &mut Engine| -> Vec<(f64, f64)> {
@@ -102,8 +107,35 @@ fn main() -> anyhow::Result<()> {
             })
             .collect()
     };
+    // A fresh cache per case, primed on the first step; each run then serves the next step.
+    let measure_cached = |engine: &mut Engine| -> Vec<(f64, f64)> {
+        cases
+            .iter()
+            .zip(steps)
+            .map(|((targets, _), steps)| {
+                let frame = |k: usize| -> (Vec<&Sample>, Vec<u32>) {
+                    let chunk: Vec<&Sample> = steps[k][..*targets].iter().collect();
+                    let ids = chunk.iter().map(|s| s.vehicles[0]).collect();
+                    (chunk, ids)
+                };
+                let mut cache = ProjectionCache::new();
+                let mut out = vec![TargetPrediction::default(); *targets];
+                let (chunk, ids) = frame(0);
+                engine.forward_cached(&mut cache, &chunk, &ids, &mut out);
+                let (mut k, mut macs) = (0, 0.0);
+                let seconds = time(|| {
+                    k += 1;
+                    let (chunk, ids) = frame(k);
+                    engine.forward_cached(&mut cache, &chunk, &ids, &mut out);
+                    macs += engine.macs() as f64;
+                });
+                (seconds, macs / k as f64)
+            })
+            .collect()
+    };
     let (f32_1, int8_1) = (measure(&mut f32_engine), measure(&mut int8_engine));
     let (f32_2, int8_2) = (measure(&mut f32_two), measure(&mut int8_two));
+    let (f32_c, int8_c) = (measure_cached(&mut f32_two), measure_cached(&mut int8_two));
     let burn: Vec<f64> = cases
         .iter()
         .map(|(targets, samples)| {
@@ -120,17 +152,20 @@ fn main() -> anyhow::Result<()> {
         let agents = samples[..*targets].iter().map(|s| s.agents).sum::<usize>() as f64 / *targets as f64;
         let macs = f32_1[k].1;
         let rate = |seconds: f64| macs / seconds;
-        let best_int8 = int8_1[k].0.min(int8_2[k].0);
+        let best_int8 = int8_1[k].0.min(int8_2[k].0).min(int8_c[k].0);
         println!(
-            "| {} agents | {targets} | {agents:.1} | {:.2} | {:.3} | {:.3} | {:.3} | {:.3} | {:.0}x | {:.2} | {:.1} ({:.0} %) | {:.1} ({:.0} %) |",
+            "| {} agents | {targets} | {agents:.1} | {:.2} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.0}x | {:.2} | {:.2} | {:.1} ({:.0} %) | {:.1} ({:.0} %) |",
             samples.len(),
             burn[k] * 1e3,
             f32_1[k].0 * 1e3,
             int8_1[k].0 * 1e3,
             f32_2[k].0 * 1e3,
             int8_2[k].0 * 1e3,
+            f32_c[k].0 * 1e3,
+            int8_c[k].0 * 1e3,
             burn[k] / best_int8,
             macs / *targets as f64 / 1e6,
+            int8_c[k].1 / *targets as f64 / 1e6,
             rate(f32_1[k].0) / 1e9,
             100.0 * rate(f32_1[k].0) / peaks[0],
             rate(int8_1[k].0) / 1e9,

@@ -7,7 +7,7 @@
 //! The load-test harness, binary `cogtraj-perf`, is [`load`]: recorded or synthetic traffic at a
 //! fixed schedule into a real server, sweeps, a capacity search and a report with plots.
 //!
-//! This library also holds what several benchmarks share: [`highway_windows`].
+//! This library also holds what several benchmarks share: [`highway_windows`], [`highway_frames`].
 #![deny(missing_docs)]
 
 pub mod load;
@@ -24,13 +24,32 @@ use cogtraj_models::net::input::Sample;
 /// # Errors
 /// When the feature engine refuses a state (it never should on the synthetic scene).
 pub fn highway_windows(vehicles: u32, road_length: f32) -> anyhow::Result<Vec<Sample>> {
+    let mut frames = highway_frames(vehicles, road_length, 1)?;
+    Ok(frames.pop().unwrap_or_default())
+}
+
+/// [`highway_windows`] at each of `frames` consecutive 5 Hz steps after the 20th: what a
+/// server's network reads at a stream's successive steps (so past steps' projections can be
+/// reused from one to the next).
+///
+/// # Errors
+/// As [`highway_windows`].
+pub fn highway_frames(vehicles: u32, road_length: f32, frames: usize) -> anyhow::Result<Vec<Vec<Sample>>> {
     let mut scene = HighwayScene::new(HighwayConfig { vehicles, lanes: 5, road_length, ..HighwayConfig::default() });
     let mut online = OnlineFeatures::new();
-    for step in 0..20i64 {
+    let mut out = Vec::with_capacity(frames);
+    for step in 0..(19 + frames) as i64 {
         scene.step(0.2);
         let frame: Vec<(u32, State)> = scene.agents().map(|a| (a.id, State::from(a))).collect();
         online.observe(step, &frame)?;
+        if step >= 19 {
+            let ids: Vec<u32> = scene.agents().map(|a| a.id).collect();
+            let windows = ids
+                .iter()
+                .map(|&id| Ok(Sample::new(&online.window(id)?, &online.history(id), &[None; FUTURE], 0)))
+                .collect::<anyhow::Result<Vec<_>>>()?;
+            out.push(windows);
+        }
     }
-    let ids: Vec<u32> = scene.agents().map(|a| a.id).collect();
-    ids.iter().map(|&id| Ok(Sample::new(&online.window(id)?, &online.history(id), &[None; FUTURE], 0))).collect()
+    Ok(out)
 }

@@ -8,7 +8,7 @@ use super::cache::StepCache;
 use super::input::Packed;
 use super::kernels::Isa;
 use super::linear::{Linear, Work, grow};
-use super::lstm::{Lstm, LstmScratch, Projected};
+use super::lstm::{Lstm, LstmScratch};
 use super::tensors::{EngineError, Tensors};
 use crate::data::windows::HISTORY;
 use crate::features::behaviour::BEHAVIOUR_FEATURES;
@@ -62,20 +62,8 @@ impl BehaviourEncoder {
         q: &mut Work,
     ) {
         let (u, rows, h, d) = (input.unique, input.rows, self.lstm.recurrence.d_hidden, self.join.n);
-        let x = &input.behaviour[..HISTORY * u * BEHAVIOUR_FEATURES];
-        let projected = match cache {
-            Some(cache) => {
-                let key = |j: usize| u64::from(input.vehicle_of_unique[j]);
-                Projected::Rings(cache.project(isa, &self.lstm.input, x, u, key, q))
-            }
-            None => {
-                grow(&mut s.projected, HISTORY * u * 4 * h);
-                let projected = &mut s.projected[..HISTORY * u * 4 * h];
-                self.lstm.input.forward(isa, x, projected, q);
-                Projected::PerStep(projected)
-            }
-        };
-        let e = self.lstm.recurrence.run(isa, projected, u, HISTORY, None, &mut s.lstm, q);
+        let key = |j: usize| u64::from(input.vehicle_of_unique[j]);
+        let e = self.lstm.encode(isa, &input.behaviour, u, HISTORY, key, cache, &mut s.projected, &mut s.lstm, q);
         grow(&mut s.joined, rows * (h + d));
         let joined = &mut s.joined[..rows * (h + d)];
         for r in 0..rows {

@@ -3,7 +3,7 @@
 //! so each step is one `[n, h] x [h, 4h]` product.
 
 use super::Precision;
-use super::cache::Rings;
+use super::cache::{Rings, StepCache};
 use super::kernels::{Isa, dispatch, math};
 use super::linear::{Linear, Work, grow};
 use super::tensors::{EngineError, Tensors};
@@ -66,6 +66,39 @@ impl Lstm {
             input: t.linear(&format!("{name}.input"), d_input, 4 * d_hidden, true, p)?,
             recurrence: Recurrence::load(t, name, d_hidden, p)?,
         })
+    }
+}
+
+impl Lstm {
+    /// Runs the LSTM from a zero state over the `steps` steps of `n` sequences `x` (time-major
+    /// `[steps, n, d_input]`) and returns the last hidden states, `[n, h]`. The inputs are
+    /// projected into `projected`, or, with a `cache`, taken from it where earlier frames
+    /// projected them (`key(i)` names sequence `i`, see [`StepCache`]).
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn encode<'s>(
+        &self,
+        isa: Isa,
+        x: &[f32],
+        n: usize,
+        steps: usize,
+        key: impl Fn(usize) -> u64,
+        cache: Option<&'s mut StepCache>,
+        projected: &'s mut Vec<f32>,
+        s: &'s mut LstmScratch,
+        q: &mut Work,
+    ) -> &'s [f32] {
+        let width = 4 * self.recurrence.d_hidden;
+        let x = &x[..steps * n * self.input.k];
+        let projected = match cache {
+            Some(cache) => Projected::Rings(cache.project(isa, &self.input, x, n, key, q)),
+            None => {
+                grow(projected, steps * n * width);
+                let projected = &mut projected[..steps * n * width];
+                self.input.forward(isa, x, projected, q);
+                Projected::PerStep(projected)
+            }
+        };
+        self.recurrence.run(isa, projected, n, steps, None, s, q)
     }
 }
 

@@ -7,7 +7,7 @@ use super::cache::StepCache;
 use super::input::Packed;
 use super::kernels::Isa;
 use super::linear::{Linear, Work, grow};
-use super::lstm::{Lstm, LstmScratch, Projected};
+use super::lstm::{Lstm, LstmScratch};
 use super::tensors::{EngineError, Tensors};
 use crate::data::windows::HISTORY;
 use crate::net::input::PRIORITY_INPUTS;
@@ -56,18 +56,9 @@ impl PriorityEncoder {
         s: &mut PriorityScratch,
         q: &mut Work,
     ) {
-        let (rows, h, d) = (input.rows, self.lstm.recurrence.d_hidden, self.embed.n);
-        let x = &input.priority[..HISTORY * rows * PRIORITY_INPUTS];
-        let projected = match cache {
-            Some(cache) => Projected::Rings(cache.project(isa, &self.lstm.input, x, rows, |r| input.pair_key(r), q)),
-            None => {
-                grow(&mut s.projected, HISTORY * rows * 4 * h);
-                let projected = &mut s.projected[..HISTORY * rows * 4 * h];
-                self.lstm.input.forward(isa, x, projected, q);
-                Projected::PerStep(projected)
-            }
-        };
-        let e = self.lstm.recurrence.run(isa, projected, rows, HISTORY, None, &mut s.lstm, q);
+        let (rows, d) = (input.rows, self.embed.n);
+        let key = |r: usize| input.pair_key(r);
+        let e = self.lstm.encode(isa, &input.priority, rows, HISTORY, key, cache, &mut s.projected, &mut s.lstm, q);
         grow(&mut s.x, rows * d);
         let x = &mut s.x[..rows * d];
         self.embed.forward(isa, e, x, q);
