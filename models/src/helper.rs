@@ -6,8 +6,14 @@
 //! The helper sleeps on a condition variable between jobs, so it costs no CPU while the server
 //! waits for frames. The engine keeps one of its own; the feature engine's shortest paths borrow
 //! the process's [`shared`] one.
+//!
+//! Helpers started after [`pin_helpers_to`] pin themselves to that CPU. Without it, on a virtual
+//! machine, a helper woken after the frame loop slept tends to be put on the frame loop's own
+//! busy CPU (an idle virtual CPU looks preempted to the guest's scheduler), where it starts only
+//! once the frame loop waits for it: the two halves of a job then take as long as one thread.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, OnceLock, PoisonError, TryLockError};
 use std::thread::JoinHandle;
 
@@ -20,6 +26,60 @@ thread_local! {
 /// see the work helpers do for other threads.
 pub fn on_helper_thread() -> bool {
     ON_HELPER.with(std::cell::Cell::get)
+}
+
+/// The CPU that helpers pin themselves to when they start; `usize::MAX`: none.
+static HELPER_CPU: AtomicUsize = AtomicUsize::new(usize::MAX);
+
+/// Pins every helper started from now on to `cpu` (`None`: wherever the OS puts it). Helpers
+/// already running stay where they are.
+pub fn pin_helpers_to(cpu: Option<usize>) {
+    // Relaxed: a plain setting, read by `Helper::new`.
+    HELPER_CPU.store(cpu.unwrap_or(usize::MAX), Ordering::Relaxed);
+}
+
+/// Pins the calling thread to `cpu`.
+///
+/// # Errors
+/// When the OS refuses (a CPU this process may not use), or on systems other than Linux.
+pub fn pin_current_thread(cpu: usize) -> std::io::Result<()> {
+    #[cfg(target_os = "linux")]
+    {
+        if cpu >= libc::CPU_SETSIZE as usize {
+            return Err(std::io::Error::new(std::io::ErrorKind::InvalidInput, format!("no CPU {cpu}")));
+        }
+        // SAFETY: `set` is a plain bit set, zeroed, then one bit set in range (checked above);
+        // the call reads it and changes only the calling thread's affinity.
+        let status = unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            libc::CPU_SET(cpu, &mut set);
+            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &set)
+        };
+        if status == 0 { Ok(()) } else { Err(std::io::Error::last_os_error()) }
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = cpu;
+        Err(std::io::Error::new(std::io::ErrorKind::Unsupported, "pinning threads is implemented on Linux only"))
+    }
+}
+
+/// The CPUs the calling thread may run on, in increasing order (empty where unknown).
+pub fn allowed_cpus() -> Vec<usize> {
+    #[cfg(target_os = "linux")]
+    {
+        // SAFETY: the call fills `set` (a plain bit set) for the calling thread; the bits are
+        // then only read, each index below `CPU_SETSIZE`.
+        unsafe {
+            let mut set: libc::cpu_set_t = std::mem::zeroed();
+            if libc::sched_getaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &mut set) != 0 {
+                return Vec::new();
+            }
+            (0..libc::CPU_SETSIZE as usize).filter(|&cpu| libc::CPU_ISSET(cpu, &set)).collect()
+        }
+    }
+    #[cfg(not(target_os = "linux"))]
+    Vec::new()
 }
 
 /// A job with its lifetime erased; [`Helper::join`] keeps the borrow alive until it has run.
@@ -74,8 +134,15 @@ impl Helper {
     pub fn new() -> std::io::Result<Helper> {
         let state = Arc::new(State { slot: Mutex::new(Slot::Idle), changed: Condvar::new() });
         let shared = Arc::clone(&state);
+        // Relaxed: a plain setting, read once here.
+        let cpu = HELPER_CPU.load(Ordering::Relaxed);
         let thread = std::thread::Builder::new().name("cogtraj-helper".into()).spawn(move || {
             ON_HELPER.with(|on| on.set(true));
+            if cpu != usize::MAX
+                && let Err(error) = pin_current_thread(cpu)
+            {
+                tracing::warn!(%error, cpu, "a helper thread could not be pinned; the OS places it");
+            }
             let mut slot = shared.lock();
             loop {
                 match std::mem::replace(&mut *slot, Slot::Running) {
@@ -185,6 +252,24 @@ pub fn shared() -> Option<MutexGuard<'static, Helper>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A helper started after `pin_helpers_to` may run on that CPU only, and one started after
+    /// it is reset wherever this process may.
+    #[test]
+    fn helpers_pin_themselves_to_the_cpu_given() {
+        let allowed = allowed_cpus();
+        let Some(&cpu) = allowed.last() else { return };
+        pin_helpers_to(Some(cpu));
+        let pinned = Helper::new();
+        pin_helpers_to(None);
+        let (mut pinned, mut free) = (pinned.unwrap(), Helper::new().unwrap());
+        let (mut on_pinned, mut on_free) = (Vec::new(), Vec::new());
+        pinned.join(|| {}, || on_pinned = allowed_cpus());
+        free.join(|| {}, || on_free = allowed_cpus());
+        assert_eq!(on_pinned, [cpu]);
+        assert_eq!(on_free, allowed);
+        assert!(pin_current_thread(usize::MAX).is_err());
+    }
 
     #[test]
     fn both_jobs_run_and_their_writes_are_seen_after_the_join() {

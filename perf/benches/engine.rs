@@ -15,8 +15,8 @@
 //! agents and 64 targets, 10 and 100 frames/s, through the load harness ([`cogtraj_perf::load`],
 //! this package's `cogtraj-perf serve` as the server): 4 s of warm-up, 10 s measured, latency at
 //! the planner against each frame's intended send time (coordinated omission corrected), and
-//! the per-stage times of the same frames from their set headers. `COGTRAJ_BENCH_NO_SERVER=1`
-//! skips this part.
+//! the per-stage times of the same frames from their set headers; with the server's threads
+//! pinned (its default) and not (`--cpus -1`). `COGTRAJ_BENCH_NO_SERVER=1` skips this part.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -183,17 +183,19 @@ fn end_to_end() -> anyhow::Result<()> {
     let server = ServerCommand { program: env!("CARGO_BIN_EXE_cogtraj-perf").into(), prefix: Vec::new() };
     let recordings = TrafficSource::Synthetic.load()?;
     println!("\nserver end to end, cognitive/engine-int8, 100 agents, 64 targets, WaitSet, microseconds:\n");
-    println!("| frames/s | measured | lost | path or stage | p50 | p90 | p99 | p99.9 |");
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- |");
-    for rate_hz in [10.0, 100.0] {
-        let config = LoadConfig { rate_hz, seconds: 10.0, subscribers: 0, ..LoadConfig::default() };
+    println!("| frames/s | threads | measured | lost | path or stage | p50 | p90 | p99 | p99.9 |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    // The server's default (its threads pinned to the last two CPUs), and not pinned.
+    for (rate_hz, cpus) in [(10.0, ""), (100.0, ""), (10.0, "-1"), (100.0, "-1")] {
+        let config = LoadConfig { rate_hz, seconds: 10.0, subscribers: 0, cpus: cpus.into(), ..LoadConfig::default() };
         let r = run(&config, &recordings, &server, &|_| {})?;
         let planner = r.planner();
         let rows = std::iter::once(("planner (shared memory)".to_string(), &planner.latency))
             .chain(r.stages.iter().map(|s| (format!("stage {}", s.stage), s)));
         for (name, s) in rows {
+            let threads = if cpus.is_empty() { "pinned" } else { "not pinned" };
             println!(
-                "| {rate_hz} | {} | {} | {name} | {:.0} | {:.0} | {:.0} | {:.0} |",
+                "| {rate_hz} | {threads} | {} | {} | {name} | {:.0} | {:.0} | {:.0} | {:.0} |",
                 r.sent, planner.lost, s.p50_us, s.p90_us, s.p99_us, s.p999_us
             );
         }

@@ -59,6 +59,10 @@ pub struct ServeArgs {
     /// Threads the engine splits a frame's targets over (1 or 2).
     #[arg(long, value_name = "N")]
     pub engine_threads: Option<usize>,
+    /// CPUs of the frame loop and of its helper threads, `FRAME_LOOP,HELPERS`; `-1`: no pinning
+    /// (default: the last two CPUs this process may use).
+    #[arg(long, value_name = "CPUS", value_delimiter = ',', allow_hyphen_values = true)]
+    pub cpus: Option<Vec<i64>>,
     /// Compute the cognitive features and send each target's safety and behaviour scores.
     #[arg(long)]
     pub features: bool,
@@ -125,6 +129,7 @@ impl ServeArgs {
             backend: self.backend,
             precision: self.precision,
             engine_threads: self.engine_threads,
+            cpus: self.cpus.clone(),
             features: self.features.then_some(true),
             frame_period_ms: self.frame_period_ms,
             history_frames: self.history_frames,

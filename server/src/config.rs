@@ -159,6 +159,9 @@ pub struct RawConfig {
     pub precision: Option<Precision>,
     /// Threads of the engine.
     pub engine_threads: Option<usize>,
+    /// CPUs of the frame loop and of its helper threads: `[]` the last two this process may
+    /// use, `[-1]` no pinning.
+    pub cpus: Option<Vec<i64>>,
     /// Compute the cognitive features and scores.
     pub features: Option<bool>,
     /// Nominal perception frame period, milliseconds.
@@ -243,6 +246,7 @@ impl RawConfig {
             backend: over.backend.or(self.backend),
             precision: over.precision.or(self.precision),
             engine_threads: over.engine_threads.or(self.engine_threads),
+            cpus: over.cpus.or(self.cpus),
             features: over.features.or(self.features),
             frame_period_ms: over.frame_period_ms.or(self.frame_period_ms),
             history_frames: over.history_frames.or(self.history_frames),
@@ -349,6 +353,8 @@ impl RawConfig {
         if !(1..=2).contains(&threads) {
             return Err(invalid("engine_threads", "must be 1 or 2"));
         }
+        let cpus = pinning(&full.cpus.unwrap_or_default(), &cogtraj_models::helper::allowed_cpus())
+            .map_err(|reason| invalid("cpus", &reason))?;
         let weights = full.weights.filter(|w| !w.as_os_str().is_empty()).unwrap_or_else(|| SHIPPED_WEIGHTS.into());
         let model = full.model.unwrap_or(ModelChoice::Cognitive);
         // The cognitive model reads the features, so it turns them on.
@@ -358,6 +364,7 @@ impl RawConfig {
             wait: full.wait.unwrap_or(WaitMode::Waitset),
             model,
             cognitive: CognitiveSpec { weights, backend, precision, threads },
+            cpus,
             features: features.then(|| Duration::from_millis(frame_period_ms)),
             history_frames,
             evict_after: Duration::from_millis(evict_after_ms),
@@ -368,6 +375,42 @@ impl RawConfig {
             zenoh: zenoh_enabled.then_some(endpoints),
             ros2_domain: ros2_domain.filter(|_| zenoh_enabled),
         })
+    }
+}
+
+/// Where the server's threads run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Pinning {
+    /// The frame loop's CPU.
+    pub frame_loop: usize,
+    /// The CPU of the engine's helper and of the feature engine's shared helper.
+    pub helpers: usize,
+}
+
+/// The `cpus` key against the CPUs this process may use (`allowed`, increasing; empty where
+/// unknown): `[]` the last two allowed (none when fewer than two), `[-1]` none, `[a, b]` those,
+/// which must differ and be allowed.
+fn pinning(cpus: &[i64], allowed: &[usize]) -> Result<Option<Pinning>, String> {
+    match cpus {
+        [] => Ok(match allowed {
+            [.., a, b] => Some(Pinning { frame_loop: *a, helpers: *b }),
+            _ => None,
+        }),
+        [-1] => Ok(None),
+        &[a, b] => {
+            let cpu = |c: i64| {
+                usize::try_from(c)
+                    .ok()
+                    .filter(|c| allowed.is_empty() || allowed.contains(c))
+                    .ok_or_else(|| format!("CPU {c} is not one this process may use ({allowed:?})"))
+            };
+            let (frame_loop, helpers) = (cpu(a)?, cpu(b)?);
+            if frame_loop == helpers {
+                return Err("the frame loop and its helpers need two different CPUs".into());
+            }
+            Ok(Some(Pinning { frame_loop, helpers }))
+        }
+        _ => Err("use [] (the last two CPUs allowed), [-1] (no pinning) or [frame loop, helpers]".into()),
     }
 }
 
@@ -382,6 +425,8 @@ pub struct ServerConfig {
     pub model: ModelChoice,
     /// How the cognitive model runs (read only when `model` is `cognitive`).
     pub cognitive: CognitiveSpec,
+    /// CPUs the frame loop and its helper threads are pinned to; `None`: not pinned.
+    pub cpus: Option<Pinning>,
     /// `Some(frame period)`: compute the cognitive features and send the targets' scores.
     pub features: Option<Duration>,
     /// Raw frames of history per agent.
@@ -412,6 +457,20 @@ impl Default for ServerConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn cpus_pin_the_last_two_allowed_or_what_is_asked() {
+        let pin = |frame_loop, helpers| Ok(Some(Pinning { frame_loop, helpers }));
+        assert_eq!(pinning(&[], &[0, 1, 2, 3]), pin(2, 3));
+        assert_eq!(pinning(&[], &[5]), Ok(None));
+        assert_eq!(pinning(&[], &[]), Ok(None));
+        assert_eq!(pinning(&[-1], &[0, 1]), Ok(None));
+        assert_eq!(pinning(&[1, 0], &[0, 1]), pin(1, 0));
+        assert!(pinning(&[1, 1], &[0, 1]).unwrap_err().contains("two different"));
+        assert!(pinning(&[0, 7], &[0, 1]).unwrap_err().contains("CPU 7"));
+        assert!(pinning(&[0, -3], &[0, 1]).unwrap_err().contains("CPU -3"));
+        assert!(pinning(&[0, 1, 2], &[0, 1, 2]).is_err());
+    }
 
     #[test]
     fn the_default_file_gives_the_documented_defaults() {

@@ -110,6 +110,9 @@ impl Server {
     /// # Errors
     /// [`ServerError`] when a service, port or the zenoh session cannot be created.
     pub fn new(config: ServerConfig) -> Result<Self, ServerError> {
+        // Before the predictor starts the engine's helper (and before the first features start
+        // the shared one), so that both pin themselves.
+        cogtraj_models::helper::pin_helpers_to(config.cpus.map(|p| p.helpers));
         let predictor = predictor_for(&config)?;
         let model = predictor.model_id();
         let predictor_needs_features = predictor.needs_features();
@@ -165,11 +168,20 @@ impl Server {
         lock(&self.engine.metrics).report()
     }
 
-    /// Serves frames until SIGINT or SIGTERM arrives or `shutdown` becomes true.
+    /// Serves frames on the calling thread (pinned to the configured frame-loop CPU, see
+    /// [`crate::config::Pinning`]) until SIGINT or SIGTERM arrives or `shutdown` becomes true.
     ///
     /// # Errors
     /// [`ServerError`] when waiting or receiving fails for good.
     pub fn run(&mut self, shutdown: &AtomicBool) -> Result<(), ServerError> {
+        if let Some(cpus) = self.config.cpus {
+            match cogtraj_models::helper::pin_current_thread(cpus.frame_loop) {
+                Ok(()) => info!(frame_loop = cpus.frame_loop, helpers = cpus.helpers, "threads pinned"),
+                Err(error) => {
+                    warn!(%error, cpu = cpus.frame_loop, "the frame loop could not be pinned; the OS places it")
+                }
+            }
+        }
         match self.config.wait {
             WaitMode::Waitset => self.run_waitset(shutdown),
             WaitMode::BusyPoll => self.run_busy_poll(shutdown),

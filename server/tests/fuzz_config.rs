@@ -8,7 +8,7 @@
 use cogtraj_server::config::RawConfig;
 use proptest::prelude::*;
 
-const KEYS: [&str; 14] = [
+const KEYS: [&str; 15] = [
     "namespace",
     "wait",
     "model",
@@ -16,6 +16,7 @@ const KEYS: [&str; 14] = [
     "backend",
     "precision",
     "engine_threads",
+    "cpus",
     "features",
     "frame_period_ms",
     "history_frames",

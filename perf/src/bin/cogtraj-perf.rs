@@ -129,6 +129,10 @@ struct LoadArgs {
     /// Seed of the synthetic traffic.
     #[arg(long, default_value_t = 7)]
     seed: u64,
+    /// The server's `--cpus`: `FRAME_LOOP,HELPERS`, or `-1` for no pinning (default: the
+    /// server's own default, the last two CPUs).
+    #[arg(long, default_value = "", allow_hyphen_values = true)]
+    server_cpus: String,
 }
 
 impl LoadArgs {
@@ -149,6 +153,7 @@ impl LoadArgs {
             features: self.features,
             late_ms: self.late_ms,
             seed: self.seed,
+            cpus: self.server_cpus.clone(),
         }
     }
 }

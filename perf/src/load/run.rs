@@ -67,6 +67,9 @@ pub struct LoadConfig {
     pub late_ms: f64,
     /// Seed of the synthetic traffic.
     pub seed: u64,
+    /// The server's `--cpus` (`FRAME_LOOP,HELPERS`, or `-1`: not pinned); empty: its default.
+    #[serde(default)]
+    pub cpus: String,
 }
 
 impl Default for LoadConfig {
@@ -87,6 +90,7 @@ impl Default for LoadConfig {
             features: true,
             late_ms: 0.0,
             seed: 7,
+            cpus: String::new(),
         }
     }
 }
@@ -254,6 +258,9 @@ pub fn run(
     command.args(["serve", "--namespace", &namespace, "--zenoh-listen", &endpoint, "--log-interval-s", "0"]);
     command.args(["--wait", &config.wait, "--model", &config.model, "--precision", &config.precision]);
     command.args(["--max-streams", &config.streams.max(16).to_string()]);
+    if !config.cpus.is_empty() {
+        command.args(["--cpus", &config.cpus]);
+    }
     if config.features || config.model == "cognitive" {
         let period_ms = (1000.0 / config.rate_hz).round().max(1.0).to_string();
         command.args(["--features", "--frame-period-ms", &period_ms]);
