@@ -13,6 +13,9 @@
 //!   eigenvector, power and Katz; the whole update (the centralities and the rings);
 //! - from scratch: a new cache fed the 18 steps of a window, the cost the incremental update
 //!   avoids.
+//!
+//! The threads are pinned as the server pins them by default: this one and the helpers on the
+//! last two CPUs.
 
 use std::time::Instant;
 
@@ -122,6 +125,11 @@ fn inside(config: HighwayConfig) -> [f64; 6] {
 }
 
 fn main() {
+    // As the server does by default: this thread and the helpers on the last two CPUs.
+    if let [.., main, helpers] = cogtraj_models::helper::allowed_cpus()[..] {
+        cogtraj_models::helper::pin_helpers_to(Some(helpers));
+        cogtraj_models::helper::pin_current_thread(main).expect("an allowed CPU");
+    }
     let weights = cogtraj_proto::package_dir!().join("../models/weights/cognitive");
     let mut predictor = CognitivePredictor::load(&weights, Backend::Engine, Precision::Int8).expect("shipped weights");
     println!("features stage per step frame (10 Hz frames, 5 Hz steps), microseconds");

@@ -21,7 +21,7 @@
 use petgraph::graph::NodeIndex;
 
 use super::FeatureError;
-use super::centrality::{Analysis, Link, SceneGraph, Scratch};
+use super::centrality::{Analysis, Link, Measures, SceneGraph, Scratch};
 use super::safety::check_finite;
 use crate::data::windows::{STEP_S, State};
 
@@ -86,12 +86,9 @@ impl StepGraph {
         for m in [&mut *closeness, &mut *betweenness, &mut *eigen, &mut *power, &mut *katz] {
             m.resize(n, 0.0);
         }
-        let (a, scratch) = (&self.analysis, &mut self.scratch);
-        a.closeness_betweenness_into(scratch, closeness, betweenness);
-        a.eigenvector_into(scratch, eigen);
-        a.power_into(scratch, power);
         // alpha 0.5 on the normalised adjacency (lambda_max <= 1) always converges.
-        a.katz_below_one_into(KATZ_ALPHA, scratch, katz);
+        let measures = Measures { closeness, betweenness, eigenvector: eigen, power, katz };
+        self.analysis.measures_into(KATZ_ALPHA, &mut self.scratch, measures);
         out.extend((0..n).map(|k| {
             [
                 self.degree[k] as f32,

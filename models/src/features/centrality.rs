@@ -69,6 +69,21 @@ pub struct Scratch {
     touched: Vec<usize>,
 }
 
+/// Where [`Analysis::measures_into`] writes: one entry per node in each.
+#[derive(Debug)]
+pub struct Measures<'a> {
+    /// Closeness, 1/m.
+    pub closeness: &'a mut [f64],
+    /// Betweenness, a share of the component's pairs.
+    pub betweenness: &'a mut [f64],
+    /// Eigenvector centrality.
+    pub eigenvector: &'a mut [f64],
+    /// Power centrality.
+    pub power: &'a mut [f64],
+    /// Katz centrality.
+    pub katz: &'a mut [f64],
+}
+
 /// One half of Brandes' sources: closeness of its sources and every node's dependency on them.
 #[derive(Debug, Clone, Default)]
 struct Half {
@@ -212,7 +227,42 @@ impl Analysis {
                 self.paths_from(half..n, second);
             }
         }
-        for v in 0..n {
+        self.combine_halves(first, second, closeness, betweenness);
+    }
+
+    /// Every measure but the degree, as [`Analysis::closeness_betweenness_into`],
+    /// [`Analysis::eigenvector_into`], [`Analysis::power_into`] and
+    /// [`Analysis::katz_below_one_into`] give them (the same numbers), in two parts of about
+    /// equal cost: half of Brandes' sources and the eigenvector; the other half, power and Katz.
+    /// Graphs of [`PARALLEL_NODES`] nodes or more run the second part on the process's shared
+    /// helper thread when it is free, so the spectral measures no longer wait for the paths.
+    pub fn measures_into(&self, katz_alpha: f64, scratch: &mut Scratch, out: Measures<'_>) {
+        let n = self.nodes();
+        let half = n / 2;
+        let Scratch { halves: [first, second], lanczos, local, vectors: [ones_plus, y, row2], touched } = scratch;
+        let Measures { closeness, betweenness, eigenvector, power, katz } = out;
+        let mut part_one = || {
+            self.paths_from(0..half, first);
+            self.eigenvector_with(lanczos, local, eigenvector);
+        };
+        let mut part_two = || {
+            self.paths_from(half..n, second);
+            self.power_with(row2, touched, power);
+            self.katz_with(katz_alpha, ones_plus, y, katz);
+        };
+        match if n >= PARALLEL_NODES { crate::helper::shared() } else { None } {
+            Some(mut helper) => helper.join(part_one, part_two),
+            None => {
+                part_one();
+                part_two();
+            }
+        }
+        self.combine_halves(first, second, closeness, betweenness);
+    }
+
+    /// Closeness and normalised betweenness from the two halves of Brandes' sources.
+    fn combine_halves(&self, first: &Half, second: &Half, closeness: &mut [f64], betweenness: &mut [f64]) {
+        for v in 0..self.nodes() {
             closeness[v] = first.closeness[v] + second.closeness[v];
             let c = self.component_size[v] as f64;
             // Each unordered pair was counted from both ends.
@@ -259,9 +309,13 @@ impl Analysis {
     /// slowly the two largest eigenvalues are `O(1 / n^2)` apart, and 300 iterations left errors
     /// of 0.1 at 40 vehicles.
     pub fn eigenvector_into(&self, scratch: &mut Scratch, out: &mut [f64]) {
+        self.eigenvector_with(&mut scratch.lanczos, &mut scratch.local, out);
+    }
+
+    /// [`Analysis::eigenvector_into`] with its own buffers.
+    fn eigenvector_with(&self, lanczos: &mut Lanczos, local: &mut Vec<usize>, out: &mut [f64]) {
         let n = self.nodes();
         out[..n].fill(0.0);
-        let Scratch { lanczos, local, .. } = scratch;
         local.clear();
         local.resize(n, usize::MAX);
         for c in self.components().filter(|c| c.len() > 1) {
@@ -342,11 +396,16 @@ impl Analysis {
     /// # Panics
     /// In debug builds, when `alpha` is outside [0, 1).
     pub fn katz_below_one_into(&self, alpha: f64, scratch: &mut Scratch, out: &mut [f64]) {
+        let [ones_plus, y, _] = &mut scratch.vectors;
+        self.katz_with(alpha, ones_plus, y, out);
+    }
+
+    /// [`Analysis::katz_below_one_into`] with its own buffers.
+    fn katz_with(&self, alpha: f64, ones_plus: &mut Vec<f64>, y: &mut Vec<f64>, out: &mut [f64]) {
         debug_assert!((0.0..1.0).contains(&alpha), "alpha {alpha} must be in [0, 1)");
         let n = self.nodes();
         let x = &mut out[..n];
         x.fill(0.0);
-        let [ones_plus, y, _] = &mut scratch.vectors;
         ones_plus.resize(n, 0.0);
         y.resize(n, 0.0);
         let (ones_plus, y) = (&mut ones_plus[..n], &mut y[..n]);
@@ -377,11 +436,15 @@ impl Analysis {
     /// the terms left out add less than `sum_{k >= 5} 1/k! < 0.01`; the cut keeps the cost at one
     /// pass over each node's two-step neighbourhood instead of matrix powers.
     pub fn power_into(&self, scratch: &mut Scratch, out: &mut [f64]) {
-        let n = self.nodes();
         let [_, _, row2] = &mut scratch.vectors;
+        self.power_with(row2, &mut scratch.touched, out);
+    }
+
+    /// [`Analysis::power_into`] with its own buffers.
+    fn power_with(&self, row2: &mut Vec<f64>, touched: &mut Vec<usize>, out: &mut [f64]) {
+        let n = self.nodes();
         row2.clear();
         row2.resize(n, 0.0);
-        let touched = &mut scratch.touched;
         touched.clear();
         for (i, out_i) in out[..n].iter_mut().enumerate() {
             *out_i = 0.0;
@@ -928,6 +991,28 @@ mod tests {
             let want = jacobi_principal(dense);
             let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
             assert!(worst < 1e-6, "n {n}: worst difference {worst}");
+        }
+    }
+
+    /// All measures at once (in two parts, on two threads for large graphs) are bit for bit the
+    /// measures one by one, below and above [`PARALLEL_NODES`].
+    #[test]
+    fn all_measures_at_once_are_the_measures_one_by_one() {
+        for n in [5, 60] {
+            let edges: Vec<(usize, usize, f64)> = (0..n)
+                .flat_map(|a| (a + 1..n.min(a + 4)).map(move |b| (a, b, 7.0 + ((a * 7 + b * 3) % 11) as f64)))
+                .collect();
+            let a = Analysis::new(&graph(n, &edges));
+            let (closeness, betweenness) = a.closeness_betweenness();
+            let one_by_one = [closeness, betweenness, a.eigenvector(), a.power(), a.katz_below_one(0.5)];
+            let mut at_once: [Vec<f64>; 5] = std::array::from_fn(|_| vec![0.0; n]);
+            let [closeness, betweenness, eigenvector, power, katz] = &mut at_once;
+            a.measures_into(
+                0.5,
+                &mut Scratch::default(),
+                Measures { closeness, betweenness, eigenvector, power, katz },
+            );
+            assert_eq!(at_once, one_by_one, "{n} nodes");
         }
     }
 
