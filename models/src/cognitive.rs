@@ -32,6 +32,27 @@ use crate::{Extrapolation, Frame, PredictError, Predictor, weights};
 /// The oldest network answer re-anchored to a newer frame: two 5 Hz steps, nanoseconds.
 pub const MAX_REANCHOR_NS: u64 = 2 * STEP_NS;
 
+/// Targets per half below which a frame's windows are built on one thread: below it, waking the
+/// helper costs more than half the work (about 5 us per window at 100 agents).
+pub const MIN_TARGETS_PER_HALF: usize = 8;
+
+/// Builds the window of each of `targets` into `samples` (the same index), with its scores in
+/// `built` (left `None` when the target's window cannot be built).
+fn build_windows(
+    features: &crate::features::online::OnlineFeatures,
+    targets: &[u32],
+    samples: &mut [Sample],
+    built: &mut [Option<(SafetyScores, BehaviourScores)>],
+    slots: &mut Vec<(u32, SlotFeatures)>,
+) {
+    for ((&id, sample), built) in targets.iter().zip(samples).zip(built) {
+        if features.slot_features(id, slots).is_ok() {
+            sample.fill_from_slots(slots, &features.history(id), &[None; FUTURE], 0);
+            *built = Some(slot_scores(slots));
+        }
+    }
+}
+
 /// Which implementation runs the network.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
@@ -73,8 +94,10 @@ pub struct CognitivePredictor {
     ids: Vec<u32>,
     /// Each sample's target scores, from the same window.
     scores: Vec<(SafetyScores, BehaviourScores)>,
-    /// The occupied slots of the window being built.
-    slots: Vec<(u32, SlotFeatures)>,
+    /// The occupied slots of the window being built, per half of the targets.
+    slots: [Vec<(u32, SlotFeatures)>; 2],
+    /// Per target of the frame: its scores when its window was built.
+    built: Vec<Option<(SafetyScores, BehaviourScores)>>,
     fresh: Vec<TargetPrediction>,
     /// Whether `samples` waits for the network (built in the features stage of this frame).
     pending: bool,
@@ -115,7 +138,8 @@ impl CognitivePredictor {
             samples: Vec::new(),
             ids: Vec::new(),
             scores: Vec::new(),
-            slots: Vec::new(),
+            slots: Default::default(),
+            built: Vec::new(),
             fresh: Vec::new(),
             pending: false,
             fallback: Extrapolation::constant_velocity(),
@@ -161,21 +185,40 @@ impl Predictor for CognitivePredictor {
         true
     }
 
-    /// At a frame that completed a 5 Hz step: the window of every target.
+    /// At a frame that completed a 5 Hz step: the window of every target, the targets split
+    /// over the process's shared helper thread when there are [`MIN_TARGETS_PER_HALF`] or more
+    /// per half (each half fills its own samples; the same windows either way).
     fn update_features(&mut self, frame: &Frame<'_>) -> Result<(), PredictError> {
         self.pending = false;
         let Some(features) = frame.features.filter(|_| frame.new_steps > 0) else { return Ok(()) };
+        let n = frame.targets.len();
+        if self.samples.len() < n {
+            self.samples.resize_with(n, Sample::default);
+        }
+        self.built.clear();
+        self.built.resize(n, None);
+        let half = n / 2;
+        let (targets_a, targets_b) = frame.targets.split_at(half);
+        let (samples_a, samples_b) = self.samples[..n].split_at_mut(half);
+        let (built_a, built_b) = self.built.split_at_mut(half);
+        let [slots_a, slots_b] = &mut self.slots;
+        let mut first = || build_windows(features, targets_a, samples_a, built_a, slots_a);
+        let mut second = || build_windows(features, targets_b, samples_b, built_b, slots_b);
+        match if half >= MIN_TARGETS_PER_HALF { crate::helper::shared() } else { None } {
+            Some(mut helper) => helper.join(first, second),
+            None => {
+                first();
+                second();
+            }
+        }
+        // The targets whose window was built, in frame order, their samples moved to the front.
         self.ids.clear();
         self.scores.clear();
-        for &id in frame.targets {
-            if features.slot_features(id, &mut self.slots).is_ok() {
-                self.scores.push(slot_scores(&self.slots));
-                let at = self.ids.len();
-                if at == self.samples.len() {
-                    self.samples.push(Sample::default());
-                }
-                self.samples[at].fill_from_slots(&self.slots, &features.history(id), &[None; FUTURE], 0);
+        for (i, &id) in frame.targets.iter().enumerate() {
+            if let Some(scores) = self.built[i] {
+                self.samples.swap(self.ids.len(), i);
                 self.ids.push(id);
+                self.scores.push(scores);
             }
         }
         self.pending = true;
