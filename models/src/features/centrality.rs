@@ -532,6 +532,10 @@ impl ShortestPaths {
             let d = self.dist[v];
             for e in a.edges(v) {
                 let u = a.target[e];
+                // A settled node is at most `d` away: it can be neither shortened nor tied.
+                if self.settled[u] {
+                    continue;
+                }
                 let nd = d + a.length[e];
                 if nd < self.dist[u] - TIE_M {
                     self.dist[u] = nd;
@@ -539,7 +543,7 @@ impl ShortestPaths {
                     self.preds[a.start[u]] = v;
                     self.pred_count[u] = 1;
                     self.heap.push_or_decrease(u, &self.dist);
-                } else if (nd - self.dist[u]).abs() <= TIE_M && !self.settled[u] && u != s {
+                } else if (nd - self.dist[u]).abs() <= TIE_M && u != s {
                     self.sigma[u] += self.sigma[v];
                     self.preds[a.start[u] + self.pred_count[u]] = v;
                     self.pred_count[u] += 1;
@@ -581,8 +585,10 @@ impl NodeHeap {
         self.position.resize(nodes, usize::MAX);
     }
 
+    /// `(dist[a], a) < (dist[b], b)`, written out (distances are never NaN).
     fn less(dist: &[f64], a: usize, b: usize) -> bool {
-        (dist[a], a) < (dist[b], b)
+        let (da, db) = (dist[a], dist[b]);
+        da < db || (da == db && a < b)
     }
 
     /// Inserts `v`, or moves it up after its distance fell.
