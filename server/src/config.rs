@@ -470,6 +470,8 @@ mod tests {
         assert!(pinning(&[0, 7], &[0, 1]).unwrap_err().contains("CPU 7"));
         assert!(pinning(&[0, -3], &[0, 1]).unwrap_err().contains("CPU -3"));
         assert!(pinning(&[0, 1, 2], &[0, 1, 2]).is_err());
+        let bad = RawConfig { cpus: Some(vec![0, 1 << 20]), ..RawConfig::default() }.validate().unwrap_err();
+        assert!(matches!(bad, ConfigError::Invalid { key: "cpus", .. }), "{bad}");
     }
 
     #[test]
