@@ -6,6 +6,8 @@
 //! components, weighted degrees) and every measure reads that layout. Results are per node, in
 //! node-index order, in f64.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
+
 use petgraph::graph::{NodeIndex, UnGraph};
 use petgraph::visit::EdgeRef;
 
@@ -59,8 +61,9 @@ pub struct Analysis {
 /// largest graph, computing the measures allocates nothing.
 #[derive(Debug, Clone, Default)]
 pub struct Scratch {
-    /// Brandes' work for each half of the sources.
-    halves: [Half; 2],
+    /// Brandes' work of each thread, and which thread ran each source.
+    parts: [Part; 2],
+    owner: Vec<usize>,
     lanczos: Lanczos,
     /// Each node's index inside its component.
     local: Vec<usize>,
@@ -84,11 +87,15 @@ pub struct Measures<'a> {
     pub katz: &'a mut [f64],
 }
 
-/// One half of Brandes' sources: closeness of its sources and every node's dependency on them.
+/// One thread's share of Brandes' sources.
 #[derive(Debug, Clone, Default)]
-struct Half {
+struct Part {
     paths: ShortestPaths,
+    /// The sources it ran.
+    sources: Vec<usize>,
+    /// The closeness of each source it ran, by source.
     closeness: Vec<f64>,
+    /// `[n, n]`: row `s`, every node's dependency on source `s`, for the sources it ran.
     dependency: Vec<f64>,
 }
 
@@ -209,79 +216,97 @@ impl Analysis {
     ///   through `i` (Brandes 2001), normalised by the `(c - 1)(c - 2) / 2` pairs, so the centre
     ///   of a star is 1; 0 in components of fewer than 3 nodes.
     ///
-    /// Graphs of [`PARALLEL_NODES`] nodes or more give half the sources to the process's shared
-    /// helper thread ([`crate::helper::shared`]) when it is free.
+    /// Graphs of [`PARALLEL_NODES`] nodes or more share the sources with the process's shared
+    /// helper thread ([`crate::helper::shared`]) when it is free. Each source's dependencies
+    /// are kept apart and summed in source order, so the numbers do not depend on which thread
+    /// ran which source.
     pub fn closeness_betweenness_into(&self, scratch: &mut Scratch, closeness: &mut [f64], betweenness: &mut [f64]) {
-        let n = self.nodes();
-        // The sources in two halves, each summing its own dependencies, added in a fixed order:
-        // the same numbers whether the halves run on one thread or two.
-        let half = n / 2;
-        let [first, second] = &mut scratch.halves;
-        let helper = if n >= PARALLEL_NODES { crate::helper::shared() } else { None };
+        let next = AtomicUsize::new(0);
+        let [first, second] = &mut scratch.parts;
+        let helper = if self.nodes() >= PARALLEL_NODES { crate::helper::shared() } else { None };
         match helper {
-            Some(mut helper) => {
-                helper.join(|| self.paths_from(0..half, first), || self.paths_from(half..n, second));
-            }
+            Some(mut helper) => helper.join(|| self.paths_while(&next, first), || self.paths_while(&next, second)),
             None => {
-                self.paths_from(0..half, first);
-                self.paths_from(half..n, second);
+                self.paths_while(&next, first);
+                self.paths_while(&next, second);
             }
         }
-        self.combine_halves(first, second, closeness, betweenness);
+        self.combine_parts(&scratch.parts, &mut scratch.owner, closeness, betweenness);
     }
 
     /// Every measure but the degree, as [`Analysis::closeness_betweenness_into`],
     /// [`Analysis::eigenvector_into`], [`Analysis::power_into`] and
-    /// [`Analysis::katz_below_one_into`] give them (the same numbers), in two parts of about
-    /// equal cost: half of Brandes' sources and the eigenvector; the other half, power and Katz.
-    /// Graphs of [`PARALLEL_NODES`] nodes or more run the second part on the process's shared
-    /// helper thread when it is free, so the spectral measures no longer wait for the paths.
+    /// [`Analysis::katz_below_one_into`] give them (the same numbers), on two threads for graphs
+    /// of [`PARALLEL_NODES`] nodes or more when the shared helper is free: one computes the
+    /// eigenvector, the other power and Katz, and then both take Brandes' sources one at a time
+    /// until none is left, so the two finish together whatever the measures cost.
     pub fn measures_into(&self, katz_alpha: f64, scratch: &mut Scratch, out: Measures<'_>) {
-        let n = self.nodes();
-        let half = n / 2;
-        let Scratch { halves: [first, second], lanczos, local, vectors: [ones_plus, y, row2], touched } = scratch;
+        let next = AtomicUsize::new(0);
+        let Scratch { parts: [first, second], lanczos, local, vectors: [ones_plus, y, row2], touched, .. } = scratch;
         let Measures { closeness, betweenness, eigenvector, power, katz } = out;
         let mut part_one = || {
-            self.paths_from(0..half, first);
             self.eigenvector_with(lanczos, local, eigenvector);
+            self.paths_while(&next, first);
         };
         let mut part_two = || {
-            self.paths_from(half..n, second);
             self.power_with(row2, touched, power);
             self.katz_with(katz_alpha, ones_plus, y, katz);
+            self.paths_while(&next, second);
         };
-        match if n >= PARALLEL_NODES { crate::helper::shared() } else { None } {
+        match if self.nodes() >= PARALLEL_NODES { crate::helper::shared() } else { None } {
             Some(mut helper) => helper.join(part_one, part_two),
             None => {
                 part_one();
                 part_two();
             }
         }
-        self.combine_halves(first, second, closeness, betweenness);
+        self.combine_parts(&scratch.parts, &mut scratch.owner, closeness, betweenness);
     }
 
-    /// Closeness and normalised betweenness from the two halves of Brandes' sources.
-    fn combine_halves(&self, first: &Half, second: &Half, closeness: &mut [f64], betweenness: &mut [f64]) {
-        for v in 0..self.nodes() {
-            closeness[v] = first.closeness[v] + second.closeness[v];
+    /// Closeness and normalised betweenness from the sources the two parts ran: each source's
+    /// closeness, and each node's dependencies summed over the sources in increasing order.
+    fn combine_parts(&self, parts: &[Part; 2], owner: &mut Vec<usize>, closeness: &mut [f64], betweenness: &mut [f64]) {
+        let n = self.nodes();
+        owner.clear();
+        owner.resize(n, 0);
+        for (k, part) in parts.iter().enumerate() {
+            for &s in &part.sources {
+                owner[s] = k;
+            }
+        }
+        betweenness[..n].fill(0.0);
+        for (s, &k) in owner.iter().enumerate() {
+            let part = &parts[k];
+            closeness[s] = part.closeness[s];
+            let row = &part.dependency[s * n..(s + 1) * n];
+            betweenness[..n].iter_mut().zip(row).for_each(|(b, d)| *b += d);
+        }
+        for (v, b) in betweenness[..n].iter_mut().enumerate() {
             let c = self.component_size[v] as f64;
             // Each unordered pair was counted from both ends.
-            let b = first.dependency[v] + second.dependency[v];
-            betweenness[v] = if c >= 3.0 { b / 2.0 / ((c - 1.0) * (c - 2.0) / 2.0) } else { 0.0 };
+            *b = if c >= 3.0 { *b / 2.0 / ((c - 1.0) * (c - 2.0) / 2.0) } else { 0.0 };
         }
     }
 
-    /// Closeness of each source in `sources` (0 elsewhere) and every node's summed dependency
-    /// on those sources, unnormalised, into `half`.
-    fn paths_from(&self, sources: std::ops::Range<usize>, half: &mut Half) {
+    /// Runs Brandes' algorithm from the sources `next` hands out (one at a time, until every
+    /// node has been one) into `part`: each source's closeness and every node's dependency on it.
+    fn paths_while(&self, next: &AtomicUsize, part: &mut Part) {
         let n = self.nodes();
-        let Half { paths, closeness, dependency } = half;
-        closeness.clear();
+        let Part { paths, sources, closeness, dependency } = part;
+        sources.clear();
         closeness.resize(n, 0.0);
-        dependency.clear();
-        dependency.resize(n, 0.0);
+        dependency.resize(n * n, 0.0);
         paths.reset(n, self.target.len());
-        for s in sources {
+        loop {
+            // Relaxed: the counter only hands out distinct indices; the join orders the results.
+            let s = next.fetch_add(1, Ordering::Relaxed);
+            if s >= n {
+                break;
+            }
+            sources.push(s);
+            let row = &mut dependency[s * n..(s + 1) * n];
+            row.fill(0.0);
+            closeness[s] = 0.0;
             if self.component_size[s] < 2 {
                 continue;
             }
@@ -289,7 +314,7 @@ impl Analysis {
             let reached = paths.order.len() - 1;
             let total: f64 = paths.order.iter().map(|&v| paths.dist[v]).sum();
             closeness[s] = reached as f64 / total.max(0.1 * reached as f64);
-            paths.accumulate(self, s, dependency);
+            paths.accumulate(self, s, row);
         }
     }
 
@@ -475,7 +500,7 @@ impl Analysis {
     }
 }
 
-/// Graphs of at least this many nodes run the two halves of Brandes' sources on two threads:
+/// Graphs of at least this many nodes share Brandes' sources between two threads:
 /// below it, waking the helper costs more than half the work.
 const PARALLEL_NODES: usize = 48;
 
