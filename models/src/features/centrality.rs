@@ -1025,8 +1025,9 @@ mod tests {
         }
     }
 
-    /// All measures at once (in two parts, on two threads for large graphs) are bit for bit the
-    /// measures one by one, below and above [`PARALLEL_NODES`].
+    /// All measures at once (on two threads for large graphs) are bit for bit the measures one
+    /// by one, below and above [`PARALLEL_NODES`], and the paths on one thread give the same
+    /// sums as on two.
     #[test]
     fn all_measures_at_once_are_the_measures_one_by_one() {
         for n in [5, 60] {
@@ -1035,6 +1036,12 @@ mod tests {
                 .collect();
             let a = Analysis::new(&graph(n, &edges));
             let (closeness, betweenness) = a.closeness_betweenness();
+            // With the shared helper held here, every source runs on this thread: the same sums.
+            let one_thread = {
+                let _held = crate::helper::shared();
+                a.closeness_betweenness()
+            };
+            assert_eq!(one_thread, (closeness.clone(), betweenness.clone()), "{n} nodes, one thread");
             let one_by_one = [closeness, betweenness, a.eigenvector(), a.power(), a.katz_below_one(0.5)];
             let mut at_once: [Vec<f64>; 5] = std::array::from_fn(|_| vec![0.0; n]);
             let [closeness, betweenness, eigenvector, power, katz] = &mut at_once;
