@@ -9,8 +9,10 @@
 //! new window's steps `0..15` must equal the stored steps `1..16` (a one-step slide) or all of
 //! them (the same step again); anything else (a gap, a reset stream, an agent seen anew) projects
 //! the whole sequence. So the answers are exactly those of an engine without the cache, which
-//! the tests check, and no bookkeeping of time is needed. Sequences not seen in a frame are
-//! dropped at its end; buffers keep their size, so a warm cache allocates nothing.
+//! the tests check, and no bookkeeping of time is needed. The sequences a frame does not meet
+//! are dropped when it starts, their slots handed to the ones it meets anew; buffers keep their
+//! size, so a warm cache allocates nothing. A sequence costs about 9 KB (16 inputs and their
+//! projections, f32): about 5 MB per stream at 64 targets of 100 agents.
 
 use std::collections::HashMap;
 use std::collections::hash_map::Entry;
