@@ -202,15 +202,11 @@ impl Predictor for CognitivePredictor {
         let (samples_a, samples_b) = self.samples[..n].split_at_mut(half);
         let (built_a, built_b) = self.built.split_at_mut(half);
         let [slots_a, slots_b] = &mut self.slots;
-        let mut first = || build_windows(features, targets_a, samples_a, built_a, slots_a);
-        let mut second = || build_windows(features, targets_b, samples_b, built_b, slots_b);
-        match if half >= MIN_TARGETS_PER_HALF { crate::helper::shared() } else { None } {
-            Some(mut helper) => helper.join(first, second),
-            None => {
-                first();
-                second();
-            }
-        }
+        crate::helper::join_shared(
+            half >= MIN_TARGETS_PER_HALF,
+            || build_windows(features, targets_a, samples_a, built_a, slots_a),
+            || build_windows(features, targets_b, samples_b, built_b, slots_b),
+        );
         // The targets whose window was built, in frame order, their samples moved to the front.
         self.ids.clear();
         self.scores.clear();

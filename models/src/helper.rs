@@ -227,6 +227,19 @@ impl Drop for Helper {
     }
 }
 
+/// Runs `here` on the calling thread and `there` on the process's [`shared`] helper when
+/// `parallel` is true and the helper is free; otherwise both on the calling thread, `here`
+/// first. Callers split their work so that the numbers are the same either way.
+pub fn join_shared(parallel: bool, here: impl FnOnce(), mut there: impl FnMut() + Send) {
+    match if parallel { shared() } else { None } {
+        Some(mut helper) => helper.join(here, there),
+        None => {
+            here();
+            there();
+        }
+    }
+}
+
 /// The process's shared helper, started at its first use, for work that may use a second core
 /// but has no thread of its own (the feature engine's shortest paths); `None` while another
 /// thread holds it or when no thread could be started, and the caller then does both halves

@@ -14,8 +14,8 @@
 //! - from scratch: a new cache fed the 18 steps of a window, the cost the incremental update
 //!   avoids.
 //!
-//! The threads are pinned as the server pins them by default: this one and the helpers on the
-//! last two CPUs.
+//! The threads are pinned as the server pins them by default (`cpus = []`: this one and the
+//! helpers on the last two CPUs).
 
 use std::time::Instant;
 
@@ -125,10 +125,10 @@ fn inside(config: HighwayConfig) -> [f64; 6] {
 }
 
 fn main() {
-    // As the server does by default: this thread and the helpers on the last two CPUs.
-    if let [.., main, helpers] = cogtraj_models::helper::allowed_cpus()[..] {
-        cogtraj_models::helper::pin_helpers_to(Some(helpers));
-        cogtraj_models::helper::pin_current_thread(main).expect("an allowed CPU");
+    // Pinned as the server pins its threads by default.
+    if let Some(cpus) = cogtraj_server::config::ServerConfig::default().cpus {
+        cogtraj_models::helper::pin_helpers_to(Some(cpus.helpers));
+        cogtraj_models::helper::pin_current_thread(cpus.frame_loop).expect("an allowed CPU");
     }
     let weights = cogtraj_proto::package_dir!().join("../models/weights/cognitive");
     let mut predictor = CognitivePredictor::load(&weights, Backend::Engine, Precision::Int8).expect("shipped weights");

@@ -67,9 +67,7 @@ impl Lstm {
             recurrence: Recurrence::load(t, name, d_hidden, p)?,
         })
     }
-}
 
-impl Lstm {
     /// Runs the LSTM from a zero state over the `steps` steps of `n` sequences `x` (time-major
     /// `[steps, n, d_input]`) and returns the last hidden states, `[n, h]`. The inputs are
     /// projected into `projected`, or, with a `cache`, taken from it where earlier frames

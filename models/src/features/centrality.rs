@@ -223,14 +223,8 @@ impl Analysis {
     pub fn closeness_betweenness_into(&self, scratch: &mut Scratch, closeness: &mut [f64], betweenness: &mut [f64]) {
         let next = AtomicUsize::new(0);
         let [first, second] = &mut scratch.parts;
-        let helper = if self.nodes() >= PARALLEL_NODES { crate::helper::shared() } else { None };
-        match helper {
-            Some(mut helper) => helper.join(|| self.paths_while(&next, first), || self.paths_while(&next, second)),
-            None => {
-                self.paths_while(&next, first);
-                self.paths_while(&next, second);
-            }
-        }
+        let parallel = self.nodes() >= PARALLEL_NODES;
+        crate::helper::join_shared(parallel, || self.paths_while(&next, first), || self.paths_while(&next, second));
         self.combine_parts(&scratch.parts, &mut scratch.owner, closeness, betweenness);
     }
 
@@ -244,22 +238,16 @@ impl Analysis {
         let next = AtomicUsize::new(0);
         let Scratch { parts: [first, second], lanczos, local, vectors: [ones_plus, y, row2], touched, .. } = scratch;
         let Measures { closeness, betweenness, eigenvector, power, katz } = out;
-        let mut part_one = || {
+        let part_one = || {
             self.eigenvector_with(lanczos, local, eigenvector);
             self.paths_while(&next, first);
         };
-        let mut part_two = || {
+        let part_two = || {
             self.power_with(row2, touched, power);
             self.katz_with(katz_alpha, ones_plus, y, katz);
             self.paths_while(&next, second);
         };
-        match if self.nodes() >= PARALLEL_NODES { crate::helper::shared() } else { None } {
-            Some(mut helper) => helper.join(part_one, part_two),
-            None => {
-                part_one();
-                part_two();
-            }
-        }
+        crate::helper::join_shared(self.nodes() >= PARALLEL_NODES, part_one, part_two);
         self.combine_parts(&scratch.parts, &mut scratch.owner, closeness, betweenness);
     }
 
