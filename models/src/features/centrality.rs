@@ -282,6 +282,8 @@ impl Analysis {
         let n = self.nodes();
         let Part { paths, sources, closeness, dependency } = part;
         sources.clear();
+        // Room for every source: how many this part gets varies from step to step.
+        sources.reserve(n);
         closeness.resize(n, 0.0);
         dependency.resize(n * n, 0.0);
         paths.reset(n, self.target.len());
