@@ -532,36 +532,37 @@ impl ShortestPaths {
     /// Dijkstra from `s` on the edge lengths of `a`, counting shortest paths and keeping
     /// predecessors; nodes settle in the order of (distance, index).
     fn run(&mut self, a: &Analysis, s: usize) {
-        self.dist.fill(f64::INFINITY);
-        self.sigma.fill(0.0);
-        self.delta.fill(0.0);
-        self.settled.fill(false);
-        self.pred_count.fill(0);
-        self.order.clear();
-        self.dist[s] = 0.0;
-        self.sigma[s] = 1.0;
-        self.heap.push_or_decrease(s, &self.dist);
-        while let Some(v) = self.heap.pop(&self.dist) {
-            self.settled[v] = true;
-            self.order.push(v);
-            let d = self.dist[v];
-            for e in a.edges(v) {
-                let u = a.target[e];
-                // A settled node is at most `d` away: it can be neither shortened nor tied.
-                if self.settled[u] {
-                    continue;
-                }
-                let nd = d + a.length[e];
-                if nd < self.dist[u] - TIE_M {
-                    self.dist[u] = nd;
-                    self.sigma[u] = self.sigma[v];
-                    self.preds[a.start[u]] = v;
-                    self.pred_count[u] = 1;
-                    self.heap.push_or_decrease(u, &self.dist);
-                } else if (nd - self.dist[u]).abs() <= TIE_M && u != s {
-                    self.sigma[u] += self.sigma[v];
-                    self.preds[a.start[u] + self.pred_count[u]] = v;
-                    self.pred_count[u] += 1;
+        let Self { dist, sigma, delta, settled, preds, pred_count, order, heap } = self;
+        let (start, target, length) = (&a.start[..], &a.target[..], &a.length[..]);
+        dist.fill(f64::INFINITY);
+        sigma.fill(0.0);
+        delta.fill(0.0);
+        settled.fill(false);
+        pred_count.fill(0);
+        order.clear();
+        dist[s] = 0.0;
+        sigma[s] = 1.0;
+        heap.push_or_decrease(s, 0.0);
+        while let Some(v) = heap.pop() {
+            settled[v] = true;
+            order.push(v);
+            let (d, paths) = (dist[v], sigma[v]);
+            let row = start[v]..start[v + 1];
+            for (&u, &len) in target[row.clone()].iter().zip(&length[row]) {
+                let nd = d + len;
+                let du = dist[u];
+                // A settled node is at most `d` away, so it is never shortened, and the tie
+                // branch skips it (only a zero-length edge could tie it).
+                if nd < du - TIE_M {
+                    dist[u] = nd;
+                    sigma[u] = paths;
+                    preds[start[u]] = v;
+                    pred_count[u] = 1;
+                    heap.push_or_decrease(u, nd);
+                } else if (nd - du).abs() <= TIE_M && !settled[u] {
+                    sigma[u] += paths;
+                    preds[start[u] + pred_count[u]] = v;
+                    pred_count[u] += 1;
                 }
             }
         }
@@ -570,23 +571,26 @@ impl ShortestPaths {
     /// Adds every node's dependency on the source `s` (Brandes' back-propagation, from the
     /// farthest settled node in) to `betweenness`.
     fn accumulate(&mut self, a: &Analysis, s: usize, betweenness: &mut [f64]) {
-        for &w in self.order.iter().rev() {
+        let Self { sigma, delta, preds, pred_count, order, .. } = self;
+        for &w in order.iter().rev() {
             let first = a.start[w];
-            for &v in &self.preds[first..first + self.pred_count[w]] {
-                self.delta[v] += self.sigma[v] / self.sigma[w] * (1.0 + self.delta[w]);
+            let (paths, beyond) = (sigma[w], 1.0 + delta[w]);
+            for &v in &preds[first..first + pred_count[w]] {
+                delta[v] += sigma[v] / paths * beyond;
             }
             if w != s {
-                betweenness[w] += self.delta[w];
+                betweenness[w] += delta[w];
             }
         }
     }
 }
 
-/// A binary min-heap of node indices keyed by `(distance, index)`, holding each node at most
-/// once: a shorter distance moves a node up where it is (Dijkstra's decrease-key).
+/// A binary min-heap of nodes keyed by `(distance, index)`, holding each node at most once: a
+/// shorter distance moves a node up where it is (Dijkstra's decrease-key). Each entry carries
+/// its distance, so sifting compares entries without looking the distances up.
 #[derive(Debug, Clone, Default)]
 struct NodeHeap {
-    heap: Vec<usize>,
+    heap: Vec<(f64, usize)>,
     /// Where each node is in `heap`; `usize::MAX` when it is not there.
     position: Vec<usize>,
 }
@@ -600,76 +604,71 @@ impl NodeHeap {
         self.position.resize(nodes, usize::MAX);
     }
 
-    /// `(dist[a], a) < (dist[b], b)`, written out (distances are never NaN).
-    fn less(dist: &[f64], a: usize, b: usize) -> bool {
-        let (da, db) = (dist[a], dist[b]);
+    /// `(da, a) < (db, b)`, written out (distances are never NaN).
+    fn less((da, a): (f64, usize), (db, b): (f64, usize)) -> bool {
         da < db || (da == db && a < b)
     }
 
-    /// Inserts `v`, or moves it up after its distance fell.
-    fn push_or_decrease(&mut self, v: usize, dist: &[f64]) {
+    /// Inserts `v` at distance `d`, or moves it up after its distance fell to `d`.
+    fn push_or_decrease(&mut self, v: usize, d: f64) {
         let at = match self.position[v] {
             usize::MAX => {
-                self.heap.push(v);
+                self.heap.push((d, v));
                 self.heap.len() - 1
             }
             at => at,
         };
-        self.sift_up(at, dist);
+        self.sift_up(at, (d, v));
     }
 
     /// Removes and returns the node of the least `(distance, index)`.
-    fn pop(&mut self, dist: &[f64]) -> Option<usize> {
-        let top = *self.heap.first()?;
+    fn pop(&mut self) -> Option<usize> {
+        let (_, top) = *self.heap.first()?;
         let last = self.heap.pop()?;
         self.position[top] = usize::MAX;
         if !self.heap.is_empty() {
-            self.heap[0] = last;
-            self.position[last] = 0;
-            self.sift_down(0, dist);
+            self.sift_down(last);
         }
         Some(top)
     }
 
-    fn sift_up(&mut self, mut at: usize, dist: &[f64]) {
-        let v = self.heap[at];
+    /// Puts `entry` at `at` or above it, moving larger parents down.
+    fn sift_up(&mut self, mut at: usize, entry: (f64, usize)) {
         while at > 0 {
             let parent = (at - 1) / 2;
             let p = self.heap[parent];
-            if !Self::less(dist, v, p) {
+            if !Self::less(entry, p) {
                 break;
             }
             self.heap[at] = p;
-            self.position[p] = at;
+            self.position[p.1] = at;
             at = parent;
         }
-        self.heap[at] = v;
-        self.position[v] = at;
+        self.heap[at] = entry;
+        self.position[entry.1] = at;
     }
 
-    fn sift_down(&mut self, mut at: usize, dist: &[f64]) {
-        let v = self.heap[at];
+    /// Puts `entry` at the root or below it, moving smaller children up.
+    fn sift_down(&mut self, entry: (f64, usize)) {
+        let len = self.heap.len();
+        let mut at = 0;
         loop {
             let left = 2 * at + 1;
-            if left >= self.heap.len() {
+            if left >= len {
                 break;
             }
             let right = left + 1;
-            let child = if right < self.heap.len() && Self::less(dist, self.heap[right], self.heap[left]) {
-                right
-            } else {
-                left
-            };
+            let child = if right < len && Self::less(self.heap[right], self.heap[left]) { right } else { left };
             let c = self.heap[child];
-            if !Self::less(dist, c, v) {
+            if !Self::less(c, entry) {
                 break;
             }
             self.heap[at] = c;
-            self.position[c] = at;
+            self.position[c.1] = at;
             at = child;
         }
-        self.heap[at] = v;
-        self.position[v] = at;
+        self.heap[at] = entry;
+        self.position[entry.1] = at;
     }
 }
 
