@@ -65,8 +65,8 @@ pub struct Scratch {
     parts: [Part; 2],
     owner: Vec<usize>,
     lanczos: Lanczos,
-    /// Each node's index inside its component.
-    local: Vec<usize>,
+    /// The component the eigenvector is solving, in its own numbering.
+    component: ComponentRows,
     /// Vectors of the Katz iteration, and row 2 of the adjacency's square for the power measure.
     vectors: [Vec<f64>; 3],
     touched: Vec<usize>,
@@ -236,10 +236,10 @@ impl Analysis {
     /// until none is left, so the two finish together whatever the measures cost.
     pub fn measures_into(&self, katz_alpha: f64, scratch: &mut Scratch, out: Measures<'_>) {
         let next = AtomicUsize::new(0);
-        let Scratch { parts: [first, second], lanczos, local, vectors: [ones_plus, y, row2], touched, .. } = scratch;
+        let Scratch { parts: [first, second], lanczos, component, vectors: [ones_plus, y, row2], touched, .. } = scratch;
         let Measures { closeness, betweenness, eigenvector, power, katz } = out;
         let part_one = || {
-            self.eigenvector_with(lanczos, local, eigenvector);
+            self.eigenvector_with(lanczos, component, eigenvector);
             self.paths_while(&next, first);
         };
         let part_two = || {
@@ -324,22 +324,31 @@ impl Analysis {
     /// slowly the two largest eigenvalues are `O(1 / n^2)` apart, and 300 iterations left errors
     /// of 0.1 at 40 vehicles.
     pub fn eigenvector_into(&self, scratch: &mut Scratch, out: &mut [f64]) {
-        self.eigenvector_with(&mut scratch.lanczos, &mut scratch.local, out);
+        self.eigenvector_with(&mut scratch.lanczos, &mut scratch.component, out);
     }
 
     /// [`Analysis::eigenvector_into`] with its own buffers.
-    fn eigenvector_with(&self, lanczos: &mut Lanczos, local: &mut Vec<usize>, out: &mut [f64]) {
+    fn eigenvector_with(&self, lanczos: &mut Lanczos, rows: &mut ComponentRows, out: &mut [f64]) {
         let n = self.nodes();
         out[..n].fill(0.0);
+        let ComponentRows { local, start, arcs } = rows;
         local.clear();
         local.resize(n, usize::MAX);
         for c in self.components().filter(|c| c.len() > 1) {
             for (k, &v) in c.iter().enumerate() {
                 local[v] = k;
             }
+            start.clear();
+            arcs.clear();
+            arcs.reserve(self.target.len());
+            for &v in c {
+                start.push(arcs.len());
+                arcs.extend(self.edges(v).map(|e| (local[self.target[e]], self.weight[e])));
+            }
+            start.push(arcs.len());
             let product = |x: &[f64], y: &mut [f64]| {
-                for (k, &v) in c.iter().enumerate() {
-                    y[k] = self.edges(v).map(|e| self.weight[e] * x[local[self.target[e]]]).sum();
+                for (k, y) in y.iter_mut().enumerate() {
+                    *y = arcs[start[k]..start[k + 1]].iter().map(|&(u, w)| w * x[u]).sum();
                 }
             };
             let x = principal_eigenvector(c.len(), product, lanczos);
@@ -679,7 +688,7 @@ impl NodeHeap {
 /// Lanczos from the uniform vector (which overlaps the Perron vector, as every positive vector
 /// does), reorthogonalised twice against every earlier basis vector so the basis stays
 /// orthonormal in floating point. After each step the tridiagonal `T` of the basis gives the
-/// Ritz value `theta` (its largest eigenvalue, by bisection on Sturm counts) and its Ritz
+/// Ritz value `theta` (its largest eigenvalue, by multisection on Sturm counts) and its Ritz
 /// vector `s` (by the three-term recurrence run from the last row up, the direction in which it
 /// is stable for an extreme eigenvalue); the residual `||W x - theta x||` of `x = Q s` is
 /// `beta |s_last|`. It stops when that residual is below [`EIGEN_TOLERANCE`] times `theta`, or
@@ -740,6 +749,18 @@ fn principal_eigenvector(n: usize, product: impl Fn(&[f64], &mut [f64]), lz: &mu
     x
 }
 
+/// One component's tie strengths as compressed rows in the component's own numbering (its
+/// nodes ascending), so the eigenvector's products read one array.
+#[derive(Debug, Clone, Default)]
+struct ComponentRows {
+    /// Each node's index inside its component.
+    local: Vec<usize>,
+    /// Row `k` is `arcs[start[k]..start[k + 1]]`: each neighbour's index in the component and
+    /// the tie strength, in the adjacency's neighbour order.
+    start: Vec<usize>,
+    arcs: Vec<(usize, f64)>,
+}
+
 /// The buffers of [`principal_eigenvector`]: the Krylov basis (`[steps, n]`), the tridiagonal's
 /// diagonal and off-diagonal, the next direction, the Ritz vector and the answer.
 #[derive(Debug, Clone, Default)]
@@ -773,41 +794,47 @@ fn dot(a: &[f64], b: &[f64]) -> f64 {
     (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]) + tail
 }
 
-/// How many eigenvalues of the symmetric tridiagonal (diagonal `alpha`, off-diagonal `beta`)
-/// are below `x`: the negative pivots of the LDL^T factorisation of `T - x I` (Sturm).
-fn eigenvalues_below(alpha: &[f64], beta: &[f64], x: f64) -> usize {
-    let mut count = 0;
-    let mut d = 1.0;
+/// Shifts tried at once by [`largest_eigenvalue`]: each pass over the tridiagonal cuts the
+/// interval into nine, and the eight shifts' recurrences run side by side in vector lanes.
+const SHIFTS: usize = 8;
+
+/// For each shift `x[i]`, how many eigenvalues of the symmetric tridiagonal (diagonal `alpha`,
+/// off-diagonal `beta`) are below it: the negative pivots of the LDL^T factorisation of
+/// `T - x I` (Sturm).
+fn eigenvalues_below(alpha: &[f64], beta: &[f64], x: &[f64; SHIFTS]) -> [usize; SHIFTS] {
+    let mut count = [0; SHIFTS];
+    let mut d = [1.0f64; SHIFTS];
     for (k, a) in alpha.iter().enumerate() {
         let b2 = if k == 0 { 0.0 } else { beta[k - 1] * beta[k - 1] };
-        d = a - x - b2 / d;
-        if d == 0.0 {
-            d = f64::MIN_POSITIVE;
-        }
-        if d < 0.0 {
-            count += 1;
+        for ((d, c), x) in d.iter_mut().zip(&mut count).zip(x) {
+            let pivot = a - x - b2 / *d;
+            *d = if pivot == 0.0 { f64::MIN_POSITIVE } else { pivot };
+            *c += usize::from(*d < 0.0);
         }
     }
     count
 }
 
-/// The largest eigenvalue of the symmetric tridiagonal, by bisection inside its Gershgorin
-/// interval, to the resolution of f64.
+/// The largest eigenvalue of the symmetric tridiagonal, by multisection ([`SHIFTS`] Sturm
+/// counts a pass) inside its Gershgorin interval, to the resolution of f64.
 fn largest_eigenvalue(alpha: &[f64], beta: &[f64]) -> f64 {
     let off = |k: usize| beta.get(k).map_or(0.0, |b| b.abs()) + if k > 0 { beta[k - 1].abs() } else { 0.0 };
     let mut lo = (0..alpha.len()).map(|k| alpha[k] - off(k)).fold(f64::INFINITY, f64::min);
     let mut hi = (0..alpha.len()).map(|k| alpha[k] + off(k)).fold(f64::NEG_INFINITY, f64::max);
     let all = alpha.len();
     while hi - lo > 2.0 * f64::EPSILON * hi.abs().max(lo.abs()) + f64::MIN_POSITIVE {
-        let mid = 0.5 * (lo + hi);
-        if mid <= lo || mid >= hi {
+        let step = (hi - lo) / (SHIFTS + 1) as f64;
+        let x: [f64; SHIFTS] = std::array::from_fn(|i| lo + step * (i + 1) as f64);
+        // The largest eigenvalue is below the first shift that has every eigenvalue below it.
+        let (below, above) = match eigenvalues_below(alpha, beta, &x).iter().position(|&c| c == all) {
+            Some(0) => (lo, x[0]),
+            Some(i) => (x[i - 1], x[i]),
+            None => (x[SHIFTS - 1], hi),
+        };
+        if below <= lo && above >= hi {
             break;
         }
-        if eigenvalues_below(alpha, beta, mid) == all {
-            hi = mid;
-        } else {
-            lo = mid;
-        }
+        (lo, hi) = (below.max(lo), above.min(hi));
     }
     0.5 * (lo + hi)
 }
