@@ -112,7 +112,7 @@ impl WindowFeatures {
 /// One agent's features over the 16 history steps of a window, against the window's target:
 /// what [`assemble`] writes into the agent's slot, and what a server reads to build the
 /// network's input without the 40-slot window.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct SlotFeatures {
     /// 1 where the agent is in the scene at the step.
     pub present: [f32; HISTORY],
@@ -136,17 +136,25 @@ impl SlotFeatures {
     /// [`SlotFeatures::new`] with the agent's own features already computed (`own` is
     /// `OwnFeatures::new(agent)`): what a server reuses for every target that sees the agent.
     pub fn with_own(target: &AgentSteps, agent: &AgentSteps, own: &OwnFeatures, is_target: bool) -> SlotFeatures {
+        let mut features = SlotFeatures::default();
+        features.set_with_own(target, agent, own, is_target);
+        features
+    }
+
+    /// [`SlotFeatures::with_own`] written over `self`, so a kept buffer of slots is filled in
+    /// place rather than built and moved.
+    pub fn set_with_own(&mut self, target: &AgentSteps, agent: &AgentSteps, own: &OwnFeatures, is_target: bool) {
         let (target_window, window) = (&target.states[2..], &agent.states[2..]);
-        let mut safety = [[0.0; PAIR_FEATURES]; HISTORY];
-        if !is_target {
-            safety.iter_mut().zip(pair_steps(target_window, window)).for_each(|(out, p)| *out = p);
+        if is_target {
+            self.safety = [[0.0; PAIR_FEATURES]; HISTORY];
+        } else {
+            self.safety.iter_mut().zip(pair_steps(target_window, window)).for_each(|(out, p)| *out = p);
         }
-        SlotFeatures {
-            present: own.present,
-            safety,
-            behaviour: own.behaviour,
-            deltas: own.deltas,
-            relative: std::array::from_fn(|k| relative(window[k].as_ref(), target_window[k].as_ref())),
+        self.present = own.present;
+        self.behaviour = own.behaviour;
+        self.deltas = own.deltas;
+        for (out, (a, t)) in self.relative.iter_mut().zip(window.iter().zip(target_window)) {
+            *out = relative(a.as_ref(), t.as_ref());
         }
     }
 }

@@ -212,16 +212,26 @@ impl OnlineFeatures {
     /// # Errors
     /// [`FeatureError::UnknownTarget`] when the target is not in the last scene or has no steps.
     pub fn slot_features(&self, target: u32, out: &mut Vec<(u32, SlotFeatures)>) -> Result<(), FeatureError> {
-        out.clear();
         let step = self.last_step.unwrap_or(0);
         let unknown = FeatureError::UnknownTarget { target, step };
-        let me = self.current.binary_search_by_key(&target, |(id, _)| *id).map_err(|_| unknown.clone())?;
-        let (target_steps, target_own) = self.own.get(me).ok_or(unknown)?;
-        out.push((target, SlotFeatures::with_own(target_steps, target_steps, target_own, true)));
+        let Some((me, (target_steps, target_own))) =
+            self.current.binary_search_by_key(&target, |(id, _)| *id).ok().and_then(|me| Some((me, self.own.get(me)?)))
+        else {
+            out.clear();
+            return Err(unknown);
+        };
         let others = self.current.iter().enumerate().filter(|&(k, _)| k != me).map(|(k, (_, s))| (k, s));
-        for cell in neighbour_grid(&self.current[me].1, others).iter().flatten().flatten() {
+        let grid = neighbour_grid(&self.current[me].1, others);
+        let cells = grid.iter().flatten().flatten();
+        // The slots are written in place: a kept `out` holds its largest window already.
+        out.resize_with(1 + cells.clone().count(), Default::default);
+        let (first, rest) = out.split_first_mut().expect("the target's slot");
+        first.0 = target;
+        first.1.set_with_own(target_steps, target_steps, target_own, true);
+        for ((vehicle, slot), cell) in rest.iter_mut().zip(cells) {
             let (steps, own) = &self.own[*cell];
-            out.push((steps.vehicle, SlotFeatures::with_own(target_steps, steps, own, false)));
+            *vehicle = steps.vehicle;
+            slot.set_with_own(target_steps, steps, own, false);
         }
         Ok(())
     }

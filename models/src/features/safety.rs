@@ -57,8 +57,20 @@ fn risk(dp: Vec2, dx: Vec2) -> f32 {
         return 0.0;
     }
     let q = -dx.dot(dp) / norm2;
-    if q > 0.0 { (-q).exp() } else { 0.0 }
+    // Beyond `UNDERFLOW_Q` the exponential rounds to 0 anyway; saying so skips the library's
+    // slow underflow path (which also sets errno), taken by every pair at a steady distance.
+    if q >= UNDERFLOW_Q {
+        0.0
+    } else if q > 0.0 {
+        (-q).exp()
+    } else {
+        0.0
+    }
 }
+
+/// `exp(-q)` is below half the least subnormal `f32` (`2^-150`, `e^-103.97`) from here on, so it
+/// rounds to 0.
+const UNDERFLOW_Q: f32 = 104.0;
 
 /// The subjective risk perception indicator `R` (SPR) of a pair.
 pub fn spr(i: &State, j: &State) -> f32 {

@@ -118,22 +118,25 @@ impl Sample {
         let mut order = [0usize; SLOTS - 1];
         order.iter_mut().enumerate().for_each(|(k, o)| *o = k + 1);
         order[..others].sort_by(|&a, &b| distance(a).total_cmp(&distance(b)));
+        let chosen = std::iter::once(0).chain(order[..others.min(MAX_NEIGHBOURS)].iter().copied());
+        self.agents = 1 + others.min(MAX_NEIGHBOURS);
         self.vehicles.clear();
         self.vehicles.reserve(MAX_AGENTS);
-        self.steps.clear();
+        // Every value is written below: only a longer window than the last zeroes its growth.
         self.steps.reserve(MAX_AGENTS * HISTORY * STEP_VALUES);
-        for i in std::iter::once(0).chain(order[..others.min(MAX_NEIGHBOURS)].iter().copied()) {
+        self.steps.truncate(self.agents * HISTORY * STEP_VALUES);
+        self.steps.resize(self.agents * HISTORY * STEP_VALUES, 0.0);
+        for (i, agent) in chosen.zip(self.steps.chunks_exact_mut(HISTORY * STEP_VALUES)) {
             let (vehicle, f) = &slots[i];
             self.vehicles.push(*vehicle);
-            for k in 0..HISTORY {
-                self.steps.push(f.present[k]);
-                self.steps.extend_from_slice(&f.safety[k]);
-                self.steps.extend_from_slice(&f.behaviour[k]);
-                self.steps.extend_from_slice(&f.deltas[k]);
-                self.steps.extend_from_slice(&f.relative[k]);
+            for (k, step) in agent.chunks_exact_mut(STEP_VALUES).enumerate() {
+                step[0] = f.present[k];
+                step[SAFETY_AT..BEHAVIOUR_AT].copy_from_slice(&f.safety[k]);
+                step[BEHAVIOUR_AT..DELTAS_AT].copy_from_slice(&f.behaviour[k]);
+                step[DELTAS_AT..RELATIVE_AT].copy_from_slice(&f.deltas[k]);
+                step[RELATIVE_AT..].copy_from_slice(&f.relative[k]);
             }
         }
-        self.agents = self.vehicles.len();
         (self.target_history, self.future) = history_and_future(target_history, future);
         self.maneuver = maneuver;
     }
