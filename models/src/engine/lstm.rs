@@ -51,6 +51,11 @@ fn cell(isa: Isa, recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: 
         // SAFETY: `Isa::detect` chose this only where the CPU has AVX-512.
         return unsafe { math::x86::lstm_cell(recurrent, input, c, out, h) };
     }
+    #[cfg(target_arch = "x86_64")]
+    if isa == Isa::Avx2 && h.is_multiple_of(8) {
+        // SAFETY: `Isa::detect` chose this only where the CPU has AVX2 and FMA.
+        return unsafe { math::x86::lstm_cell_avx2(recurrent, input, c, out, h) };
+    }
     dispatch!(isa, (recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
         math::lstm_cell::<FMA>(recurrent, input, c, out, h)
     })

@@ -95,9 +95,10 @@ fn cell_unit<const FMA: bool>([i, f, g, o]: [f32; 4], c: f32) -> (f32, f32) {
     (cell, sigmoid::<FMA>(o) * tanh::<FMA>(cell))
 }
 
-/// AVX-512 forms of the element-wise functions, for the LSTM cell: `2^x` with `vscalefps`,
-/// and the reciprocal of `sigmoid` from `vrcp14ps` and one Newton step (a relative error near
-/// `2^-28`) instead of a division, whose throughput is a tenth of a multiply's.
+/// AVX-512 and AVX2 forms of the element-wise functions, for the LSTM cell: `2^x` with
+/// `vscalefps` (AVX-512) or built in the exponent bits (AVX2), and the reciprocal of `sigmoid`
+/// from `vrcp14ps` or `vrcpps` and one Newton step (relative errors near `2^-28` and `2^-22`)
+/// instead of a division, whose throughput is a tenth of a multiply's.
 #[cfg(target_arch = "x86_64")]
 pub mod x86 {
     use std::arch::x86_64::*;
@@ -201,30 +202,115 @@ pub mod x86 {
         // SAFETY: 16 writable f32.
         unsafe { _mm512_storeu_ps(h_out.as_mut_ptr(), hidden) };
     }
+
+    /// `1 / (1 + e^-x)` on 8 lanes (AVX2 and FMA), the same polynomial as [`sigmoid`].
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn sigmoid8(x: __m256) -> __m256 {
+        let t = _mm256_mul_ps(x, _mm256_set1_ps(-std::f32::consts::LOG2_E));
+        let t = _mm256_min_ps(_mm256_max_ps(t, _mm256_set1_ps(-100.0)), _mm256_set1_ps(100.0));
+        let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(t);
+        let r = _mm256_sub_ps(t, n);
+        let mut p = _mm256_set1_ps(1.540_353e-4);
+        for c in [1.333_355_8e-3, 9.618_129e-3, 5.550_411e-2, 0.240_226_5, std::f32::consts::LN_2, 1.0] {
+            p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(c));
+        }
+        // 2^n for n in [-100, 100]: a normal float, its exponent field n + 127.
+        let two_n = _mm256_castsi256_ps(_mm256_slli_epi32::<23>(_mm256_add_epi32(
+            _mm256_cvtps_epi32(n),
+            _mm256_set1_epi32(127),
+        )));
+        let a = _mm256_add_ps(_mm256_set1_ps(1.0), _mm256_mul_ps(p, two_n));
+        let y = _mm256_rcp_ps(a);
+        _mm256_mul_ps(y, _mm256_fnmadd_ps(a, y, _mm256_set1_ps(2.0)))
+    }
+
+    /// `tanh x = 2 sigmoid(2x) - 1` on 8 lanes.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn tanh8(x: __m256) -> __m256 {
+        let two = _mm256_set1_ps(2.0);
+        _mm256_fmsub_ps(two, sigmoid8(_mm256_mul_ps(two, x)), _mm256_set1_ps(1.0))
+    }
+
+    /// [`super::lstm_cell`] for hidden sizes that are a multiple of 8, on AVX2 and FMA.
+    ///
+    /// # Panics
+    /// If `h` is not a multiple of 8 or the lengths do not fit.
+    ///
+    /// # Safety
+    /// Call only where the CPU has AVX2 and FMA (`Isa::detect` gave `Avx2` or better).
+    #[target_feature(enable = "avx2,fma")]
+    pub fn lstm_cell_avx2(recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
+        assert!(h.is_multiple_of(8) && recurrent.len() >= c.len() * 4 && out.len() >= c.len(), "cell shapes");
+        let load = |v: &[f32], at: usize| -> __m256 {
+            let v: &[f32; 8] = v[at..at + 8].try_into().expect("8 lanes");
+            // SAFETY: 8 readable f32.
+            unsafe { _mm256_loadu_ps(v.as_ptr()) }
+        };
+        for r in 0..c.len() / h {
+            for j in (0..h).step_by(8) {
+                let gate = |k: usize| {
+                    let at = r * 4 * h + k * h + j;
+                    let g = load(recurrent, at);
+                    match input {
+                        Some(x) => _mm256_add_ps(g, load(x, at)),
+                        None => g,
+                    }
+                };
+                let (i, f, g, o) = (sigmoid8(gate(0)), sigmoid8(gate(1)), tanh8(gate(2)), sigmoid8(gate(3)));
+                let at = r * h + j;
+                let cell = _mm256_fmadd_ps(f, load(c, at), _mm256_mul_ps(i, g));
+                let hidden = _mm256_mul_ps(o, tanh8(cell));
+                let c_out: &mut [f32; 8] = (&mut c[at..at + 8]).try_into().expect("8 lanes");
+                // SAFETY: 8 writable f32.
+                unsafe { _mm256_storeu_ps(c_out.as_mut_ptr(), cell) };
+                let h_out: &mut [f32; 8] = (&mut out[at..at + 8]).try_into().expect("8 lanes");
+                // SAFETY: 8 writable f32.
+                unsafe { _mm256_storeu_ps(h_out.as_mut_ptr(), hidden) };
+            }
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// The AVX-512 cell gives the portable cell's numbers to 1e-6, where the CPU has AVX-512.
+    /// The AVX-512 and AVX2 cells give the portable cell's numbers to 1e-6, each where the CPU
+    /// has it, on hidden sizes 16 and 32 and with and without an input part.
     #[test]
-    fn the_avx512_cell_matches_the_portable_cell() {
-        if crate::engine::Isa::detect() != crate::engine::Isa::Avx512Vnni {
-            eprintln!("skipped: no AVX-512 here");
+    fn the_x86_cells_match_the_portable_cell() {
+        use crate::engine::Isa;
+        let isa = Isa::detect();
+        if isa == Isa::Portable {
+            eprintln!("skipped: neither AVX2 nor AVX-512 here");
             return;
         }
-        let (rows, h) = (3, 32);
-        let gates: Vec<f32> = (0..rows * 4 * h).map(|i| ((i * 37 % 101) as f32 - 50.0) / 6.0).collect();
-        let input: Vec<f32> = (0..rows * 4 * h).map(|i| ((i * 53 % 97) as f32 - 48.0) / 9.0).collect();
-        let c0: Vec<f32> = (0..rows * h).map(|i| ((i * 29 % 31) as f32 - 15.0) / 5.0).collect();
-        let (mut c, mut out) = (c0.clone(), vec![0f32; rows * h]);
-        lstm_cell::<false>(&gates, Some(&input), &mut c, &mut out, h);
-        let (mut c2, mut out2) = (c0, vec![0f32; rows * h]);
-        // SAFETY: the CPU has AVX-512 (checked above).
-        unsafe { x86::lstm_cell(&gates, Some(&input), &mut c2, &mut out2, h) };
-        for (a, b) in c.iter().zip(&c2).chain(out.iter().zip(&out2)) {
-            assert!((a - b).abs() <= 1e-6 * a.abs().max(1.0), "{a} against {b}");
+        for (h, with_input) in [(16, true), (32, true), (32, false)] {
+            let rows = 3;
+            let gates: Vec<f32> = (0..rows * 4 * h).map(|i| ((i * 37 % 101) as f32 - 50.0) / 6.0).collect();
+            let input: Vec<f32> = (0..rows * 4 * h).map(|i| ((i * 53 % 97) as f32 - 48.0) / 9.0).collect();
+            let input = with_input.then_some(&input[..]);
+            let c0: Vec<f32> = (0..rows * h).map(|i| ((i * 29 % 31) as f32 - 15.0) / 5.0).collect();
+            let (mut c, mut out) = (c0.clone(), vec![0f32; rows * h]);
+            lstm_cell::<false>(&gates, input, &mut c, &mut out, h);
+            let mut fast: Vec<(Vec<f32>, Vec<f32>)> = Vec::new();
+            let (mut c2, mut out2) = (c0.clone(), vec![0f32; rows * h]);
+            // SAFETY: `Isa::detect` gave AVX2 or better, which has AVX2 and FMA.
+            unsafe { x86::lstm_cell_avx2(&gates, input, &mut c2, &mut out2, h) };
+            fast.push((c2, out2));
+            if isa == Isa::Avx512Vnni {
+                let (mut c3, mut out3) = (c0, vec![0f32; rows * h]);
+                // SAFETY: the CPU has AVX-512 (checked above).
+                unsafe { x86::lstm_cell(&gates, input, &mut c3, &mut out3, h) };
+                fast.push((c3, out3));
+            }
+            for (c2, out2) in &fast {
+                for (a, b) in c.iter().zip(c2).chain(out.iter().zip(out2)) {
+                    assert!((a - b).abs() <= 1e-6 * a.abs().max(1.0), "h {h}: {a} against {b}");
+                }
+            }
         }
     }
 
