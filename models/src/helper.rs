@@ -3,14 +3,9 @@
 //! (rayon's `join` from outside its pool queues through an injector that allocates now and then,
 //! which the frame loop must not).
 //!
-//! Between jobs the helper polls for the next one for [`SPIN`] and then sleeps on a condition
-//! variable, so it costs no CPU while the server waits for frames; a caller waiting for the
-//! helper's half polls for as long before it sleeps. The joins of one frame follow each other
-//! within that time, and a sleeping virtual CPU takes 5 to 90 us to wake here (5 us back to back,
-//! 11 to 14 us after 0.1 to 1 ms, 65 us median after 100 ms idle): polling saves those wake-ups
-//! inside a frame, and [`wake_shared`] lets the first one of a frame overlap other work. The
-//! engine and the feature engine share the process's one [`shared`] helper, so a helper never
-//! polls on the CPU another helper needs.
+//! The helper sleeps on a condition variable between jobs, so it costs no CPU while the server
+//! waits for frames. The engine keeps one of its own; the feature engine's shortest paths borrow
+//! the process's [`shared`] one.
 //!
 //! Helpers started after [`pin_helpers_to`] pin themselves to that CPU. Without it, on a virtual
 //! machine, a helper woken after the frame loop slept tends to be put on the frame loop's own
@@ -18,10 +13,9 @@
 //! once the frame loop waits for it: the two halves of a job then take as long as one thread.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::atomic::{AtomicU8, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, OnceLock, PoisonError, TryLockError};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
 
 thread_local! {
     /// Set on every helper thread, for [`on_helper_thread`].
@@ -97,8 +91,6 @@ unsafe impl Send for Job {}
 
 enum Slot {
     Idle,
-    /// Asked to poll for a job soon ([`Helper::wake`]).
-    Wake,
     Ready(Job),
     Running,
     /// Finished; `true` when the job panicked.
@@ -106,32 +98,9 @@ enum Slot {
     Stop,
 }
 
-impl Slot {
-    /// The slot's state as [`State::phase`] mirrors it.
-    fn phase(&self) -> u8 {
-        match self {
-            Slot::Idle | Slot::Running => QUIET,
-            Slot::Wake | Slot::Ready(_) | Slot::Stop => FOR_HELPER,
-            Slot::Done(_) => FOR_CALLER,
-        }
-    }
-}
-
-/// How long the helper polls for its next job after one (or after [`Helper::wake`]), and a
-/// caller for the helper's half, before sleeping.
-pub const SPIN: Duration = Duration::from_micros(100);
-
-/// [`State::phase`]: nothing to do for anyone, something for the helper, the result for the caller.
-const QUIET: u8 = 0;
-const FOR_HELPER: u8 = 1;
-const FOR_CALLER: u8 = 2;
-
 struct State {
     slot: Mutex<Slot>,
     changed: Condvar,
-    /// The slot's [`Slot::phase`], written with it under the lock: what a polling thread reads
-    /// without taking the lock. It only ends the polling; the slot itself is read under the lock.
-    phase: AtomicU8,
 }
 
 impl State {
@@ -142,33 +111,6 @@ impl State {
 
     fn wait<'a>(&self, guard: MutexGuard<'a, Slot>) -> MutexGuard<'a, Slot> {
         self.changed.wait(guard).unwrap_or_else(PoisonError::into_inner)
-    }
-
-    /// Puts `next` in the locked slot and wakes whoever sleeps on it.
-    fn set(&self, slot: &mut MutexGuard<'_, Slot>, next: Slot) {
-        // Relaxed: the slot is read under the lock; the phase only tells a poller to look.
-        let phase = next.phase();
-        self.phase.store(phase, Ordering::Relaxed);
-        **slot = next;
-        if phase != QUIET {
-            self.changed.notify_all();
-        }
-    }
-
-    /// Polls for up to [`SPIN`] until the phase is `phase`.
-    fn poll_for(&self, phase: u8) {
-        let start = Instant::now();
-        loop {
-            for _ in 0..64 {
-                if self.phase.load(Ordering::Relaxed) == phase {
-                    return;
-                }
-                std::hint::spin_loop();
-            }
-            if start.elapsed() >= SPIN {
-                return;
-            }
-        }
     }
 }
 
@@ -190,8 +132,7 @@ impl Helper {
     /// # Errors
     /// When the operating system cannot start a thread.
     pub fn new() -> std::io::Result<Helper> {
-        let state =
-            Arc::new(State { slot: Mutex::new(Slot::Idle), changed: Condvar::new(), phase: AtomicU8::new(QUIET) });
+        let state = Arc::new(State { slot: Mutex::new(Slot::Idle), changed: Condvar::new() });
         let shared = Arc::clone(&state);
         // Relaxed: a plain setting, read once here.
         let cpu = HELPER_CPU.load(Ordering::Relaxed);
@@ -203,32 +144,20 @@ impl Helper {
                 tracing::warn!(%error, cpu, "a helper thread could not be pinned; the OS places it");
             }
             let mut slot = shared.lock();
-            let mut poll = false;
             loop {
                 match std::mem::replace(&mut *slot, Slot::Running) {
                     Slot::Ready(Job(job)) => {
-                        shared.phase.store(QUIET, Ordering::Relaxed);
                         drop(slot);
                         // SAFETY: `join` lent this pointer and blocks until the slot is `Done`.
                         let panicked = catch_unwind(AssertUnwindSafe(|| unsafe { (*job)() })).is_err();
                         slot = shared.lock();
-                        shared.set(&mut slot, Slot::Done(panicked));
-                        poll = true;
-                    }
-                    Slot::Wake => {
-                        shared.set(&mut slot, Slot::Idle);
-                        poll = true;
+                        *slot = Slot::Done(panicked);
+                        shared.changed.notify_all();
                     }
                     Slot::Stop => return,
                     other => {
                         *slot = other;
-                        if std::mem::take(&mut poll) {
-                            drop(slot);
-                            shared.poll_for(FOR_HELPER);
-                            slot = shared.lock();
-                        } else {
-                            slot = shared.wait(slot);
-                        }
+                        slot = shared.wait(slot);
                     }
                 }
             }
@@ -248,23 +177,13 @@ impl Helper {
         let job: *mut (dyn FnMut() + Send + 'static) = unsafe { std::mem::transmute(job) };
         {
             let mut slot = self.state.lock();
-            self.state.set(&mut slot, Slot::Ready(Job(job)));
+            *slot = Slot::Ready(Job(job));
+            self.state.changed.notify_all();
         }
         let finished = Finished(&self.state);
         here();
         if finished.wait() {
             panic!("the helper thread's job panicked");
-        }
-    }
-}
-
-impl Helper {
-    /// Has the helper poll for a job for the next [`SPIN`] if it sleeps: called ahead of a join
-    /// (at the start of a frame), the wake-up overlaps the caller's work up to the join.
-    pub fn wake(&mut self) {
-        let mut slot = self.state.lock();
-        if matches!(*slot, Slot::Idle) {
-            self.state.set(&mut slot, Slot::Wake);
         }
     }
 }
@@ -288,11 +207,10 @@ impl Drop for Finished<'_> {
 }
 
 fn wait_done(state: &State) -> bool {
-    state.poll_for(FOR_CALLER);
     let mut slot = state.lock();
     loop {
         if let Slot::Done(panicked) = *slot {
-            state.set(&mut slot, Slot::Idle);
+            *slot = Slot::Idle;
             return panicked;
         }
         slot = state.wait(slot);
@@ -301,27 +219,13 @@ fn wait_done(state: &State) -> bool {
 
 impl Drop for Helper {
     fn drop(&mut self) {
-        let mut slot = self.state.lock();
-        self.state.set(&mut slot, Slot::Stop);
-        drop(slot);
+        *self.state.lock() = Slot::Stop;
+        self.state.changed.notify_all();
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
         }
     }
 }
-
-/// [`Helper::wake`] on the process's [`shared`] helper, when it runs and is free (it does not
-/// start it).
-pub fn wake_shared() {
-    if SHARED.get().is_some()
-        && let Some(mut helper) = shared()
-    {
-        helper.wake();
-    }
-}
-
-/// The process's shared helper, `None` inside when it could not be started.
-static SHARED: OnceLock<Option<Mutex<Helper>>> = OnceLock::new();
 
 /// Runs `here` on the calling thread and `there` on the process's [`shared`] helper when
 /// `parallel` is true and the helper is free; otherwise both on the calling thread, `here`
@@ -341,6 +245,7 @@ pub fn join_shared(parallel: bool, here: impl FnOnce(), mut there: impl FnMut() 
 /// thread holds it or when no thread could be started, and the caller then does both halves
 /// itself. Holding the guard allocates nothing.
 pub fn shared() -> Option<MutexGuard<'static, Helper>> {
+    static SHARED: OnceLock<Option<Mutex<Helper>>> = OnceLock::new();
     let helper = SHARED
         .get_or_init(|| {
             Helper::new()
@@ -377,25 +282,6 @@ mod tests {
         assert_eq!(on_pinned, [cpu]);
         assert_eq!(on_free, allowed);
         assert!(pin_current_thread(usize::MAX).is_err());
-    }
-
-    /// A wake, with or without a job inside the polling time, leaves the helper joining and
-    /// stopping as before.
-    #[test]
-    fn a_woken_helper_joins_and_stops() {
-        let mut helper = Helper::new().unwrap();
-        helper.wake();
-        let mut ran = false;
-        helper.join(|| {}, || ran = true);
-        assert!(ran);
-        helper.wake();
-        helper.wake();
-        std::thread::sleep(2 * SPIN);
-        let mut ran = 0;
-        helper.join(|| {}, || ran += 1);
-        assert_eq!(ran, 1);
-        helper.wake();
-        drop(helper);
     }
 
     #[test]

@@ -314,8 +314,6 @@ impl Engine {
     /// Admits one frame, updates its stream's scene, predicts and publishes.
     fn serve(&mut self, frame: &AgentFrame, received_at: Instant) {
         enter(Some(Stage::Receive));
-        // The helper (features and inference) wakes while the frame is admitted.
-        cogtraj_models::helper::wake_shared();
         self.serve_stages(frame, received_at);
         enter(None);
     }

@@ -49,6 +49,7 @@ use std::path::Path;
 
 use cogtraj_proto::TargetPrediction;
 
+use crate::helper::Helper;
 use crate::net::NetworkConfig;
 use crate::net::input::{InputScale, Sample};
 use crate::weights::{self, SAFETENSORS_FILE};
@@ -99,6 +100,8 @@ pub struct Engine {
     isa: Isa,
     /// One set of buffers per thread; the frame's targets are split evenly between them.
     lanes: Vec<Scratch>,
+    /// The second thread, when there are two lanes.
+    helper: Option<Helper>,
 }
 
 /// Every buffer of one forward pass, kept from frame to frame.
@@ -164,14 +167,15 @@ impl Engine {
             precision,
             isa,
             lanes: vec![Scratch::default()],
+            helper: None,
         })
     }
 
-    /// Splits each frame's targets over two threads (`threads` 2: the caller's and the process's
-    /// shared helper, [`crate::helper::shared`], when it is free) when there are at least
+    /// Splits each frame's targets over two threads (`threads` 2: the caller's and a
+    /// [`Helper`] of the engine's own) when there are at least
     /// [`MIN_TARGETS_PER_THREAD`] per thread; 1 keeps every frame on the caller's thread. By
-    /// default, one. Either way each half has its own buffers and the answers are the same; when
-    /// the helper is busy (another engine's frame) or cannot be started, the caller runs both.
+    /// default, one. If the helper thread cannot be started the engine stays on one thread and
+    /// says so in the log.
     pub fn with_threads(mut self, threads: usize) -> Self {
         self.set_threads(threads);
         self
@@ -179,10 +183,17 @@ impl Engine {
 
     /// See [`Engine::with_threads`].
     pub fn set_threads(&mut self, threads: usize) {
-        self.lanes.resize_with(if threads >= 2 { 2 } else { 1 }, Scratch::default);
+        self.helper = if threads >= 2 {
+            Helper::new()
+                .inspect_err(|error| tracing::warn!(%error, "the engine's second thread did not start; one thread"))
+                .ok()
+        } else {
+            None
+        };
+        self.lanes.resize_with(if self.helper.is_some() { 2 } else { 1 }, Scratch::default);
     }
 
-    /// Threads a large frame is split for: 1 or 2.
+    /// Threads a large frame runs on: 1 or 2.
     pub fn threads(&self) -> usize {
         self.lanes.len()
     }
@@ -242,8 +253,8 @@ impl Engine {
         let (network, scale, isa) = (&self.network, &self.scale, self.isa);
         let n = samples.len();
         let caches = cache.map(|c| c.lanes(self.lanes.len()));
-        match self.lanes.as_mut_slice() {
-            [first, second] if n >= 2 * MIN_TARGETS_PER_THREAD => {
+        match (self.lanes.as_mut_slice(), &mut self.helper) {
+            ([first, second], Some(helper)) if n >= 2 * MIN_TARGETS_PER_THREAD => {
                 let half = n.div_ceil(2);
                 let (out_a, out_b) = out[..n].split_at_mut(half);
                 let (ids_a, ids_b) = (&ids[..half], &ids[half..n]);
@@ -251,13 +262,12 @@ impl Engine {
                     Some([a, b]) => (Some(a), Some(b)),
                     _ => (None, None),
                 };
-                crate::helper::join_shared(
-                    true,
+                helper.join(
                     || network.forward(isa, scale, &samples[..half], ids_a, out_a, cache_a, first),
                     || network.forward(isa, scale, &samples[half..], ids_b, out_b, cache_b.as_deref_mut(), second),
                 );
             }
-            lanes => {
+            (lanes, _) => {
                 let (cache, rest) = match caches {
                     Some([first, rest @ ..]) => (Some(first), rest),
                     _ => (None, &mut [][..]),
