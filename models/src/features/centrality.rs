@@ -236,7 +236,8 @@ impl Analysis {
     /// until none is left, so the two finish together whatever the measures cost.
     pub fn measures_into(&self, katz_alpha: f64, scratch: &mut Scratch, out: Measures<'_>) {
         let next = AtomicUsize::new(0);
-        let Scratch { parts: [first, second], lanczos, component, vectors: [ones_plus, y, row2], touched, .. } = scratch;
+        let Scratch { parts: [first, second], lanczos, component, vectors: [ones_plus, y, row2], touched, .. } =
+            scratch;
         let Measures { closeness, betweenness, eigenvector, power, katz } = out;
         let part_one = || {
             self.eigenvector_with(lanczos, component, eigenvector);

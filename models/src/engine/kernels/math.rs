@@ -103,6 +103,11 @@ fn cell_unit<const FMA: bool>([i, f, g, o]: [f32; 4], c: f32) -> (f32, f32) {
 pub mod x86 {
     use std::arch::x86_64::*;
 
+    /// `2^r = e^(r ln 2)` for `|r| <= 1/2`: Taylor to degree 6, `(ln 2)^k / k!` from `k = 6` down
+    /// to 0, for Horner's rule.
+    const EXP2_TAYLOR: [f32; 7] =
+        [1.540_353e-4, 1.333_355_8e-3, 9.618_129e-3, 5.550_411e-2, 0.240_226_5, std::f32::consts::LN_2, 1.0];
+
     /// `1 / (1 + e^-x)` on 16 lanes.
     #[inline]
     #[target_feature(enable = "avx512f")]
@@ -112,10 +117,9 @@ pub mod x86 {
         let t = _mm512_min_ps(_mm512_max_ps(t, _mm512_set1_ps(-100.0)), _mm512_set1_ps(100.0));
         let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(t);
         let r = _mm512_sub_ps(t, n);
-        // 2^r = e^(r ln 2) for |r| <= 1/2: Taylor to degree 6, (ln 2)^k / k!.
-        let mut p = _mm512_set1_ps(1.540_353e-4);
-        for c in [1.333_355_8e-3, 9.618_129e-3, 5.550_411e-2, 0.240_226_5, std::f32::consts::LN_2, 1.0] {
-            p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(c));
+        let mut p = _mm512_set1_ps(EXP2_TAYLOR[0]);
+        for c in &EXP2_TAYLOR[1..] {
+            p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(*c));
         }
         let a = _mm512_add_ps(_mm512_set1_ps(1.0), _mm512_scalef_ps(p, n));
         let y = _mm512_rcp14_ps(a);
@@ -211,9 +215,9 @@ pub mod x86 {
         let t = _mm256_min_ps(_mm256_max_ps(t, _mm256_set1_ps(-100.0)), _mm256_set1_ps(100.0));
         let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(t);
         let r = _mm256_sub_ps(t, n);
-        let mut p = _mm256_set1_ps(1.540_353e-4);
-        for c in [1.333_355_8e-3, 9.618_129e-3, 5.550_411e-2, 0.240_226_5, std::f32::consts::LN_2, 1.0] {
-            p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(c));
+        let mut p = _mm256_set1_ps(EXP2_TAYLOR[0]);
+        for c in &EXP2_TAYLOR[1..] {
+            p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(*c));
         }
         // 2^n for n in [-100, 100]: a normal float, its exponent field n + 127.
         let two_n = _mm256_castsi256_ps(_mm256_slli_epi32::<23>(_mm256_add_epi32(
