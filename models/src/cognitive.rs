@@ -36,6 +36,9 @@ pub const MAX_REANCHOR_NS: u64 = 2 * STEP_NS;
 /// helper costs more than half the work (about 5 us per window at 100 agents).
 pub const MIN_TARGETS_PER_HALF: usize = 8;
 
+/// Windows a thread takes at a time when two build a frame's windows.
+const WINDOWS_PER_TAKE: usize = 4;
+
 /// Builds the window of each of `targets` into `samples` (the same index), with its scores in
 /// `built` (left `None` when the target's window cannot be built).
 fn build_windows(
@@ -185,9 +188,9 @@ impl Predictor for CognitivePredictor {
         true
     }
 
-    /// At a frame that completed a 5 Hz step: the window of every target, the targets split
-    /// over the process's shared helper thread when there are [`MIN_TARGETS_PER_HALF`] or more
-    /// per half (each half fills its own samples; the same windows either way).
+    /// At a frame that completed a 5 Hz step: the window of every target, the targets shared
+    /// with the process's shared helper thread when there are [`MIN_TARGETS_PER_HALF`] or more
+    /// per half (each target's window goes to its own sample; the same windows either way).
     fn update_features(&mut self, frame: &Frame<'_>) -> Result<(), PredictError> {
         self.pending = false;
         let Some(features) = frame.features.filter(|_| frame.new_steps > 0) else { return Ok(()) };
@@ -197,16 +200,17 @@ impl Predictor for CognitivePredictor {
         }
         self.built.clear();
         self.built.resize(n, None);
-        let half = n / 2;
-        let (targets_a, targets_b) = frame.targets.split_at(half);
-        let (samples_a, samples_b) = self.samples[..n].split_at_mut(half);
-        let (built_a, built_b) = self.built.split_at_mut(half);
+        // Both threads take the next few targets until none is left, so a helper that wakes
+        // late (10 to 100 us on a virtual machine) or a half with larger windows delays nothing.
+        let chunks = frame.targets.chunks(WINDOWS_PER_TAKE).zip(self.samples[..n].chunks_mut(WINDOWS_PER_TAKE));
+        let next = std::sync::Mutex::new(chunks.zip(self.built.chunks_mut(WINDOWS_PER_TAKE)));
+        let build = |slots: &mut Vec<(u32, SlotFeatures)>| loop {
+            let taken = next.lock().unwrap_or_else(std::sync::PoisonError::into_inner).next();
+            let Some(((targets, samples), built)) = taken else { break };
+            build_windows(features, targets, samples, built, slots);
+        };
         let [slots_a, slots_b] = &mut self.slots;
-        crate::helper::join_shared(
-            half >= MIN_TARGETS_PER_HALF,
-            || build_windows(features, targets_a, samples_a, built_a, slots_a),
-            || build_windows(features, targets_b, samples_b, built_b, slots_b),
-        );
+        crate::helper::join_shared(n / 2 >= MIN_TARGETS_PER_HALF, || build(slots_a), || build(slots_b));
         // The targets whose window was built, in frame order, their samples moved to the front.
         self.ids.clear();
         self.scores.clear();
