@@ -947,6 +947,24 @@ mod tests {
         }
     }
 
+    /// The tridiagonal of zeros and ones has the eigenvalues `2 cos(k pi / (m + 1))`; the
+    /// multisection finds the largest to a few ulps, at every size from one to a hundred.
+    #[test]
+    fn the_largest_eigenvalue_of_a_tridiagonal_is_found_to_the_last_bits() {
+        for m in 1..=100usize {
+            let (alpha, beta) = (vec![0.0; m], vec![1.0; m.saturating_sub(1)]);
+            let exact = 2.0 * (std::f64::consts::PI / (m + 1) as f64).cos();
+            let found = largest_eigenvalue(&alpha, &beta);
+            assert!(
+                (found - exact).abs() <= 8.0 * f64::EPSILON * exact.abs().max(1.0),
+                "m {m}: {found} against {exact}"
+            );
+        }
+        // A shifted diagonal and off-diagonals of either sign.
+        let (alpha, beta) = ([3.0, 3.0, 3.0], [-1.0, 1.0]);
+        assert!((largest_eigenvalue(&alpha, &beta) - (3.0 + 2f64.sqrt())).abs() < 1e-14);
+    }
+
     /// A uniform path of `n` nodes has the closed-form principal eigenvector
     /// `x_k = sin(pi k / (n + 1))`, k = 1..n, with the gap between its two largest eigenvalues
     /// shrinking as `1 / n^2`: at n = 60 a fixed 300 power iterations stop far from it.
