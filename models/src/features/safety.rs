@@ -127,6 +127,17 @@ mod tests {
         State { s, v_s, a_s, ..State::default() }
     }
 
+    /// Closing at 1 m/s from `q` metres, the closest approach is `q` seconds away: SPR is the
+    /// library's `exp(-q)` bit for bit, a subnormal below the underflow cut-off and 0 past it.
+    #[test]
+    fn spr_far_in_time_is_the_exponential_down_to_zero() {
+        for q in [50.0f32, 87.5, 100.0, 103.9, 103.99, 104.0, 110.0, 1e6] {
+            let (i, j) = (car(0.0, 1.0, 0.0), car(q, 0.0, 0.0));
+            assert_eq!(spr(&i, &j).to_bits(), (-q).exp().to_bits(), "q {q}");
+        }
+        assert!(spr(&car(0.0, 1.0, 0.0), &car(103.0, 0.0, 0.0)) > 0.0);
+    }
+
     /// Target at s = 0 doing 20 m/s behind a car at s = 20 m doing 10 m/s: d = 20, d_dot = -10,
     /// TTC = 2 s, 1/TTC = 0.5. q = -(10 * -20) / 100 = 2, SPR = e^-2.
     #[test]
