@@ -225,10 +225,11 @@ mod x86 {
                 let v = unsafe { _mm256_loadu_ps(piece.as_ptr()) };
                 max = _mm256_max_ps(max, _mm256_and_ps(v, magnitude));
             }
-            let mut lanes = [0f32; 8];
-            // SAFETY: 8 writable f32.
-            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), max) };
-            let max = row[whole..].iter().chain(&lanes).fold(0f32, |m, v| m.max(v.abs()));
+            // The lanes' maximum by halving: 8 -> 4 -> 2 -> 1.
+            let four = _mm_max_ps(_mm256_castps256_ps128(max), _mm256_extractf128_ps::<1>(max));
+            let two = _mm_max_ps(four, _mm_movehl_ps(four, four));
+            let one = _mm_max_ss(two, _mm_shuffle_ps::<1>(two, two));
+            let max = row[whole..].iter().fold(_mm_cvtss_f32(one), |m, v| m.max(v.abs()));
             let scale = if max > 0.0 && max.is_finite() { max / 127.0 } else { 1.0 };
             let inverse = 1.0 / scale;
             let wide = _mm256_set1_ps(inverse);
