@@ -214,12 +214,12 @@ impl OnlineFeatures {
     pub fn slot_features(&self, target: u32, out: &mut Vec<(u32, SlotFeatures)>) -> Result<(), FeatureError> {
         let step = self.last_step.unwrap_or(0);
         let unknown = FeatureError::UnknownTarget { target, step };
-        let Some((me, (target_steps, target_own))) =
-            self.current.binary_search_by_key(&target, |(id, _)| *id).ok().and_then(|me| Some((me, self.own.get(me)?)))
-        else {
+        let found = self.current.binary_search_by_key(&target, |(id, _)| *id).ok();
+        let Some(me) = found.filter(|&me| me < self.own.len()) else {
             out.clear();
             return Err(unknown);
         };
+        let (target_steps, target_own) = &self.own[me];
         let others = self.current.iter().enumerate().filter(|&(k, _)| k != me).map(|(k, (_, s))| (k, s));
         let grid = neighbour_grid(&self.current[me].1, others);
         let cells = grid.iter().flatten().flatten();

@@ -59,13 +59,7 @@ fn risk(dp: Vec2, dx: Vec2) -> f32 {
     let q = -dx.dot(dp) / norm2;
     // Beyond `UNDERFLOW_Q` the exponential rounds to 0 anyway; saying so skips the library's
     // slow underflow path (which also sets errno), taken by every pair at a steady distance.
-    if q >= UNDERFLOW_Q {
-        0.0
-    } else if q > 0.0 {
-        (-q).exp()
-    } else {
-        0.0
-    }
+    if q > 0.0 && q < UNDERFLOW_Q { (-q).exp() } else { 0.0 }
 }
 
 /// `exp(-q)` is below half the least subnormal `f32` (`2^-150`, `e^-103.97`) from here on, so it
