@@ -6,7 +6,7 @@
 //! `softmax(q k^T / sqrt(d_k)) v`, heads concatenated, then the output projection.
 
 use super::Precision;
-use super::kernels::{Isa, math};
+use super::kernels::{Isa, dispatch, math};
 use super::linear::{Linear, Work, grow};
 use super::norm::LayerNorm;
 use super::tensors::{EngineError, Tensors};
@@ -70,40 +70,72 @@ impl Mha {
         self.value.forward_again(isa, keys_from, &mut s.v[..rows * d], qs);
         // Self-attention: the queries are the same rows.
         self.query.forward_again(isa, queries, &mut s.q[..nq * d], qs);
-        let dk = d / self.heads;
-        let scale = 1.0 / (dk as f32).sqrt();
         for i in 0..nq {
             let group = groups(i);
-            let len = group.len();
             // Scores and the weighted sum of values: 2 d per key.
-            qs.macs += (2 * len * d) as u64;
-            grow(&mut s.scores, len);
-            for h in 0..self.heads {
-                let q = &s.q[i * d + h * dk..i * d + (h + 1) * dk];
-                let scores = &mut s.scores[..len];
-                let mut max = f32::NEG_INFINITY;
-                for (score, j) in scores.iter_mut().zip(group.clone()) {
-                    let k = &s.k[j * d + h * dk..j * d + (h + 1) * dk];
-                    *score = q.iter().zip(k).map(|(a, b)| a * b).sum::<f32>() * scale;
-                    max = max.max(*score);
-                }
-                let mut total = 0.0;
-                for score in scores.iter_mut() {
-                    *score = math::exp::<false>(*score - max);
-                    total += *score;
-                }
-                let context = &mut s.context[i * d + h * dk..i * d + (h + 1) * dk];
-                context.fill(0.0);
-                for (p, j) in scores.iter().zip(group.clone()) {
-                    let v = &s.v[j * d + h * dk..j * d + (h + 1) * dk];
-                    for (c, v) in context.iter_mut().zip(v) {
-                        *c += p / total * v;
-                    }
-                }
-            }
+            qs.macs += (2 * group.len() * d) as u64;
+            grow(&mut s.scores, group.len());
+            let (q, context) = (&s.q[i * d..(i + 1) * d], &mut s.context[i * d..(i + 1) * d]);
+            attend(isa, q, &s.k[..rows * d], &s.v[..rows * d], group, self.heads, &mut s.scores, context);
         }
         self.output.forward(isa, &s.context[..nq * d], out, qs);
     }
+}
+
+/// One query's attention, on the chosen instruction set: per head, the scores `q k / sqrt(d_k)`
+/// over the rows `group` of `k [rows, d]`, their softmax, and the so weighted sum of the rows
+/// of `v [rows, d]` into `context [d]`.
+#[allow(clippy::too_many_arguments)]
+fn attend(
+    isa: Isa,
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    group: std::ops::Range<usize>,
+    heads: usize,
+    scores: &mut [f32],
+    context: &mut [f32],
+) {
+    dispatch!(isa, (q: &[f32], k: &[f32], v: &[f32], group: std::ops::Range<usize>, heads: usize, scores: &mut [f32], context: &mut [f32]) {
+        let d = q.len();
+        let dk = d / heads;
+        let scale = 1.0 / (dk as f32).sqrt();
+        let scores = &mut scores[..group.len()];
+        for h in 0..heads {
+            let q = &q[h * dk..(h + 1) * dk];
+            let mut max = f32::NEG_INFINITY;
+            for (score, j) in scores.iter_mut().zip(group.clone()) {
+                let k = &k[j * d + h * dk..j * d + (h + 1) * dk];
+                *score = math::sum_lanes(q, k, |a, b| a * b) * scale;
+                max = max.max(*score);
+            }
+            for score in scores.iter_mut() {
+                *score = math::exp::<FMA>(*score - max);
+            }
+            let total = scores.iter().sum::<f32>();
+            let context = &mut context[h * dk..(h + 1) * dk];
+            context.fill(0.0);
+            for (p, j) in scores.iter().zip(group.clone()) {
+                let weight = p / total;
+                for (c, v) in context.iter_mut().zip(&v[j * d + h * dk..j * d + (h + 1) * dk]) {
+                    *c += weight * v;
+                }
+            }
+        }
+    })
+}
+
+/// `h = x + value * sigmoid(gate)` (the GLU and its residual) for `x [rows, d]` and
+/// `wide [rows, 2d]` (value then gate), on the chosen instruction set.
+fn glu_residual(isa: Isa, x: &[f32], wide: &[f32], h: &mut [f32], d: usize) {
+    dispatch!(isa, (x: &[f32], wide: &[f32], h: &mut [f32], d: usize) {
+        for ((h, x), wide) in h.chunks_exact_mut(d).zip(x.chunks_exact(d)).zip(wide.chunks_exact(2 * d)) {
+            let (value, gate) = wide.split_at(d);
+            for j in 0..d {
+                h[j] = x[j] + value[j] * math::sigmoid::<FMA>(gate[j]);
+            }
+        }
+    })
 }
 
 /// [`crate::net::attention::AgentAttention`]: attention, GLU, MLP, LayerNorm.
@@ -166,12 +198,7 @@ impl AgentAttention {
         let wide = &mut s.wide[..rows * 2 * d];
         self.gate.forward(isa, a, wide, q);
         let h = &mut s.h[..rows * d];
-        for r in 0..rows {
-            let (value, gate) = wide[r * 2 * d..(r + 1) * 2 * d].split_at(d);
-            for j in 0..d {
-                h[r * d + j] = x[r * d + j] + value[j] * math::sigmoid::<false>(gate[j]);
-            }
-        }
+        glu_residual(isa, x, wide, h, d);
         // y = LayerNorm(h + MLP(h))
         self.mlp_in.forward(isa, h, wide, q);
         relu(wide);

@@ -1,7 +1,7 @@
 //! LayerNorm and GroupNorm over rows, as burn computes them (biased variance, `epsilon` 1e-5
 //! inside the square root, then `gamma` and `beta` per channel).
 
-use super::kernels::{Isa, dispatch};
+use super::kernels::{Isa, dispatch, math};
 
 /// burn's default `epsilon` for both norms.
 const EPSILON: f32 = 1e-5;
@@ -20,27 +20,30 @@ impl Affine {
     /// per-channel affine of the row (`x [rows, gamma.len()]`).
     fn apply(&self, isa: Isa, x: &mut [f32], width: usize) {
         let (gamma, beta) = (&self.gamma[..], &self.beta[..]);
+        #[cfg(target_arch = "x86_64")]
+        if isa != Isa::Portable && width == 8 && gamma.len().is_multiple_of(32) {
+            // SAFETY: `Isa::detect` chose AVX2 or AVX-512 only where the CPU has AVX2 and FMA.
+            return unsafe { x86::normalise_eights(gamma, beta, x) };
+        }
         dispatch!(isa, (gamma: &[f32], beta: &[f32], x: &mut [f32], width: usize) {
             normalise(gamma, beta, x, width)
         })
     }
 }
 
-/// The body of [`Affine::apply`], compiled per instruction set; groups of 8 (the decoder's
-/// GroupNorm) with a fixed width, so the compiler unrolls and vectorises them.
+/// The body of [`Affine::apply`], compiled per instruction set: each group's mean and biased
+/// variance, summed by [`math::sum_lanes`].
 #[inline(always)]
 fn normalise(gamma: &[f32], beta: &[f32], x: &mut [f32], width: usize) {
-    if width == 8 {
-        return normalise_fixed::<8>(gamma, beta, x);
-    }
     let channels = gamma.len();
     for row in x.chunks_exact_mut(channels) {
-        for (g, group) in row.chunks_exact_mut(width).enumerate() {
+        for ((group, gamma), beta) in
+            row.chunks_exact_mut(width).zip(gamma.chunks_exact(width)).zip(beta.chunks_exact(width))
+        {
             let n = width as f32;
-            let mean = group.iter().sum::<f32>() / n;
-            let var = group.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
+            let mean = math::sum_lanes(group, group, |v, _| v) / n;
+            let var = math::sum_lanes(group, group, |v, _| (v - mean) * (v - mean)) / n;
             let inv = 1.0 / (var + EPSILON).sqrt();
-            let (gamma, beta) = (&gamma[g * width..(g + 1) * width], &beta[g * width..(g + 1) * width]);
             for ((v, gm), bt) in group.iter_mut().zip(gamma).zip(beta) {
                 *v = (*v - mean) * inv * gm + bt;
             }
@@ -48,18 +51,57 @@ fn normalise(gamma: &[f32], beta: &[f32], x: &mut [f32], width: usize) {
     }
 }
 
-#[inline(always)]
-fn normalise_fixed<const W: usize>(gamma: &[f32], beta: &[f32], x: &mut [f32]) {
-    let channels = gamma.len();
-    for row in x.chunks_exact_mut(channels) {
-        for ((group, gamma), beta) in row.chunks_exact_mut(W).zip(gamma.chunks_exact(W)).zip(beta.chunks_exact(W)) {
-            let group: &mut [f32; W] = group.try_into().expect("group width");
-            let n = W as f32;
-            let mean = group.iter().sum::<f32>() / n;
-            let var = group.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / n;
-            let inv = 1.0 / (var + EPSILON).sqrt();
-            for j in 0..W {
-                group[j] = (group[j] - mean) * inv * gamma[j] + beta[j];
+/// The decoder's GroupNorm (groups of 8) on AVX2: four groups per step, one vector each, their
+/// sums in one tree of horizontal adds and their square roots and divisions in one vector.
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    use super::EPSILON;
+
+    /// The sums of the eight lanes of each of `v`: `[sum v0, sum v1, sum v2, sum v3]`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn sums(v: [__m256; 4]) -> __m128 {
+        let t = _mm256_hadd_ps(_mm256_hadd_ps(v[0], v[1]), _mm256_hadd_ps(v[2], v[3]));
+        _mm_add_ps(_mm256_castps256_ps128(t), _mm256_extractf128_ps::<1>(t))
+    }
+
+    /// Lane `I` of `x` in all eight lanes.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn lane<const I: i32>(x: __m128) -> __m256 {
+        _mm256_broadcastss_ps(_mm_permute_ps::<I>(x))
+    }
+
+    /// [`super::normalise`] for groups of 8 and a multiple of 32 channels.
+    ///
+    /// # Safety
+    /// Call only where the CPU has AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn normalise_eights(gamma: &[f32], beta: &[f32], x: &mut [f32]) {
+        let load = |v: &[f32], at: usize| -> __m256 {
+            let v: &[f32; 8] = v[at..at + 8].try_into().expect("8 lanes");
+            // SAFETY: 8 readable f32.
+            unsafe { _mm256_loadu_ps(v.as_ptr()) }
+        };
+        let eighth = _mm_set1_ps(0.125);
+        for row in x.chunks_exact_mut(gamma.len()) {
+            for (at, row) in (0..gamma.len()).step_by(32).zip(row.chunks_exact_mut(32)) {
+                let v: [__m256; 4] = std::array::from_fn(|i| load(row, 8 * i));
+                let mean = _mm_mul_ps(sums(v), eighth);
+                let mean = [lane::<0>(mean), lane::<0x55>(mean), lane::<0xaa>(mean), lane::<0xff>(mean)];
+                let d: [__m256; 4] = std::array::from_fn(|i| _mm256_sub_ps(v[i], mean[i]));
+                let var = _mm_mul_ps(sums(std::array::from_fn(|i| _mm256_mul_ps(d[i], d[i]))), eighth);
+                let inv = _mm_div_ps(_mm_set1_ps(1.0), _mm_sqrt_ps(_mm_add_ps(var, _mm_set1_ps(EPSILON))));
+                let inv = [lane::<0>(inv), lane::<0x55>(inv), lane::<0xaa>(inv), lane::<0xff>(inv)];
+                for i in 0..4 {
+                    let y =
+                        _mm256_fmadd_ps(_mm256_mul_ps(d[i], inv[i]), load(gamma, at + 8 * i), load(beta, at + 8 * i));
+                    let out: &mut [f32; 8] = (&mut row[8 * i..8 * i + 8]).try_into().expect("8 lanes");
+                    // SAFETY: 8 writable f32.
+                    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), y) };
+                }
             }
         }
     }
@@ -111,6 +153,28 @@ mod tests {
         GroupNorm { affine, groups: 2 }.forward(Isa::Portable, &mut y);
         for (got, want) in y.iter().zip([-1.0, 1.0, -1.0, 1.0]) {
             assert!((got - want).abs() < 1e-4, "{y:?}");
+        }
+    }
+
+    /// Every instruction set normalises as the portable path does, to rounding (the sums are
+    /// taken in other orders): groups of 8 (the AVX2 kernel on 32 and 64 channels) and of 32.
+    #[test]
+    fn every_instruction_set_normalises_alike() {
+        for (channels, groups) in [(32, 4), (64, 8), (32, 1), (48, 6)] {
+            let values =
+                |n: usize, k: usize| -> Vec<f32> { (0..n).map(|i| ((i * k % 211) as f32 - 105.0) / 37.0).collect() };
+            let affine = Affine { gamma: values(channels, 31), beta: values(channels, 17) };
+            let norm = GroupNorm { affine, groups };
+            let x = values(9 * channels, 7919);
+            let mut reference = x.clone();
+            norm.forward(Isa::Portable, &mut reference);
+            for isa in Isa::available() {
+                let mut y = x.clone();
+                norm.forward(isa, &mut y);
+                for (a, b) in y.iter().zip(&reference) {
+                    assert!((a - b).abs() <= 2e-6 * b.abs().max(1.0), "{isa:?}, {channels}/{groups}: {a} against {b}");
+                }
+            }
         }
     }
 }

@@ -56,6 +56,23 @@ pub fn tanh<const FMA: bool>(x: f32) -> f32 {
     1.0 - 2.0 / (exp::<FMA>(2.0 * x) + 1.0)
 }
 
+/// `sum f(a[i], b[i])` (for `a` and `b` of one length): in 8 lanes, then the lanes pairwise,
+/// when the length is a multiple of 8 (an order the compiler vectorises), else in order.
+#[inline(always)]
+pub fn sum_lanes(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) -> f32 {
+    if !a.len().is_multiple_of(8) {
+        return a.iter().zip(b).map(|(&x, &y)| f(x, y)).sum();
+    }
+    let mut lanes = [0f32; 8];
+    for (x, y) in a.chunks_exact(8).zip(b.chunks_exact(8)) {
+        for ((l, &x), &y) in lanes.iter_mut().zip(x).zip(y) {
+            *l += f(x, y);
+        }
+    }
+    let four: [f32; 4] = std::array::from_fn(|i| lanes[i] + lanes[i + 4]);
+    (four[0] + four[2]) + (four[1] + four[3])
+}
+
 /// One LSTM step for `rows` sequences of hidden size `h`: the gates (i, f, g, o) are
 /// `recurrent [rows, 4h]` plus `input [rows, 4h]` (none at the first step, whose recurrent part
 /// is zero: pass the input as `recurrent`); `c [rows, h]` is updated in place and the new
@@ -103,22 +120,27 @@ fn cell_unit<const FMA: bool>([i, f, g, o]: [f32; 4], c: f32) -> (f32, f32) {
 pub mod x86 {
     use std::arch::x86_64::*;
 
-    /// `2^r = e^(r ln 2)` for `|r| <= 1/2`: Taylor to degree 6, `(ln 2)^k / k!` from `k = 6` down
-    /// to 0, for Horner's rule.
-    const EXP2_TAYLOR: [f32; 7] =
-        [1.540_353e-4, 1.333_355_8e-3, 9.618_129e-3, 5.550_411e-2, 0.240_226_5, std::f32::consts::LN_2, 1.0];
+    /// `2^r` for `|r| <= 1/2`: the degree-5 polynomial of least relative error (a Remez fit with
+    /// the constant term held at the `f32` next above 1, which its optimum rounds to), highest
+    /// power first for Horner's rule. Its relative error is below `1.4e-7` with the coefficients
+    /// in `f32`: smaller than that of the degree-6 Taylor polynomial, for one multiply-add less.
+    const EXP2_MINIMAX: [f32; 6] = [1.365_022_6e-3, 9.684_677e-3, 5.549_711e-2, 0.240_219_2, 0.693_147_4, 1.000_000_1];
 
-    /// `1 / (1 + e^-x)` on 16 lanes.
+    /// `-log2 e`: `e^-x = 2^(x NEG_LOG2E)`.
+    const NEG_LOG2E: f32 = -std::f32::consts::LOG2_E;
+
+    /// `1 / (1 + 2^(x k))` on 16 lanes: the sigmoid of `x` for `k = -log2 e`, and of `2x` for
+    /// twice that (so `tanh` needs no multiply of its own).
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn sigmoid(x: __m512) -> __m512 {
-        // e^-x = 2^t with t = -x log2 e, kept within [-100, 100] so 1 + e^-x stays finite.
-        let t = _mm512_mul_ps(x, _mm512_set1_ps(-std::f32::consts::LOG2_E));
+    fn sigmoid_of_scaled(x: __m512, k: f32) -> __m512 {
+        // 2^t, t kept within [-100, 100] so that 1 + 2^t stays finite.
+        let t = _mm512_mul_ps(x, _mm512_set1_ps(k));
         let t = _mm512_min_ps(_mm512_max_ps(t, _mm512_set1_ps(-100.0)), _mm512_set1_ps(100.0));
         let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(t);
         let r = _mm512_sub_ps(t, n);
-        let mut p = _mm512_set1_ps(EXP2_TAYLOR[0]);
-        for c in &EXP2_TAYLOR[1..] {
+        let mut p = _mm512_set1_ps(EXP2_MINIMAX[0]);
+        for c in &EXP2_MINIMAX[1..] {
             p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(*c));
         }
         let a = _mm512_add_ps(_mm512_set1_ps(1.0), _mm512_scalef_ps(p, n));
@@ -126,12 +148,19 @@ pub mod x86 {
         _mm512_mul_ps(y, _mm512_fnmadd_ps(a, y, _mm512_set1_ps(2.0)))
     }
 
+    /// `1 / (1 + e^-x)` on 16 lanes.
+    #[inline]
+    #[target_feature(enable = "avx512f")]
+    fn sigmoid(x: __m512) -> __m512 {
+        sigmoid_of_scaled(x, NEG_LOG2E)
+    }
+
     /// `tanh x = 2 sigmoid(2x) - 1` on 16 lanes.
     #[inline]
     #[target_feature(enable = "avx512f")]
     fn tanh(x: __m512) -> __m512 {
-        let two = _mm512_set1_ps(2.0);
-        _mm512_fmsub_ps(two, sigmoid(_mm512_mul_ps(two, x)), _mm512_set1_ps(1.0))
+        let s = sigmoid_of_scaled(x, 2.0 * NEG_LOG2E);
+        _mm512_fmsub_ps(_mm512_set1_ps(2.0), s, _mm512_set1_ps(1.0))
     }
 
     /// [`super::lstm_cell`] for hidden sizes that are a multiple of 16 (16 and 32 unrolled, so
@@ -207,16 +236,16 @@ pub mod x86 {
         unsafe { _mm512_storeu_ps(h_out.as_mut_ptr(), hidden) };
     }
 
-    /// `1 / (1 + e^-x)` on 8 lanes (AVX2 and FMA), the same polynomial as [`sigmoid`].
+    /// [`sigmoid_of_scaled`] on 8 lanes (AVX2 and FMA), `2^n` built in the exponent bits.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    fn sigmoid8(x: __m256) -> __m256 {
-        let t = _mm256_mul_ps(x, _mm256_set1_ps(-std::f32::consts::LOG2_E));
+    fn sigmoid_of_scaled8(x: __m256, k: f32) -> __m256 {
+        let t = _mm256_mul_ps(x, _mm256_set1_ps(k));
         let t = _mm256_min_ps(_mm256_max_ps(t, _mm256_set1_ps(-100.0)), _mm256_set1_ps(100.0));
         let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(t);
         let r = _mm256_sub_ps(t, n);
-        let mut p = _mm256_set1_ps(EXP2_TAYLOR[0]);
-        for c in &EXP2_TAYLOR[1..] {
+        let mut p = _mm256_set1_ps(EXP2_MINIMAX[0]);
+        for c in &EXP2_MINIMAX[1..] {
             p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(*c));
         }
         // 2^n for n in [-100, 100]: a normal float, its exponent field n + 127.
@@ -224,17 +253,24 @@ pub mod x86 {
             _mm256_cvtps_epi32(n),
             _mm256_set1_epi32(127),
         )));
-        let a = _mm256_add_ps(_mm256_set1_ps(1.0), _mm256_mul_ps(p, two_n));
+        let a = _mm256_fmadd_ps(p, two_n, _mm256_set1_ps(1.0));
         let y = _mm256_rcp_ps(a);
         _mm256_mul_ps(y, _mm256_fnmadd_ps(a, y, _mm256_set1_ps(2.0)))
+    }
+
+    /// `1 / (1 + e^-x)` on 8 lanes.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn sigmoid8(x: __m256) -> __m256 {
+        sigmoid_of_scaled8(x, NEG_LOG2E)
     }
 
     /// `tanh x = 2 sigmoid(2x) - 1` on 8 lanes.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
     fn tanh8(x: __m256) -> __m256 {
-        let two = _mm256_set1_ps(2.0);
-        _mm256_fmsub_ps(two, sigmoid8(_mm256_mul_ps(two, x)), _mm256_set1_ps(1.0))
+        let s = sigmoid_of_scaled8(x, 2.0 * NEG_LOG2E);
+        _mm256_fmsub_ps(_mm256_set1_ps(2.0), s, _mm256_set1_ps(1.0))
     }
 
     /// [`super::lstm_cell`] for hidden sizes that are a multiple of 8, on AVX2 and FMA.
