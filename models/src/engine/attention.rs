@@ -74,7 +74,7 @@ impl Mha {
             let group = groups(i);
             // Scores and the weighted sum of values: 2 d per key.
             qs.macs += (2 * group.len() * d) as u64;
-            grow(&mut s.scores, group.len());
+            grow(&mut s.scores, self.heads * group.len());
             let (q, context) = (&s.q[i * d..(i + 1) * d], &mut s.context[i * d..(i + 1) * d]);
             attend(isa, q, &s.k[..rows * d], &s.v[..rows * d], group, self.heads, &mut s.scores, context);
         }
@@ -96,6 +96,11 @@ fn attend(
     scores: &mut [f32],
     context: &mut [f32],
 ) {
+    #[cfg(target_arch = "x86_64")]
+    if isa != Isa::Portable && heads == 4 && q.len() == 32 {
+        // SAFETY: `Isa::detect` chose AVX2 or AVX-512 only where the CPU has AVX2 and FMA.
+        return unsafe { x86::attend_four_heads_of_eight(q, k, v, group, scores, context) };
+    }
     dispatch!(isa, (q: &[f32], k: &[f32], v: &[f32], group: std::ops::Range<usize>, heads: usize, scores: &mut [f32], context: &mut [f32]) {
         let d = q.len();
         let dk = d / heads;
@@ -123,6 +128,78 @@ fn attend(
             }
         }
     })
+}
+
+/// [`attend`] for four heads of `d_k = 8` on AVX2: each head one vector, so a key's four scores
+/// come from one tree of horizontal adds and the softmax runs on the four heads side by side.
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::*;
+
+    use crate::engine::kernels::math::{
+        self,
+        x86::{lane, sums},
+    };
+
+    /// The eight f32 at `v[at..]`.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn load(v: &[f32], at: usize) -> __m256 {
+        let v: &[f32; 8] = v[at..at + 8].try_into().expect("8 lanes");
+        // SAFETY: 8 readable f32.
+        unsafe { _mm256_loadu_ps(v.as_ptr()) }
+    }
+
+    /// `q [32]`, `k` and `v [rows, 32]`; `scores` holds at least `4 group.len()`.
+    ///
+    /// # Safety
+    /// Call only where the CPU has AVX2 and FMA.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn attend_four_heads_of_eight(
+        q: &[f32],
+        k: &[f32],
+        v: &[f32],
+        group: std::ops::Range<usize>,
+        scores: &mut [f32],
+        context: &mut [f32],
+    ) {
+        let q: [__m256; 4] = std::array::from_fn(|h| load(q, 8 * h));
+        let scale = _mm_set1_ps(1.0 / 8f32.sqrt());
+        let scores = &mut scores[..4 * group.len()];
+        let mut max = _mm_set1_ps(f32::NEG_INFINITY);
+        for (score, j) in scores.chunks_exact_mut(4).zip(group.clone()) {
+            let s = _mm_mul_ps(sums(std::array::from_fn(|h| _mm256_mul_ps(q[h], load(k, 32 * j + 8 * h)))), scale);
+            max = _mm_max_ps(max, s);
+            let score: &mut [f32; 4] = score.try_into().expect("4 heads");
+            // SAFETY: 4 writable f32.
+            unsafe { _mm_storeu_ps(score.as_mut_ptr(), s) };
+        }
+        let mut highest = [0f32; 4];
+        // SAFETY: 4 writable f32.
+        unsafe { _mm_storeu_ps(highest.as_mut_ptr(), max) };
+        for (s, m) in scores.iter_mut().zip(highest.iter().cycle()) {
+            *s = math::exp::<true>(*s - m);
+        }
+        let load4 = |s: &[f32]| -> __m128 {
+            let s: &[f32; 4] = s.try_into().expect("4 heads");
+            // SAFETY: 4 readable f32.
+            unsafe { _mm_loadu_ps(s.as_ptr()) }
+        };
+        let total = scores.chunks_exact(4).fold(_mm_setzero_ps(), |t, s| _mm_add_ps(t, load4(s)));
+        let mut sum = [_mm256_setzero_ps(); 4];
+        for (p, j) in scores.chunks_exact(4).zip(group) {
+            let w = _mm_div_ps(load4(p), total);
+            let w = [lane::<0>(w), lane::<0x55>(w), lane::<0xaa>(w), lane::<0xff>(w)];
+            for h in 0..4 {
+                sum[h] = _mm256_add_ps(sum[h], _mm256_mul_ps(w[h], load(v, 32 * j + 8 * h)));
+            }
+        }
+        for (h, sum) in sum.iter().enumerate() {
+            let out: &mut [f32; 8] = (&mut context[8 * h..8 * h + 8]).try_into().expect("8 lanes");
+            // SAFETY: 8 writable f32.
+            unsafe { _mm256_storeu_ps(out.as_mut_ptr(), *sum) };
+        }
+    }
 }
 
 /// `h = x + value * sigmoid(gate)` (the GLU and its residual) for `x [rows, d]` and
@@ -214,5 +291,37 @@ impl AgentAttention {
 pub fn relu(x: &mut [f32]) {
     for v in x {
         *v = v.max(0.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every instruction set attends as the portable path does, to rounding: four heads of 8
+    /// (the x86 kernel) and two heads of 16, over groups of one to nine keys.
+    #[test]
+    fn every_instruction_set_attends_alike() {
+        let values =
+            |n: usize, k: usize| -> Vec<f32> { (0..n).map(|i| ((i * k % 199) as f32 - 99.0) / 41.0).collect() };
+        for heads in [4, 2] {
+            let (d, rows) = (32, 12);
+            let (q, k, v) = (values(d, 31), values(rows * d, 17), values(rows * d, 7919));
+            for group in [0..1, 2..7, 3..12] {
+                let mut scores = vec![0f32; heads * rows];
+                let mut reference = vec![0f32; d];
+                attend(Isa::Portable, &q, &k, &v, group.clone(), heads, &mut scores, &mut reference);
+                for isa in Isa::available() {
+                    let mut context = vec![0f32; d];
+                    attend(isa, &q, &k, &v, group.clone(), heads, &mut scores, &mut context);
+                    for (a, b) in context.iter().zip(&reference) {
+                        assert!(
+                            (a - b).abs() <= 2e-6 * b.abs().max(1.0),
+                            "{isa:?}, {heads} heads, {group:?}: {a} against {b}"
+                        );
+                    }
+                }
+            }
+        }
     }
 }

@@ -58,21 +58,7 @@ mod x86 {
     use std::arch::x86_64::*;
 
     use super::EPSILON;
-
-    /// The sums of the eight lanes of each of `v`: `[sum v0, sum v1, sum v2, sum v3]`.
-    #[inline]
-    #[target_feature(enable = "avx2,fma")]
-    fn sums(v: [__m256; 4]) -> __m128 {
-        let t = _mm256_hadd_ps(_mm256_hadd_ps(v[0], v[1]), _mm256_hadd_ps(v[2], v[3]));
-        _mm_add_ps(_mm256_castps256_ps128(t), _mm256_extractf128_ps::<1>(t))
-    }
-
-    /// Lane `I` of `x` in all eight lanes.
-    #[inline]
-    #[target_feature(enable = "avx2,fma")]
-    fn lane<const I: i32>(x: __m128) -> __m256 {
-        _mm256_broadcastss_ps(_mm_permute_ps::<I>(x))
-    }
+    use crate::engine::kernels::math::x86::{lane, sums};
 
     /// [`super::normalise`] for groups of 8 and a multiple of 32 channels.
     ///

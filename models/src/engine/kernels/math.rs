@@ -236,6 +236,23 @@ pub mod x86 {
         unsafe { _mm512_storeu_ps(h_out.as_mut_ptr(), hidden) };
     }
 
+    /// The sums of the eight lanes of each of `v`, `[sum v0, sum v1, sum v2, sum v3]`: one tree of
+    /// horizontal adds for the four.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub(crate) fn sums(v: [__m256; 4]) -> __m128 {
+        let t = _mm256_hadd_ps(_mm256_hadd_ps(v[0], v[1]), _mm256_hadd_ps(v[2], v[3]));
+        _mm_add_ps(_mm256_castps256_ps128(t), _mm256_extractf128_ps::<1>(t))
+    }
+
+    /// Lane `I / 85` of `x` (`I` = 0, 0x55, 0xaa, 0xff: the lane in every position) in all eight
+    /// lanes.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub(crate) fn lane<const I: i32>(x: __m128) -> __m256 {
+        _mm256_broadcastss_ps(_mm_permute_ps::<I>(x))
+    }
+
     /// [`sigmoid_of_scaled`] on 8 lanes (AVX2 and FMA), `2^n` built in the exponent bits.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
