@@ -12,7 +12,7 @@ use super::linear::grow;
 use crate::data::windows::HISTORY;
 use crate::features::behaviour::BEHAVIOUR_FEATURES;
 use crate::features::safety::PAIR_FEATURES;
-use crate::net::input::{BEHAVIOUR_AT, InputScale, PRIORITY_INPUTS, SAFETY_AT, Sample, standardise, write_adjacency};
+use crate::net::input::{InputScale, PRIORITY_INPUTS, Sample, Standardiser, write_adjacency};
 
 /// No further unique agent with the same vehicle id.
 const END: u32 = u32::MAX;
@@ -56,6 +56,15 @@ pub struct Packed {
     behaviour_rows: Vec<f32>,
 }
 
+/// Whether `a` and `b` hold the same numbers bit for bit (the same inputs give the same
+/// outputs), compared 8 at a time so that it vectorises.
+fn same_bits(a: &[f32], b: &[f32]) -> bool {
+    a.len() == b.len()
+        && a.chunks(8)
+            .zip(b.chunks(8))
+            .all(|(x, y)| x.iter().zip(y).fold(0, |d, (p, q)| d | (p.to_bits() ^ q.to_bits())) == 0)
+}
+
 impl Packed {
     /// Packs `samples` with `scale`, reusing the buffers.
     pub fn fill<S: Borrow<Sample>>(&mut self, samples: &[S], scale: &InputScale) {
@@ -81,6 +90,7 @@ impl Packed {
         let adjacency_len: usize = samples.iter().map(|s| s.borrow().agents.pow(2)).sum();
         grow(&mut self.adjacency, adjacency_len);
         let (mut row, mut adjacency_at) = (0, 0);
+        let standardiser = scale.standardiser();
         for (i, s) in samples.iter().map(Borrow::borrow).enumerate() {
             self.offsets.push(row);
             self.adjacency_offsets.push(adjacency_at);
@@ -92,7 +102,7 @@ impl Packed {
             self.velocity[i * 2..i * 2 + 2].copy_from_slice(&s.velocity());
             for agent in 0..a {
                 self.window_of[row] = i as u32;
-                self.pack_row(s, agent, row, scale);
+                self.pack_row(s, agent, row, &standardiser);
                 row += 1;
             }
         }
@@ -110,29 +120,23 @@ impl Packed {
         }
     }
 
-    fn pack_row(&mut self, s: &Sample, agent: usize, row: usize, scale: &InputScale) {
+    fn pack_row(&mut self, s: &Sample, agent: usize, row: usize, scale: &Standardiser) {
         let (t, rows) = (HISTORY, self.rows);
         // The candidate distinct agent's behaviour inputs, written at the next free slot.
         let u = self.unique;
         let candidate = u * t * BEHAVIOUR_FEATURES;
         self.behaviour_rows[candidate..candidate + t * BEHAVIOUR_FEATURES].fill(0.0);
         for k in 0..t {
-            if s.value(agent, k, 0) == 0.0 {
-                continue;
-            }
-            if agent > 0 {
-                for f in 0..PAIR_FEATURES {
-                    self.safety[(row * t + k) * PAIR_FEATURES + f] =
-                        standardise(s.value(agent, k, SAFETY_AT + f), scale.safety[f]);
-                }
-            }
-            for f in 0..BEHAVIOUR_FEATURES {
-                self.behaviour_rows[candidate + k * BEHAVIOUR_FEATURES + f] =
-                    standardise(s.value(agent, k, BEHAVIOUR_AT + f), scale.behaviour[f]);
-            }
-            for (f, x) in s.priority(agent, k, scale.absolute).into_iter().enumerate() {
-                self.priority[(k * rows + row) * PRIORITY_INPUTS + f] = standardise(x, scale.priority[f]);
-            }
+            let (safety, priority) = ((row * t + k) * PAIR_FEATURES, (k * rows + row) * PRIORITY_INPUTS);
+            let behaviour = candidate + k * BEHAVIOUR_FEATURES;
+            scale.step(
+                s,
+                agent,
+                k,
+                &mut self.safety[safety..safety + PAIR_FEATURES],
+                &mut self.behaviour_rows[behaviour..behaviour + BEHAVIOUR_FEATURES],
+                &mut self.priority[priority..priority + PRIORITY_INPUTS],
+            );
         }
         let vehicle = s.vehicles.get(agent).copied().unwrap_or(0);
         self.vehicle_of_row[row] = vehicle;
@@ -141,7 +145,7 @@ impl Packed {
         let mut at = self.first_of_vehicle.get(&vehicle).copied().unwrap_or(END);
         while at != END {
             let known = at as usize * len;
-            if self.behaviour_rows[known..known + len] == self.behaviour_rows[candidate..candidate + len] {
+            if same_bits(&self.behaviour_rows[known..known + len], &self.behaviour_rows[candidate..candidate + len]) {
                 self.unique_of_row[row] = at;
                 return;
             }

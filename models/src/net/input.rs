@@ -295,8 +295,60 @@ pub struct Batch {
     pub longitudinal: Tensor<1, Int>,
 }
 
-pub(crate) fn standardise(x: f32, (mean, std): (f32, f32)) -> f32 {
-    (x - mean) / std
+/// [`InputScale`] made ready for packing: each standard deviation inverted once, so that
+/// standardising a value is a subtraction and a multiplication.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Standardiser {
+    safety: [(f32, f32); PAIR_FEATURES],
+    behaviour: [(f32, f32); BEHAVIOUR_FEATURES],
+    priority: [(f32, f32); PRIORITY_INPUTS],
+    absolute: bool,
+}
+
+impl InputScale {
+    /// The [`Standardiser`] of this scale.
+    pub(crate) fn standardiser(&self) -> Standardiser {
+        fn inverted<const N: usize>(moments: &[(f32, f32); N]) -> [(f32, f32); N] {
+            moments.map(|(mean, std)| (mean, 1.0 / std))
+        }
+        Standardiser {
+            safety: inverted(&self.safety),
+            behaviour: inverted(&self.behaviour),
+            priority: inverted(&self.priority),
+            absolute: self.absolute,
+        }
+    }
+}
+
+impl Standardiser {
+    /// The network inputs of `agent` at step `k` of `s`, standardised: its pair values into
+    /// `safety` (agents other than the target), its behaviour indices into `behaviour` and its
+    /// priority inputs into `priority`. Nothing is written where the agent is absent.
+    pub(crate) fn step(
+        &self,
+        s: &Sample,
+        agent: usize,
+        k: usize,
+        safety: &mut [f32],
+        behaviour: &mut [f32],
+        priority: &mut [f32],
+    ) {
+        let standardise = |x: f32, (mean, inverse): (f32, f32)| (x - mean) * inverse;
+        if s.value(agent, k, 0) == 0.0 {
+            return;
+        }
+        if agent > 0 {
+            for (f, (out, m)) in safety.iter_mut().zip(self.safety).enumerate() {
+                *out = standardise(s.value(agent, k, SAFETY_AT + f), m);
+            }
+        }
+        for (f, (out, m)) in behaviour.iter_mut().zip(self.behaviour).enumerate() {
+            *out = standardise(s.value(agent, k, BEHAVIOUR_AT + f), m);
+        }
+        for ((out, x), m) in priority.iter_mut().zip(s.priority(agent, k, self.absolute)).zip(self.priority) {
+            *out = standardise(x, m);
+        }
+    }
 }
 
 impl Batch {
@@ -315,28 +367,21 @@ impl Batch {
         let (mut velocity, mut future, mut known) =
             (vec![0f32; b * 2], vec![0f32; b * FUTURE * 2], vec![0f32; b * FUTURE]);
         let mut classes = vec![0i64; b * 2];
+        let standardiser = scale.standardiser();
         for (i, s) in samples.iter().enumerate() {
             for agent in 0..s.agents {
                 let ia = i * a + agent;
                 padding[ia] = false;
                 for k in 0..t {
-                    if s.value(agent, k, 0) == 0.0 {
-                        continue;
-                    }
                     let at = ia * t + k;
-                    if agent > 0 {
-                        for f in 0..PAIR_FEATURES {
-                            safety[at * PAIR_FEATURES + f] =
-                                standardise(s.value(agent, k, SAFETY_AT + f), scale.safety[f]);
-                        }
-                    }
-                    for f in 0..BEHAVIOUR_FEATURES {
-                        behaviour[at * BEHAVIOUR_FEATURES + f] =
-                            standardise(s.value(agent, k, BEHAVIOUR_AT + f), scale.behaviour[f]);
-                    }
-                    for (f, x) in s.priority(agent, k, scale.absolute).into_iter().enumerate() {
-                        priority[at * PRIORITY_INPUTS + f] = standardise(x, scale.priority[f]);
-                    }
+                    standardiser.step(
+                        s,
+                        agent,
+                        k,
+                        &mut safety[at * PAIR_FEATURES..(at + 1) * PAIR_FEATURES],
+                        &mut behaviour[at * BEHAVIOUR_FEATURES..(at + 1) * BEHAVIOUR_FEATURES],
+                        &mut priority[at * PRIORITY_INPUTS..(at + 1) * PRIORITY_INPUTS],
+                    );
                 }
             }
             write_adjacency(s, &mut adjacency[i * a * a..(i + 1) * a * a], a);
