@@ -46,6 +46,13 @@ fn quantize(x: f32, inverse_scale: f32) -> i8 {
     round((x * inverse_scale).clamp(-127.0, 127.0)).1 as i8
 }
 
+/// A row's scale `max / 127` and its inverse `127 / max` for the largest `|x|` of the row (1 and
+/// 1 for a zero or non-finite maximum): two independent divisions, not one after the other.
+#[inline(always)]
+fn scales_of(max: f32) -> (f32, f32) {
+    if max > 0.0 && max.is_finite() { (max / 127.0, 127.0 / max) } else { (1.0, 1.0) }
+}
+
 /// The largest `|x|`, in 16 lanes so that it vectorises.
 #[inline(always)]
 fn max_abs(x: &[f32]) -> f32 {
@@ -108,8 +115,7 @@ pub fn quantize_rows(isa: Isa, x: &[f32], k: usize, q: &mut [i8], scales: &mut [
         let padded = k.div_ceil(4) * 4;
         for ((row, qr), s) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(scales.iter_mut()) {
             let max = max_abs(row);
-            let scale = if max > 0.0 && max.is_finite() { max / 127.0 } else { 1.0 };
-            let inverse = 1.0 / scale;
+            let (scale, inverse) = scales_of(max);
             for (qv, &v) in qr.iter_mut().zip(row) {
                 *qv = quantize(v, inverse);
             }
@@ -191,8 +197,8 @@ mod x86 {
                 max = _mm512_max_ps(max, _mm512_abs_ps(v));
             }
             let max = _mm512_reduce_max_ps(max);
-            let scale = if max > 0.0 && max.is_finite() { max / 127.0 } else { 1.0 };
-            let inverse = _mm512_set1_ps(1.0 / scale);
+            let (scale, inverse) = super::scales_of(max);
+            let inverse = _mm512_set1_ps(inverse);
             let (low, high) = (_mm512_set1_ps(-127.0), _mm512_set1_ps(127.0));
             for p in 0..pieces {
                 let mask = mask_of(p);
@@ -209,9 +215,10 @@ mod x86 {
         }
     }
 
-    /// [`super::quantize_rows`] on AVX2: each row in 8-lane pieces (the last `k % 8` values one
-    /// by one, as the portable path does them), rounding to nearest even by the conversion itself
-    /// and saturating packs to bytes. The same numbers as the portable path.
+    /// [`super::quantize_rows`] on AVX2: each row 32 values at a time, then in 8-lane pieces (the
+    /// last `k % 8` values one by one, as the portable path does them), rounding to nearest even
+    /// by the conversion itself and saturating packs to bytes. The same numbers as the portable
+    /// path.
     #[target_feature(enable = "avx2")]
     pub(super) fn quantize_rows_avx2(x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
         let padded = k.div_ceil(4) * 4;
@@ -230,14 +237,26 @@ mod x86 {
             let two = _mm_max_ps(four, _mm_movehl_ps(four, four));
             let one = _mm_max_ss(two, _mm_shuffle_ps::<1>(two, two));
             let max = row[whole..].iter().fold(_mm_cvtss_f32(one), |m, v| m.max(v.abs()));
-            let scale = if max > 0.0 && max.is_finite() { max / 127.0 } else { 1.0 };
-            let inverse = 1.0 / scale;
+            let (scale, inverse) = super::scales_of(max);
             let wide = _mm256_set1_ps(inverse);
-            for (piece, out) in row[..whole].chunks_exact(8).zip(qr.chunks_exact_mut(8)) {
+            let quantized = |piece: &[f32], at: usize| -> __m256i {
+                let v: &[f32; 8] = piece[at..at + 8].try_into().expect("8 f32");
                 // SAFETY: 8 readable f32.
-                let v = unsafe { _mm256_loadu_ps(piece.as_ptr()) };
-                let v = _mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(v, wide), low), high);
-                let ints = _mm256_cvtps_epi32(v);
+                let v = unsafe { _mm256_loadu_ps(v.as_ptr()) };
+                _mm256_cvtps_epi32(_mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(v, wide), low), high))
+            };
+            // 32 at a time: two rounds of packs, then the 4-byte groups back in order.
+            let order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
+            let whole32 = k / 32 * 32;
+            for (piece, out) in row[..whole32].chunks_exact(32).zip(qr.chunks_exact_mut(32)) {
+                let i: [__m256i; 4] = std::array::from_fn(|j| quantized(piece, 8 * j));
+                let bytes = _mm256_packs_epi16(_mm256_packs_epi32(i[0], i[1]), _mm256_packs_epi32(i[2], i[3]));
+                let out: &mut [i8; 32] = out.try_into().expect("32 bytes");
+                // SAFETY: 32 writable bytes.
+                unsafe { _mm256_storeu_si256(out.as_mut_ptr().cast(), _mm256_permutevar8x32_epi32(bytes, order)) };
+            }
+            for (piece, out) in row[whole32..whole].chunks_exact(8).zip(qr[whole32..].chunks_exact_mut(8)) {
+                let ints = quantized(piece, 0);
                 let words = _mm_packs_epi32(_mm256_castsi256_si128(ints), _mm256_extracti128_si256::<1>(ints));
                 let bytes = _mm_packs_epi16(words, words);
                 let out: &mut [i8; 8] = out.try_into().expect("8 bytes");

@@ -1,0 +1,71 @@
+//! The engine's element-wise kernels and its recurrent int8 product at the decoder's sizes (64
+//! targets, 9 modes: 576 sequences, 14,400 step rows, hidden size 32), each timed as the fastest
+//! of many runs, which a shared, noisy host disturbs far less than a median:
+//! `cargo run --release -p cogtraj-perf --example kernel_probe`. Compare binaries built before
+//! and after a change, run alternately.
+
+use std::time::Instant;
+
+use cogtraj_models::engine::Isa;
+use cogtraj_models::engine::kernels::int8;
+use cogtraj_models::engine::norm::{Affine, GroupNorm, LayerNorm};
+
+/// The fastest of `runs` calls of `f`, microseconds.
+fn fastest(runs: usize, mut f: impl FnMut()) -> f64 {
+    (0..runs)
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e6
+        })
+        .fold(f64::MAX, f64::min)
+}
+
+/// `n` values in about `[-1.7, 1.7]`.
+fn values(n: usize) -> Vec<f32> {
+    (0..n).map(|i| ((i * 7919 % 1000) as f32 - 500.0) / 300.0).collect()
+}
+
+fn main() {
+    let isa = Isa::detect();
+    println!("kernels on {}", isa.name());
+    let (sequences, step_rows, h) = (576, 14_400, 32);
+    let affine = Affine { gamma: values(h), beta: values(h) };
+    let group = GroupNorm { affine: affine.clone(), groups: 4 };
+    let layer = LayerNorm(affine);
+    let source = values(step_rows * h);
+    let mut x = source.clone();
+    let copy = fastest(300, || x.copy_from_slice(&source));
+    let norm = fastest(300, || {
+        x.copy_from_slice(&source);
+        group.forward(isa, &mut x);
+    });
+    println!("GroupNorm (groups of 8), {step_rows} x {h}: {:.1} us", norm - copy);
+    let mut y = source[..550 * h].to_vec();
+    let norm = fastest(3000, || {
+        y.copy_from_slice(&source[..550 * h]);
+        layer.forward(isa, &mut y);
+    });
+    println!("LayerNorm, 550 x {h} (with the copy of its input): {norm:.2} us");
+    #[cfg(target_arch = "x86_64")]
+    if isa != Isa::Portable {
+        let (gates, input) = (values(sequences * 4 * h), values(sequences * 4 * h));
+        let (mut c, mut hidden) = (vec![0f32; sequences * h], vec![0f32; sequences * h]);
+        let cell = fastest(3000, || {
+            // SAFETY: `Isa::detect` chose AVX2 or better only where the CPU has AVX2 and FMA.
+            unsafe {
+                cogtraj_models::engine::kernels::math::x86::lstm_cell_avx2(&gates, Some(&input), &mut c, &mut hidden, h)
+            }
+        });
+        println!("LSTM cell (AVX2), {sequences} x {h}: {cell:.2} us");
+    }
+    let (mut q, mut scales) = (vec![0i8; step_rows * h], vec![0f32; step_rows]);
+    let quantize = fastest(300, || int8::quantize_rows(isa, &source, h, &mut q, &mut scales));
+    println!("int8 row quantisation, {step_rows} x {h}: {quantize:.1} us");
+    let weights = int8::QuantWeights::new(&values(h * 4 * h), None, h, 4 * h);
+    let (mut out, mut acc) = (vec![0f32; sequences * 4 * h], vec![0i32; sequences * int8::padded_columns(4 * h)]);
+    let product = fastest(3000, || {
+        int8::matmul(isa, &q[..sequences * h], &scales[..sequences], &weights, &mut out, &mut acc);
+    });
+    println!("int8 recurrent product, {sequences} x {h} x {}: {product:.2} us", 4 * h);
+}
