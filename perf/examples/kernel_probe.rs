@@ -51,13 +51,16 @@ fn main() {
     if isa != Isa::Portable {
         let (gates, input) = (values(sequences * 4 * h), values(sequences * 4 * h));
         let (mut c, mut hidden) = (vec![0f32; sequences * h], vec![0f32; sequences * h]);
+        use cogtraj_models::engine::kernels::math::x86::lstm_cell_avx2;
         let cell = fastest(3000, || {
             // SAFETY: `Isa::detect` chose AVX2 or better only where the CPU has AVX2 and FMA.
-            unsafe {
-                cogtraj_models::engine::kernels::math::x86::lstm_cell_avx2(&gates, Some(&input), &mut c, &mut hidden, h)
-            }
+            unsafe { lstm_cell_avx2::<false>(&gates, Some(&input), &mut c, &mut hidden, h) }
         });
-        println!("LSTM cell (AVX2), {sequences} x {h}: {cell:.2} us");
+        let relaxed = fastest(3000, || {
+            // SAFETY: as above.
+            unsafe { lstm_cell_avx2::<true>(&gates, Some(&input), &mut c, &mut hidden, h) }
+        });
+        println!("LSTM cell (AVX2), {sequences} x {h}: {cell:.2} us, relaxed (int8) {relaxed:.2} us");
     }
     let (mut q, mut scales) = (vec![0i8; step_rows * h], vec![0f32; step_rows]);
     let quantize = fastest(300, || int8::quantize_rows(isa, &source, h, &mut q, &mut scales));

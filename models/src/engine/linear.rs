@@ -132,6 +132,11 @@ impl Linear {
         }
     }
 
+    /// The precision the layer computes in.
+    pub fn precision(&self) -> Precision {
+        if self.quant.is_some() { Precision::Int8 } else { Precision::F32 }
+    }
+
     /// Multiply-accumulates of one row.
     pub fn macs(&self) -> usize {
         self.k * self.n

@@ -44,17 +44,29 @@ pub enum Projected<'a> {
     Rings(Rings<'a>),
 }
 
-/// The element-wise LSTM step, on the chosen instruction set.
-fn cell(isa: Isa, recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
+/// The element-wise LSTM step, on the chosen instruction set; in an int8 engine (`p`) the x86
+/// cells run relaxed (see `math::x86`), their error far below that of the int8 activations.
+#[allow(clippy::too_many_arguments)]
+fn cell(isa: Isa, p: Precision, recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
     #[cfg(target_arch = "x86_64")]
     if isa == Isa::Avx512Vnni && h.is_multiple_of(16) {
         // SAFETY: `Isa::detect` chose this only where the CPU has AVX-512.
-        return unsafe { math::x86::lstm_cell(recurrent, input, c, out, h) };
+        return unsafe {
+            match p {
+                Precision::Int8 => math::x86::lstm_cell::<true>(recurrent, input, c, out, h),
+                Precision::F32 => math::x86::lstm_cell::<false>(recurrent, input, c, out, h),
+            }
+        };
     }
     #[cfg(target_arch = "x86_64")]
     if isa == Isa::Avx2 && h.is_multiple_of(8) {
         // SAFETY: `Isa::detect` chose this only where the CPU has AVX2 and FMA.
-        return unsafe { math::x86::lstm_cell_avx2(recurrent, input, c, out, h) };
+        return unsafe {
+            match p {
+                Precision::Int8 => math::x86::lstm_cell_avx2::<true>(recurrent, input, c, out, h),
+                Precision::F32 => math::x86::lstm_cell_avx2::<false>(recurrent, input, c, out, h),
+            }
+        };
     }
     dispatch!(isa, (recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
         math::lstm_cell::<FMA>(recurrent, input, c, out, h)
@@ -142,6 +154,7 @@ impl Recurrence {
             }
         };
         let keep_all = hidden.len() == steps * size;
+        let precision = self.recurrent.precision();
         let (gates, c) = (&mut s.gates[..n * 4 * h], &mut s.cell[..size]);
         c.fill(0.0);
         let mut last = 0;
@@ -158,7 +171,7 @@ impl Recurrence {
                         gates
                     }
                 };
-                cell(isa, x, None, c, &mut hidden[slot * size..(slot + 1) * size], h);
+                cell(isa, precision, x, None, c, &mut hidden[slot * size..(slot + 1) * size], h);
             } else {
                 let (before, after) = hidden.split_at_mut(slot.max(last) * size);
                 let (previous, current) = if slot > last {
@@ -178,7 +191,7 @@ impl Recurrence {
                         None
                     }
                 };
-                cell(isa, gates, x, c, current, h);
+                cell(isa, precision, gates, x, c, current, h);
             }
             last = slot;
         }

@@ -126,40 +126,47 @@ pub mod x86 {
     /// in `f32`: smaller than that of the degree-6 Taylor polynomial, for one multiply-add less.
     const EXP2_MINIMAX: [f32; 6] = [1.365_022_6e-3, 9.684_677e-3, 5.549_711e-2, 0.240_219_2, 0.693_147_4, 1.000_000_1];
 
+    /// `2^r` for `|r| <= 1/2` to degree 3 (least relative error, `7.5e-5`): the relaxed cells'
+    /// polynomial, highest power first.
+    const EXP2_RELAXED: [f32; 4] = [0.055_171_67, 0.242_611_13, 0.693_260_97, 0.999_928_06];
+
     /// `-log2 e`: `e^-x = 2^(x NEG_LOG2E)`.
     const NEG_LOG2E: f32 = -std::f32::consts::LOG2_E;
 
     /// `1 / (1 + 2^(x k))` on 16 lanes: the sigmoid of `x` for `k = -log2 e`, and of `2x` for
-    /// twice that (so `tanh` needs no multiply of its own).
+    /// twice that (so `tanh` needs no multiply of its own). `RELAXED` (the int8 engine's cells):
+    /// the degree-3 polynomial and the reciprocal estimate without its Newton step, a relative
+    /// error near `1e-4` (`2^-14` from `vrcp14ps`), far inside the int8 activations' own.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn sigmoid_of_scaled(x: __m512, k: f32) -> __m512 {
+    fn sigmoid_of_scaled<const RELAXED: bool>(x: __m512, k: f32) -> __m512 {
         // 2^t, t kept within [-100, 100] so that 1 + 2^t stays finite.
         let t = _mm512_mul_ps(x, _mm512_set1_ps(k));
         let t = _mm512_min_ps(_mm512_max_ps(t, _mm512_set1_ps(-100.0)), _mm512_set1_ps(100.0));
         let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(t);
         let r = _mm512_sub_ps(t, n);
-        let mut p = _mm512_set1_ps(EXP2_MINIMAX[0]);
-        for c in &EXP2_MINIMAX[1..] {
+        let table: &[f32] = if RELAXED { &EXP2_RELAXED } else { &EXP2_MINIMAX };
+        let mut p = _mm512_set1_ps(table[0]);
+        for c in &table[1..] {
             p = _mm512_fmadd_ps(p, r, _mm512_set1_ps(*c));
         }
         let a = _mm512_add_ps(_mm512_set1_ps(1.0), _mm512_scalef_ps(p, n));
         let y = _mm512_rcp14_ps(a);
-        _mm512_mul_ps(y, _mm512_fnmadd_ps(a, y, _mm512_set1_ps(2.0)))
+        if RELAXED { y } else { _mm512_mul_ps(y, _mm512_fnmadd_ps(a, y, _mm512_set1_ps(2.0))) }
     }
 
     /// `1 / (1 + e^-x)` on 16 lanes.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn sigmoid(x: __m512) -> __m512 {
-        sigmoid_of_scaled(x, NEG_LOG2E)
+    fn sigmoid<const RELAXED: bool>(x: __m512) -> __m512 {
+        sigmoid_of_scaled::<RELAXED>(x, NEG_LOG2E)
     }
 
     /// `tanh x = 2 sigmoid(2x) - 1` on 16 lanes.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn tanh(x: __m512) -> __m512 {
-        let s = sigmoid_of_scaled(x, 2.0 * NEG_LOG2E);
+    fn tanh<const RELAXED: bool>(x: __m512) -> __m512 {
+        let s = sigmoid_of_scaled::<RELAXED>(x, 2.0 * NEG_LOG2E);
         _mm512_fmsub_ps(_mm512_set1_ps(2.0), s, _mm512_set1_ps(1.0))
     }
 
@@ -172,15 +179,21 @@ pub mod x86 {
     /// # Safety
     /// Call only where the CPU has AVX-512F (`Isa::detect` gave `Avx512Vnni`).
     #[target_feature(enable = "avx512f")]
-    pub fn lstm_cell(recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
+    pub fn lstm_cell<const RELAXED: bool>(
+        recurrent: &[f32],
+        input: Option<&[f32]>,
+        c: &mut [f32],
+        out: &mut [f32],
+        h: usize,
+    ) {
         assert!(h.is_multiple_of(16) && recurrent.len() >= c.len() * 4 && out.len() >= c.len(), "cell shapes");
         match h {
-            16 => rows::<1>(recurrent, input, c, out),
-            32 => rows::<2>(recurrent, input, c, out),
+            16 => rows::<1, RELAXED>(recurrent, input, c, out),
+            32 => rows::<2, RELAXED>(recurrent, input, c, out),
             _ => {
                 for j in (0..h).step_by(16) {
                     // Column block j of every row, as rows of one 16-lane vector.
-                    rows_strided(recurrent, input, c, out, h, j);
+                    rows_strided::<RELAXED>(recurrent, input, c, out, h, j);
                 }
             }
         }
@@ -189,11 +202,16 @@ pub mod x86 {
     /// Every row, hidden size `16 V`.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn rows<const V: usize>(recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32]) {
+    fn rows<const V: usize, const RELAXED: bool>(
+        recurrent: &[f32],
+        input: Option<&[f32]>,
+        c: &mut [f32],
+        out: &mut [f32],
+    ) {
         let h = 16 * V;
         for r in 0..c.len() / h {
             for v in 0..V {
-                unit(recurrent, input, c, out, h, r, 16 * v);
+                unit::<RELAXED>(recurrent, input, c, out, h, r, 16 * v);
             }
         }
     }
@@ -201,16 +219,31 @@ pub mod x86 {
     /// Column block `j` of every row, for other multiples of 16.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn rows_strided(recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize, j: usize) {
+    fn rows_strided<const RELAXED: bool>(
+        recurrent: &[f32],
+        input: Option<&[f32]>,
+        c: &mut [f32],
+        out: &mut [f32],
+        h: usize,
+        j: usize,
+    ) {
         for r in 0..c.len() / h {
-            unit(recurrent, input, c, out, h, r, j);
+            unit::<RELAXED>(recurrent, input, c, out, h, r, j);
         }
     }
 
     /// Units `j .. j + 16` of row `r`.
     #[inline]
     #[target_feature(enable = "avx512f")]
-    fn unit(recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize, r: usize, j: usize) {
+    fn unit<const RELAXED: bool>(
+        recurrent: &[f32],
+        input: Option<&[f32]>,
+        c: &mut [f32],
+        out: &mut [f32],
+        h: usize,
+        r: usize,
+        j: usize,
+    ) {
         let load = |v: &[f32], at: usize| -> __m512 {
             let v: &[f32; 16] = v[at..at + 16].try_into().expect("16 lanes");
             // SAFETY: 16 readable f32.
@@ -224,10 +257,15 @@ pub mod x86 {
                 None => g,
             }
         };
-        let (i, f, g, o) = (sigmoid(gate(0)), sigmoid(gate(1)), tanh(gate(2)), sigmoid(gate(3)));
+        let (i, f, g, o) = (
+            sigmoid::<RELAXED>(gate(0)),
+            sigmoid::<RELAXED>(gate(1)),
+            tanh::<RELAXED>(gate(2)),
+            sigmoid::<RELAXED>(gate(3)),
+        );
         let at = r * h + j;
         let cell = _mm512_fmadd_ps(f, load(c, at), _mm512_mul_ps(i, g));
-        let hidden = _mm512_mul_ps(o, tanh(cell));
+        let hidden = _mm512_mul_ps(o, tanh::<RELAXED>(cell));
         let c_out: &mut [f32; 16] = (&mut c[at..at + 16]).try_into().expect("16 lanes");
         // SAFETY: 16 writable f32.
         unsafe { _mm512_storeu_ps(c_out.as_mut_ptr(), cell) };
@@ -253,16 +291,18 @@ pub mod x86 {
         _mm256_broadcastss_ps(_mm_permute_ps::<I>(x))
     }
 
-    /// [`sigmoid_of_scaled`] on 8 lanes (AVX2 and FMA), `2^n` built in the exponent bits.
+    /// [`sigmoid_of_scaled`] on 8 lanes (AVX2 and FMA), `2^n` built in the exponent bits;
+    /// `RELAXED` as there (`vrcpps` alone: a relative error up to `3.7e-4`).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    fn sigmoid_of_scaled8(x: __m256, k: f32) -> __m256 {
+    fn sigmoid_of_scaled8<const RELAXED: bool>(x: __m256, k: f32) -> __m256 {
         let t = _mm256_mul_ps(x, _mm256_set1_ps(k));
         let t = _mm256_min_ps(_mm256_max_ps(t, _mm256_set1_ps(-100.0)), _mm256_set1_ps(100.0));
         let n = _mm256_round_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(t);
         let r = _mm256_sub_ps(t, n);
-        let mut p = _mm256_set1_ps(EXP2_MINIMAX[0]);
-        for c in &EXP2_MINIMAX[1..] {
+        let table: &[f32] = if RELAXED { &EXP2_RELAXED } else { &EXP2_MINIMAX };
+        let mut p = _mm256_set1_ps(table[0]);
+        for c in &table[1..] {
             p = _mm256_fmadd_ps(p, r, _mm256_set1_ps(*c));
         }
         // 2^n for n in [-100, 100]: a normal float, its exponent field n + 127.
@@ -272,21 +312,21 @@ pub mod x86 {
         )));
         let a = _mm256_fmadd_ps(p, two_n, _mm256_set1_ps(1.0));
         let y = _mm256_rcp_ps(a);
-        _mm256_mul_ps(y, _mm256_fnmadd_ps(a, y, _mm256_set1_ps(2.0)))
+        if RELAXED { y } else { _mm256_mul_ps(y, _mm256_fnmadd_ps(a, y, _mm256_set1_ps(2.0))) }
     }
 
     /// `1 / (1 + e^-x)` on 8 lanes.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    fn sigmoid8(x: __m256) -> __m256 {
-        sigmoid_of_scaled8(x, NEG_LOG2E)
+    fn sigmoid8<const RELAXED: bool>(x: __m256) -> __m256 {
+        sigmoid_of_scaled8::<RELAXED>(x, NEG_LOG2E)
     }
 
     /// `tanh x = 2 sigmoid(2x) - 1` on 8 lanes.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    fn tanh8(x: __m256) -> __m256 {
-        let s = sigmoid_of_scaled8(x, 2.0 * NEG_LOG2E);
+    fn tanh8<const RELAXED: bool>(x: __m256) -> __m256 {
+        let s = sigmoid_of_scaled8::<RELAXED>(x, 2.0 * NEG_LOG2E);
         _mm256_fmsub_ps(_mm256_set1_ps(2.0), s, _mm256_set1_ps(1.0))
     }
 
@@ -298,7 +338,13 @@ pub mod x86 {
     /// # Safety
     /// Call only where the CPU has AVX2 and FMA (`Isa::detect` gave `Avx2` or better).
     #[target_feature(enable = "avx2,fma")]
-    pub fn lstm_cell_avx2(recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
+    pub fn lstm_cell_avx2<const RELAXED: bool>(
+        recurrent: &[f32],
+        input: Option<&[f32]>,
+        c: &mut [f32],
+        out: &mut [f32],
+        h: usize,
+    ) {
         assert!(h.is_multiple_of(8) && recurrent.len() >= c.len() * 4 && out.len() >= c.len(), "cell shapes");
         let load = |v: &[f32], at: usize| -> __m256 {
             let v: &[f32; 8] = v[at..at + 8].try_into().expect("8 lanes");
@@ -315,10 +361,15 @@ pub mod x86 {
                         None => g,
                     }
                 };
-                let (i, f, g, o) = (sigmoid8(gate(0)), sigmoid8(gate(1)), tanh8(gate(2)), sigmoid8(gate(3)));
+                let (i, f, g, o) = (
+                    sigmoid8::<RELAXED>(gate(0)),
+                    sigmoid8::<RELAXED>(gate(1)),
+                    tanh8::<RELAXED>(gate(2)),
+                    sigmoid8::<RELAXED>(gate(3)),
+                );
                 let at = r * h + j;
                 let cell = _mm256_fmadd_ps(f, load(c, at), _mm256_mul_ps(i, g));
-                let hidden = _mm256_mul_ps(o, tanh8(cell));
+                let hidden = _mm256_mul_ps(o, tanh8::<RELAXED>(cell));
                 let c_out: &mut [f32; 8] = (&mut c[at..at + 8]).try_into().expect("8 lanes");
                 // SAFETY: 8 writable f32.
                 unsafe { _mm256_storeu_ps(c_out.as_mut_ptr(), cell) };
@@ -352,20 +403,35 @@ mod tests {
             let c0: Vec<f32> = (0..rows * h).map(|i| ((i * 29 % 31) as f32 - 15.0) / 5.0).collect();
             let (mut c, mut out) = (c0.clone(), vec![0f32; rows * h]);
             lstm_cell::<false>(&gates, input, &mut c, &mut out, h);
-            let mut fast: Vec<(Vec<f32>, Vec<f32>)> = Vec::new();
-            let (mut c2, mut out2) = (c0.clone(), vec![0f32; rows * h]);
-            // SAFETY: `Isa::detect` gave AVX2 or better, which has AVX2 and FMA.
-            unsafe { x86::lstm_cell_avx2(&gates, input, &mut c2, &mut out2, h) };
-            fast.push((c2, out2));
-            if isa == Isa::Avx512Vnni {
-                let (mut c3, mut out3) = (c0, vec![0f32; rows * h]);
-                // SAFETY: the CPU has AVX-512 (checked above).
-                unsafe { x86::lstm_cell(&gates, input, &mut c3, &mut out3, h) };
-                fast.push((c3, out3));
+            // Each x86 cell with its tolerance: 1e-6, and 2e-3 relaxed (the int8 engine's).
+            let mut fast: Vec<(Vec<f32>, Vec<f32>, f32)> = Vec::new();
+            for relaxed in [false, true] {
+                let (mut c2, mut out2) = (c0.clone(), vec![0f32; rows * h]);
+                // SAFETY: `Isa::detect` gave AVX2 or better, which has AVX2 and FMA.
+                unsafe {
+                    if relaxed {
+                        x86::lstm_cell_avx2::<true>(&gates, input, &mut c2, &mut out2, h);
+                    } else {
+                        x86::lstm_cell_avx2::<false>(&gates, input, &mut c2, &mut out2, h);
+                    }
+                }
+                fast.push((c2, out2, if relaxed { 2e-3 } else { 1e-6 }));
+                if isa == Isa::Avx512Vnni {
+                    let (mut c3, mut out3) = (c0.clone(), vec![0f32; rows * h]);
+                    // SAFETY: the CPU has AVX-512 (checked above).
+                    unsafe {
+                        if relaxed {
+                            x86::lstm_cell::<true>(&gates, input, &mut c3, &mut out3, h);
+                        } else {
+                            x86::lstm_cell::<false>(&gates, input, &mut c3, &mut out3, h);
+                        }
+                    }
+                    fast.push((c3, out3, if relaxed { 2e-3 } else { 1e-6 }));
+                }
             }
-            for (c2, out2) in &fast {
+            for (c2, out2, tolerance) in &fast {
                 for (a, b) in c.iter().zip(c2).chain(out.iter().zip(out2)) {
-                    assert!((a - b).abs() <= 1e-6 * a.abs().max(1.0), "h {h}: {a} against {b}");
+                    assert!((a - b).abs() <= tolerance * a.abs().max(1.0), "h {h}: {a} against {b} ({tolerance})");
                 }
             }
         }
