@@ -197,6 +197,16 @@ pub mod x86 {
                 }
             }
         }
+        // h = o tanh(c) apart from the gates, as in `lstm_cell_avx2`.
+        for (c, out) in c.chunks_exact(16).zip(out.chunks_exact_mut(16)) {
+            let (c, out): (&[f32; 16], &mut [f32; 16]) =
+                (c.try_into().expect("16 lanes"), out.try_into().expect("16 lanes"));
+            // SAFETY: 16 readable f32 each, and 16 writable.
+            unsafe {
+                let hidden = _mm512_mul_ps(_mm512_loadu_ps(out.as_ptr()), tanh::<RELAXED>(_mm512_loadu_ps(c.as_ptr())));
+                _mm512_storeu_ps(out.as_mut_ptr(), hidden);
+            }
+        }
     }
 
     /// Every row, hidden size `16 V`.
@@ -232,7 +242,7 @@ pub mod x86 {
         }
     }
 
-    /// Units `j .. j + 16` of row `r`.
+    /// Units `j .. j + 16` of row `r`: their new cell values, and their output gates left in `out`.
     #[inline]
     #[target_feature(enable = "avx512f")]
     fn unit<const RELAXED: bool>(
@@ -265,13 +275,13 @@ pub mod x86 {
         );
         let at = r * h + j;
         let cell = _mm512_fmadd_ps(f, load(c, at), _mm512_mul_ps(i, g));
-        let hidden = _mm512_mul_ps(o, tanh::<RELAXED>(cell));
         let c_out: &mut [f32; 16] = (&mut c[at..at + 16]).try_into().expect("16 lanes");
         // SAFETY: 16 writable f32.
         unsafe { _mm512_storeu_ps(c_out.as_mut_ptr(), cell) };
-        let h_out: &mut [f32; 16] = (&mut out[at..at + 16]).try_into().expect("16 lanes");
+        // The output gate waits in `out` for [`lstm_cell`]'s second pass.
+        let o_out: &mut [f32; 16] = (&mut out[at..at + 16]).try_into().expect("16 lanes");
         // SAFETY: 16 writable f32.
-        unsafe { _mm512_storeu_ps(h_out.as_mut_ptr(), hidden) };
+        unsafe { _mm512_storeu_ps(o_out.as_mut_ptr(), o) };
     }
 
     /// The sums of the eight lanes of each of `v`, `[sum v0, sum v1, sum v2, sum v3]`: one tree of
@@ -351,6 +361,11 @@ pub mod x86 {
             // SAFETY: 8 readable f32.
             unsafe { _mm256_loadu_ps(v.as_ptr()) }
         };
+        let store = |v: &mut [f32], at: usize, x: __m256| {
+            let v: &mut [f32; 8] = (&mut v[at..at + 8]).try_into().expect("8 lanes");
+            // SAFETY: 8 writable f32.
+            unsafe { _mm256_storeu_ps(v.as_mut_ptr(), x) };
+        };
         for r in 0..c.len() / h {
             for j in (0..h).step_by(8) {
                 let gate = |k: usize| {
@@ -369,14 +384,16 @@ pub mod x86 {
                 );
                 let at = r * h + j;
                 let cell = _mm256_fmadd_ps(f, load(c, at), _mm256_mul_ps(i, g));
-                let hidden = _mm256_mul_ps(o, tanh8::<RELAXED>(cell));
-                let c_out: &mut [f32; 8] = (&mut c[at..at + 8]).try_into().expect("8 lanes");
-                // SAFETY: 8 writable f32.
-                unsafe { _mm256_storeu_ps(c_out.as_mut_ptr(), cell) };
-                let h_out: &mut [f32; 8] = (&mut out[at..at + 8]).try_into().expect("8 lanes");
-                // SAFETY: 8 writable f32.
-                unsafe { _mm256_storeu_ps(h_out.as_mut_ptr(), hidden) };
+                store(c, at, cell);
+                // The output gate waits in `out` for the second pass.
+                store(out, at, o);
             }
+        }
+        // h = o tanh(c) apart from the gates: each tanh depends on the whole of its unit's
+        // gates, and in one pass it left the gates of the next units waiting behind it.
+        for at in (0..c.len()).step_by(8) {
+            let hidden = _mm256_mul_ps(load(out, at), tanh8::<RELAXED>(load(c, at)));
+            store(out, at, hidden);
         }
     }
 }
