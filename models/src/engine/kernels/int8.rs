@@ -53,6 +53,10 @@ fn scales_of(max: f32) -> (f32, f32) {
     if max > 0.0 && max.is_finite() { (max / 127.0, 127.0 / max) } else { (1.0, 1.0) }
 }
 
+/// Rows the AVX2 quantisation takes per batch (see `x86::quantize_rows_avx2`).
+#[cfg(target_arch = "x86_64")]
+const BATCH: usize = 64;
+
 /// The largest `|x|`, in 16 lanes so that it vectorises.
 #[inline(always)]
 fn max_abs(x: &[f32]) -> f32 {
@@ -179,7 +183,7 @@ fn row_portable(q: &[i8], w: &QuantWeights, acc: &mut [i32]) {
 mod x86 {
     use std::arch::x86_64::*;
 
-    use super::QuantWeights;
+    use super::{BATCH, QuantWeights};
 
     /// [`super::quantize_rows`] on AVX-512: each row in 16-lane pieces (masked at its end), the
     /// maximum reduced in registers, rounding to nearest even by the conversion itself and a
@@ -223,51 +227,65 @@ mod x86 {
     pub(super) fn quantize_rows_avx2(x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
         let padded = k.div_ceil(4) * 4;
         let whole = k / 8 * 8;
+        let rows = x.len() / k;
         let magnitude = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
         let (low, high) = (_mm256_set1_ps(-127.0), _mm256_set1_ps(127.0));
-        for ((row, qr), s) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(scales.iter_mut()) {
-            let mut max = _mm256_setzero_ps();
-            for piece in row[..whole].chunks_exact(8) {
-                // SAFETY: 8 readable f32.
-                let v = unsafe { _mm256_loadu_ps(piece.as_ptr()) };
-                max = _mm256_max_ps(max, _mm256_and_ps(v, magnitude));
+        // 32 at a time: two rounds of packs, then the 4-byte groups back in order.
+        let order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
+        let whole32 = k / 32 * 32;
+        // In batches of rows, three passes: the maxima, their scales and inverses (divisions
+        // side by side), the rows. One pass per row made each row one long chain of dependent
+        // steps (maximum, division, conversion) that the next row waited behind.
+        let mut inverses = [0f32; BATCH];
+        for ((x, q), scales) in x[..rows * k]
+            .chunks(BATCH * k)
+            .zip(q[..rows * padded].chunks_mut(BATCH * padded))
+            .zip(scales[..rows].chunks_mut(BATCH))
+        {
+            for (row, s) in x.chunks_exact(k).zip(scales.iter_mut()) {
+                let mut max = _mm256_setzero_ps();
+                for piece in row[..whole].chunks_exact(8) {
+                    // SAFETY: 8 readable f32.
+                    let v = unsafe { _mm256_loadu_ps(piece.as_ptr()) };
+                    max = _mm256_max_ps(max, _mm256_and_ps(v, magnitude));
+                }
+                // The lanes' maximum by halving: 8 -> 4 -> 2 -> 1.
+                let four = _mm_max_ps(_mm256_castps256_ps128(max), _mm256_extractf128_ps::<1>(max));
+                let two = _mm_max_ps(four, _mm_movehl_ps(four, four));
+                let one = _mm_max_ss(two, _mm_shuffle_ps::<1>(two, two));
+                *s = row[whole..].iter().fold(_mm_cvtss_f32(one), |m, v| m.max(v.abs()));
             }
-            // The lanes' maximum by halving: 8 -> 4 -> 2 -> 1.
-            let four = _mm_max_ps(_mm256_castps256_ps128(max), _mm256_extractf128_ps::<1>(max));
-            let two = _mm_max_ps(four, _mm_movehl_ps(four, four));
-            let one = _mm_max_ss(two, _mm_shuffle_ps::<1>(two, two));
-            let max = row[whole..].iter().fold(_mm_cvtss_f32(one), |m, v| m.max(v.abs()));
-            let (scale, inverse) = super::scales_of(max);
-            let wide = _mm256_set1_ps(inverse);
-            let quantized = |piece: &[f32], at: usize| -> __m256i {
-                let v: &[f32; 8] = piece[at..at + 8].try_into().expect("8 f32");
-                // SAFETY: 8 readable f32.
-                let v = unsafe { _mm256_loadu_ps(v.as_ptr()) };
-                _mm256_cvtps_epi32(_mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(v, wide), low), high))
-            };
-            // 32 at a time: two rounds of packs, then the 4-byte groups back in order.
-            let order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
-            let whole32 = k / 32 * 32;
-            for (piece, out) in row[..whole32].chunks_exact(32).zip(qr.chunks_exact_mut(32)) {
-                let i: [__m256i; 4] = std::array::from_fn(|j| quantized(piece, 8 * j));
-                let bytes = _mm256_packs_epi16(_mm256_packs_epi32(i[0], i[1]), _mm256_packs_epi32(i[2], i[3]));
-                let out: &mut [i8; 32] = out.try_into().expect("32 bytes");
-                // SAFETY: 32 writable bytes.
-                unsafe { _mm256_storeu_si256(out.as_mut_ptr().cast(), _mm256_permutevar8x32_epi32(bytes, order)) };
+            for (s, inverse) in scales.iter_mut().zip(inverses.iter_mut()) {
+                (*s, *inverse) = super::scales_of(*s);
             }
-            for (piece, out) in row[whole32..whole].chunks_exact(8).zip(qr[whole32..].chunks_exact_mut(8)) {
-                let ints = quantized(piece, 0);
-                let words = _mm_packs_epi32(_mm256_castsi256_si128(ints), _mm256_extracti128_si256::<1>(ints));
-                let bytes = _mm_packs_epi16(words, words);
-                let out: &mut [i8; 8] = out.try_into().expect("8 bytes");
-                // SAFETY: 8 writable bytes.
-                unsafe { _mm_storel_epi64(out.as_mut_ptr().cast(), bytes) };
+            for ((row, qr), &inverse) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(&inverses) {
+                let wide = _mm256_set1_ps(inverse);
+                let quantized = |piece: &[f32], at: usize| -> __m256i {
+                    let v: &[f32; 8] = piece[at..at + 8].try_into().expect("8 f32");
+                    // SAFETY: 8 readable f32.
+                    let v = unsafe { _mm256_loadu_ps(v.as_ptr()) };
+                    _mm256_cvtps_epi32(_mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(v, wide), low), high))
+                };
+                for (piece, out) in row[..whole32].chunks_exact(32).zip(qr.chunks_exact_mut(32)) {
+                    let i: [__m256i; 4] = std::array::from_fn(|j| quantized(piece, 8 * j));
+                    let bytes = _mm256_packs_epi16(_mm256_packs_epi32(i[0], i[1]), _mm256_packs_epi32(i[2], i[3]));
+                    let out: &mut [i8; 32] = out.try_into().expect("32 bytes");
+                    // SAFETY: 32 writable bytes.
+                    unsafe { _mm256_storeu_si256(out.as_mut_ptr().cast(), _mm256_permutevar8x32_epi32(bytes, order)) };
+                }
+                for (piece, out) in row[whole32..whole].chunks_exact(8).zip(qr[whole32..].chunks_exact_mut(8)) {
+                    let ints = quantized(piece, 0);
+                    let words = _mm_packs_epi32(_mm256_castsi256_si128(ints), _mm256_extracti128_si256::<1>(ints));
+                    let bytes = _mm_packs_epi16(words, words);
+                    let out: &mut [i8; 8] = out.try_into().expect("8 bytes");
+                    // SAFETY: 8 writable bytes.
+                    unsafe { _mm_storel_epi64(out.as_mut_ptr().cast(), bytes) };
+                }
+                for (qv, &v) in qr[whole..k].iter_mut().zip(&row[whole..]) {
+                    *qv = super::quantize(v, inverse);
+                }
+                qr[k..].fill(0);
             }
-            for (qv, &v) in qr[whole..k].iter_mut().zip(&row[whole..]) {
-                *qv = super::quantize(v, inverse);
-            }
-            qr[k..].fill(0);
-            *s = scale;
         }
     }
 
@@ -473,6 +491,26 @@ mod tests {
         let range = exact.iter().fold(0f32, |m, v| m.max(v.abs()));
         let worst = exact.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
         assert!(worst < 0.02 * range, "{worst} of {range}");
+    }
+
+    /// Rows quantised in batches (two whole batches and a part, with zero rows among them) are
+    /// the portable path's rows, on every instruction set and row length.
+    #[test]
+    fn many_rows_quantise_as_the_portable_path_does() {
+        for k in [32usize, 38, 8, 3] {
+            let rows = 2 * 64 + 21;
+            let x: Vec<f32> = (0..rows * k)
+                .map(|i| if i / k % 17 == 5 { 0.0 } else { ((i * 71 % 103) as f32 - 51.0) / 13.0 })
+                .collect();
+            let padded = k.div_ceil(4) * 4;
+            let (mut q, mut s) = (vec![0i8; rows * padded], vec![0f32; rows]);
+            quantize_rows(Isa::Portable, &x, k, &mut q, &mut s);
+            for isa in Isa::available() {
+                let (mut q2, mut s2) = (vec![1i8; q.len()], vec![0f32; s.len()]);
+                quantize_rows(isa, &x, k, &mut q2, &mut s2);
+                assert_eq!((&q2, &s2), (&q, &s), "{isa:?}, k = {k}");
+            }
+        }
     }
 
     /// A zero row has scale 1 and gives the bias alone.
