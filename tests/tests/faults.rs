@@ -147,6 +147,7 @@ fn a_silent_stream_and_its_agents_are_forgotten_on_time() {
     let planner = PlannerSubscriber::new(&namespace).unwrap();
     let mut perception = PerceptionPublisher::new(&namespace, 0).unwrap();
     // Five agents for 10 frames of 50 ms, then agent 4 leaves while the frames go on.
+    let mut last_sent = Instant::now();
     for k in 0..30u32 {
         let mut frame = perception.loan().unwrap();
         frame.timestamp_ns = cogtraj_proto::now_ns();
@@ -155,21 +156,22 @@ fn a_silent_stream_and_its_agents_are_forgotten_on_time() {
             frame.push(agent.with_velocity(20.0, 0.0)).unwrap();
         }
         frame.send().unwrap();
+        last_sent = Instant::now();
         planner.receive_timeout(Duration::from_secs(5)).unwrap().expect("answered");
         std::thread::sleep(Duration::from_millis(50));
     }
     let report = remote.metrics(Duration::from_secs(5)).unwrap();
     assert_eq!(report.counters.agents_evicted, 1, "agent 4, unseen for 1 s of frame time");
     assert_eq!((report.streams, report.agents), (1, 4));
-    // Then silence: the stream goes after 300 ms of wall time.
-    let silent = Instant::now();
+    // Then silence: the stream goes 300 ms of wall time after its last frame, which the server
+    // received after `last_sent`.
     while remote.metrics(Duration::from_secs(5)).unwrap().streams == 1 {
-        assert!(silent.elapsed() < Duration::from_secs(5), "the silent stream is dropped");
+        assert!(last_sent.elapsed() < Duration::from_secs(5), "the silent stream is dropped");
         std::thread::sleep(Duration::from_millis(20));
     }
-    let gone = silent.elapsed();
-    println!("silent stream dropped after {:.0} ms", gone.as_secs_f64() * 1e3);
-    assert!(gone >= Duration::from_millis(250), "not before its time: {gone:?}");
+    let gone = last_sent.elapsed();
+    println!("silent stream dropped {:.0} ms after its last frame", gone.as_secs_f64() * 1e3);
+    assert!(gone >= Duration::from_millis(300), "not before its time: {gone:?}");
     assert_eq!(remote.metrics(Duration::from_secs(5)).unwrap().agents, 0);
 }
 
