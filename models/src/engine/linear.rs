@@ -10,7 +10,8 @@ pub enum Precision {
     /// f32 everywhere: the reference that must match burn's forward.
     F32,
     /// int8 weights (symmetric, per output channel) and activations (per row, at run time) in
-    /// every matrix product; element-wise work, attention scores and norms stay f32.
+    /// every matrix product; element-wise work, attention scores and norms stay f32 (the x86
+    /// LSTM cells at a relaxed accuracy, relative errors near 1e-4: see `kernels::math::x86`).
     Int8,
 }
 

@@ -46,7 +46,6 @@ pub enum Projected<'a> {
 
 /// The element-wise LSTM step, on the chosen instruction set; in an int8 engine (`p`) the x86
 /// cells run relaxed (see `math::x86`), their error far below that of the int8 activations.
-#[allow(clippy::too_many_arguments)]
 fn cell(isa: Isa, p: Precision, recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
     #[cfg(target_arch = "x86_64")]
     if isa == Isa::Avx512Vnni && h.is_multiple_of(16) {

@@ -145,6 +145,12 @@ impl Sample {
         self.steps[(agent * HISTORY + step) * STEP_VALUES + at]
     }
 
+    /// The [`STEP_VALUES`] values of `agent` at `step`.
+    fn step(&self, agent: usize, step: usize) -> &[f32] {
+        let at = (agent * HISTORY + step) * STEP_VALUES;
+        &self.steps[at..at + STEP_VALUES]
+    }
+
     /// The target's current position (s, d), metres.
     pub fn position(&self) -> [f32; 2] {
         [self.target_history[HISTORY - 1][0], self.target_history[HISTORY - 1][1]]
@@ -333,21 +339,27 @@ impl Standardiser {
         behaviour: &mut [f32],
         priority: &mut [f32],
     ) {
-        let standardise = |x: f32, (mean, inverse): (f32, f32)| (x - mean) * inverse;
-        if s.value(agent, k, 0) == 0.0 {
+        let values = s.step(agent, k);
+        if values[0] == 0.0 {
             return;
         }
         if agent > 0 {
-            for (f, (out, m)) in safety.iter_mut().zip(self.safety).enumerate() {
-                *out = standardise(s.value(agent, k, SAFETY_AT + f), m);
-            }
+            standardise(safety, &values[SAFETY_AT..BEHAVIOUR_AT], &self.safety);
         }
-        for (f, (out, m)) in behaviour.iter_mut().zip(self.behaviour).enumerate() {
-            *out = standardise(s.value(agent, k, BEHAVIOUR_AT + f), m);
+        standardise(behaviour, &values[BEHAVIOUR_AT..DELTAS_AT], &self.behaviour);
+        if self.absolute {
+            standardise(priority, &s.priority(agent, k, true), &self.priority);
+        } else {
+            // `S` then `P`: the step's deltas and relative state, side by side.
+            standardise(priority, &values[DELTAS_AT..], &self.priority);
         }
-        for ((out, x), m) in priority.iter_mut().zip(s.priority(agent, k, self.absolute)).zip(self.priority) {
-            *out = standardise(x, m);
-        }
+    }
+}
+
+/// `out = (x - mean) * inverse`, element by element.
+fn standardise(out: &mut [f32], x: &[f32], moments: &[(f32, f32)]) {
+    for ((out, &x), &(mean, inverse)) in out.iter_mut().zip(x).zip(moments) {
+        *out = (x - mean) * inverse;
     }
 }
 

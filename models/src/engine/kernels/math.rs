@@ -115,7 +115,9 @@ fn cell_unit<const FMA: bool>([i, f, g, o]: [f32; 4], c: f32) -> (f32, f32) {
 /// AVX-512 and AVX2 forms of the element-wise functions, for the LSTM cell: `2^x` with
 /// `vscalefps` (AVX-512) or built in the exponent bits (AVX2), and the reciprocal of `sigmoid`
 /// from `vrcp14ps` or `vrcpps` and one Newton step (relative errors near `2^-28` and `2^-22`)
-/// instead of a division, whose throughput is a tenth of a multiply's.
+/// instead of a division, whose throughput is a tenth of a multiply's. The cells come in two
+/// accuracies: full (f32 engines) and `RELAXED` (int8 engines: a degree-3 polynomial and the
+/// reciprocal estimate alone, relative errors near `1e-4`).
 #[cfg(target_arch = "x86_64")]
 pub mod x86 {
     use std::arch::x86_64::*;
