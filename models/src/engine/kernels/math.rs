@@ -422,33 +422,18 @@ mod tests {
             let c0: Vec<f32> = (0..rows * h).map(|i| ((i * 29 % 31) as f32 - 15.0) / 5.0).collect();
             let (mut c, mut out) = (c0.clone(), vec![0f32; rows * h]);
             lstm_cell::<false>(&gates, input, &mut c, &mut out, h);
-            // Each x86 cell with its tolerance: 1e-6, and 2e-3 relaxed (the int8 engine's).
-            let mut fast: Vec<(Vec<f32>, Vec<f32>, f32)> = Vec::new();
-            for relaxed in [false, true] {
-                let (mut c2, mut out2) = (c0.clone(), vec![0f32; rows * h]);
-                // SAFETY: `Isa::detect` gave AVX2 or better, which has AVX2 and FMA.
-                unsafe {
-                    if relaxed {
-                        x86::lstm_cell_avx2::<true>(&gates, input, &mut c2, &mut out2, h);
-                    } else {
-                        x86::lstm_cell_avx2::<false>(&gates, input, &mut c2, &mut out2, h);
-                    }
-                }
-                fast.push((c2, out2, if relaxed { 2e-3 } else { 1e-6 }));
-                if isa == Isa::Avx512Vnni {
-                    let (mut c3, mut out3) = (c0.clone(), vec![0f32; rows * h]);
-                    // SAFETY: the CPU has AVX-512 (checked above).
-                    unsafe {
-                        if relaxed {
-                            x86::lstm_cell::<true>(&gates, input, &mut c3, &mut out3, h);
-                        } else {
-                            x86::lstm_cell::<false>(&gates, input, &mut c3, &mut out3, h);
-                        }
-                    }
-                    fast.push((c3, out3, if relaxed { 2e-3 } else { 1e-6 }));
-                }
+            // Each x86 cell this CPU runs, with its tolerance: 1e-6, and 2e-3 relaxed (the int8
+            // engine's).
+            type Cell = unsafe fn(&[f32], Option<&[f32]>, &mut [f32], &mut [f32], usize);
+            let mut cells: Vec<(Cell, f32)> =
+                vec![(x86::lstm_cell_avx2::<false>, 1e-6), (x86::lstm_cell_avx2::<true>, 2e-3)];
+            if isa == Isa::Avx512Vnni {
+                cells.extend([(x86::lstm_cell::<false> as Cell, 1e-6), (x86::lstm_cell::<true>, 2e-3)]);
             }
-            for (c2, out2, tolerance) in &fast {
+            for (cell, tolerance) in cells {
+                let (mut c2, mut out2) = (c0.clone(), vec![0f32; rows * h]);
+                // SAFETY: the cells listed are those whose features the CPU has (checked above).
+                unsafe { cell(&gates, input, &mut c2, &mut out2, h) };
                 for (a, b) in c.iter().zip(c2).chain(out.iter().zip(out2)) {
                     assert!((a - b).abs() <= tolerance * a.abs().max(1.0), "h {h}: {a} against {b} ({tolerance})");
                 }
