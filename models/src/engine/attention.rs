@@ -138,17 +138,8 @@ mod x86 {
 
     use crate::engine::kernels::math::{
         self,
-        x86::{lane, sums},
+        x86::{broadcast_lanes, load8 as load, store8, sums},
     };
-
-    /// The eight f32 at `v[at..]`.
-    #[inline]
-    #[target_feature(enable = "avx2,fma")]
-    fn load(v: &[f32], at: usize) -> __m256 {
-        let v: &[f32; 8] = v[at..at + 8].try_into().expect("8 lanes");
-        // SAFETY: 8 readable f32.
-        unsafe { _mm256_loadu_ps(v.as_ptr()) }
-    }
 
     /// `q [32]`, `k` and `v [rows, 32]`; `scores` holds at least `4 group.len()`.
     ///
@@ -189,15 +180,13 @@ mod x86 {
         let mut sum = [_mm256_setzero_ps(); 4];
         for (p, j) in scores.chunks_exact(4).zip(group) {
             let w = _mm_div_ps(load4(p), total);
-            let w = [lane::<0>(w), lane::<0x55>(w), lane::<0xaa>(w), lane::<0xff>(w)];
+            let w = broadcast_lanes(w);
             for h in 0..4 {
                 sum[h] = _mm256_add_ps(sum[h], _mm256_mul_ps(w[h], load(v, 32 * j + 8 * h)));
             }
         }
-        for (h, sum) in sum.iter().enumerate() {
-            let out: &mut [f32; 8] = (&mut context[8 * h..8 * h + 8]).try_into().expect("8 lanes");
-            // SAFETY: 8 writable f32.
-            unsafe { _mm256_storeu_ps(out.as_mut_ptr(), *sum) };
+        for (h, sum) in sum.into_iter().enumerate() {
+            store8(context, 8 * h, sum);
         }
     }
 }

@@ -58,7 +58,7 @@ mod x86 {
     use std::arch::x86_64::*;
 
     use super::EPSILON;
-    use crate::engine::kernels::math::x86::{lane, sums};
+    use crate::engine::kernels::math::x86::{broadcast_lanes, load8, store8, sums};
 
     /// [`super::normalise`] for groups of 8 and a multiple of 32 channels.
     ///
@@ -66,27 +66,20 @@ mod x86 {
     /// Call only where the CPU has AVX2 and FMA.
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn normalise_eights(gamma: &[f32], beta: &[f32], x: &mut [f32]) {
-        let load = |v: &[f32], at: usize| -> __m256 {
-            let v: &[f32; 8] = v[at..at + 8].try_into().expect("8 lanes");
-            // SAFETY: 8 readable f32.
-            unsafe { _mm256_loadu_ps(v.as_ptr()) }
-        };
         let eighth = _mm_set1_ps(0.125);
         for row in x.chunks_exact_mut(gamma.len()) {
             for (at, row) in (0..gamma.len()).step_by(32).zip(row.chunks_exact_mut(32)) {
-                let v: [__m256; 4] = std::array::from_fn(|i| load(row, 8 * i));
+                let v: [__m256; 4] = std::array::from_fn(|i| load8(row, 8 * i));
                 let mean = _mm_mul_ps(sums(v), eighth);
-                let mean = [lane::<0>(mean), lane::<0x55>(mean), lane::<0xaa>(mean), lane::<0xff>(mean)];
+                let mean = broadcast_lanes(mean);
                 let d: [__m256; 4] = std::array::from_fn(|i| _mm256_sub_ps(v[i], mean[i]));
                 let var = _mm_mul_ps(sums(std::array::from_fn(|i| _mm256_mul_ps(d[i], d[i]))), eighth);
                 let inv = _mm_div_ps(_mm_set1_ps(1.0), _mm_sqrt_ps(_mm_add_ps(var, _mm_set1_ps(EPSILON))));
-                let inv = [lane::<0>(inv), lane::<0x55>(inv), lane::<0xaa>(inv), lane::<0xff>(inv)];
+                let inv = broadcast_lanes(inv);
                 for i in 0..4 {
                     let y =
-                        _mm256_fmadd_ps(_mm256_mul_ps(d[i], inv[i]), load(gamma, at + 8 * i), load(beta, at + 8 * i));
-                    let out: &mut [f32; 8] = (&mut row[8 * i..8 * i + 8]).try_into().expect("8 lanes");
-                    // SAFETY: 8 writable f32.
-                    unsafe { _mm256_storeu_ps(out.as_mut_ptr(), y) };
+                        _mm256_fmadd_ps(_mm256_mul_ps(d[i], inv[i]), load8(gamma, at + 8 * i), load8(beta, at + 8 * i));
+                    store8(row, 8 * i, y);
                 }
             }
         }

@@ -184,6 +184,7 @@ mod x86 {
     use std::arch::x86_64::*;
 
     use super::{BATCH, QuantWeights};
+    use crate::engine::kernels::math::x86::load8;
 
     /// [`super::quantize_rows`] on AVX-512: each row in 16-lane pieces (masked at its end), the
     /// maximum reduced in registers, rounding to nearest even by the conversion itself and a
@@ -261,9 +262,7 @@ mod x86 {
             for ((row, qr), &inverse) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(&inverses) {
                 let wide = _mm256_set1_ps(inverse);
                 let quantized = |piece: &[f32], at: usize| -> __m256i {
-                    let v: &[f32; 8] = piece[at..at + 8].try_into().expect("8 f32");
-                    // SAFETY: 8 readable f32.
-                    let v = unsafe { _mm256_loadu_ps(v.as_ptr()) };
+                    let v = load8(piece, at);
                     _mm256_cvtps_epi32(_mm256_min_ps(_mm256_max_ps(_mm256_mul_ps(v, wide), low), high))
                 };
                 for (piece, out) in row[..whole32].chunks_exact(32).zip(qr.chunks_exact_mut(32)) {

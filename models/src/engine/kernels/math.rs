@@ -295,12 +295,34 @@ pub mod x86 {
         _mm_add_ps(_mm256_castps256_ps128(t), _mm256_extractf128_ps::<1>(t))
     }
 
-    /// Lane `I / 85` of `x` (`I` = 0, 0x55, 0xaa, 0xff: the lane in every position) in all eight
-    /// lanes.
+    /// Each of the four lanes of `x` in all eight lanes of its own vector.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    pub(crate) fn lane<const I: i32>(x: __m128) -> __m256 {
-        _mm256_broadcastss_ps(_mm_permute_ps::<I>(x))
+    pub(crate) fn broadcast_lanes(x: __m128) -> [__m256; 4] {
+        [
+            _mm256_broadcastss_ps(x),
+            _mm256_broadcastss_ps(_mm_permute_ps::<0x55>(x)),
+            _mm256_broadcastss_ps(_mm_permute_ps::<0xaa>(x)),
+            _mm256_broadcastss_ps(_mm_permute_ps::<0xff>(x)),
+        ]
+    }
+
+    /// The eight f32 at `v[at..at + 8]`.
+    #[inline]
+    #[target_feature(enable = "avx")]
+    pub(crate) fn load8(v: &[f32], at: usize) -> __m256 {
+        let v: &[f32; 8] = v[at..at + 8].try_into().expect("8 lanes");
+        // SAFETY: 8 readable f32.
+        unsafe { _mm256_loadu_ps(v.as_ptr()) }
+    }
+
+    /// `x` into `v[at..at + 8]`.
+    #[inline]
+    #[target_feature(enable = "avx")]
+    pub(crate) fn store8(v: &mut [f32], at: usize, x: __m256) {
+        let v: &mut [f32; 8] = (&mut v[at..at + 8]).try_into().expect("8 lanes");
+        // SAFETY: 8 writable f32.
+        unsafe { _mm256_storeu_ps(v.as_mut_ptr(), x) };
     }
 
     /// [`sigmoid_of_scaled`] on 8 lanes (AVX2 and FMA), `2^n` built in the exponent bits;
@@ -358,16 +380,7 @@ pub mod x86 {
         h: usize,
     ) {
         assert!(h.is_multiple_of(8) && recurrent.len() >= c.len() * 4 && out.len() >= c.len(), "cell shapes");
-        let load = |v: &[f32], at: usize| -> __m256 {
-            let v: &[f32; 8] = v[at..at + 8].try_into().expect("8 lanes");
-            // SAFETY: 8 readable f32.
-            unsafe { _mm256_loadu_ps(v.as_ptr()) }
-        };
-        let store = |v: &mut [f32], at: usize, x: __m256| {
-            let v: &mut [f32; 8] = (&mut v[at..at + 8]).try_into().expect("8 lanes");
-            // SAFETY: 8 writable f32.
-            unsafe { _mm256_storeu_ps(v.as_mut_ptr(), x) };
-        };
+        let (load, store) = (load8, store8);
         for r in 0..c.len() / h {
             for j in (0..h).step_by(8) {
                 let gate = |k: usize| {
