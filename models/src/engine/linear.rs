@@ -9,9 +9,10 @@ use super::kernels::{Isa, f32 as kf32, int8};
 pub enum Precision {
     /// f32 everywhere: the reference that must match burn's forward.
     F32,
-    /// int8 weights (symmetric, per output channel) and activations (per row, at run time) in
-    /// every matrix product; element-wise work, attention scores and norms stay f32 (the x86
-    /// LSTM cells at a relaxed accuracy, relative errors near 1e-4: see `kernels::math::x86`).
+    /// int8 weights (symmetric, per output channel) and activations (per row, at run time; on
+    /// AVX2 in 7 of the 8 bits, see `kernels::int8`) in every matrix product; element-wise work,
+    /// attention scores and norms stay f32 (the x86 LSTM cells at a relaxed accuracy, relative
+    /// errors near 1e-4: see `kernels::math::x86`).
     Int8,
 }
 

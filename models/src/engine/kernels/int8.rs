@@ -2,13 +2,19 @@
 //! row at run time, products accumulated in i32 and scaled back to f32.
 //!
 //! With `x ≈ s_x q_x` (one scale per row) and `W[:, n] ≈ s_n q_n` (one per column),
-//! `y[n] = s_x s_n sum_k q_x[k] q_n[k] + b[n]`. Both `q` are in `[-127, 127]`, so no
-//! instruction below can saturate, and every path gives the same integers:
-//! - AVX-512 VNNI: `vpdpbusd` multiplies unsigned by signed bytes, so the row is shifted to
-//!   `q_x + 128` and `128 sum_k q_n[k]` (kept per column) is subtracted once;
-//! - AVX2: `vpmaddubsw(|q_x|, q_n sign(q_x))` gives pairs of at most `2 * 127 * 127` (no i16
-//!   saturation), `vpmaddwd` with ones sums them into i32;
-//! - portable: plain i32 loops.
+//! `y[n] = s_x s_n sum_k q_x[k] q_n[k] + b[n]`. The weights `q_n` are in `[-127, 127]`, the
+//! activations `q_x` in `[-L, L]` with `L` the instruction set's [`activation_levels`], chosen so
+//! that no instruction below can saturate; every path gives the integers of the portable path at
+//! the same `L`:
+//! - AVX-512 VNNI (`L = 127`): `vpdpbusd` multiplies unsigned by signed bytes, so the row is
+//!   shifted to `q_x + 128` and `128 sum_k q_n[k]` is subtracted once per column;
+//! - AVX2 (`L = 63`): `vpmaddubsw` multiplies unsigned by signed bytes too, so the row is shifted
+//!   to `q_x + 64` (at most 127: its pairs are at most `2 * 127 * 127`, no i16 saturation),
+//!   `vpmaddwd` with ones sums them into i32 and `64 sum_k q_n[k]` is subtracted once. Full
+//!   8-bit rows would need the sign trick `vpmaddubsw(|q_x|, q_n sign(q_x))` instead, one more
+//!   instruction per 32 multiply-accumulates: the 7-bit rows make the product about a fifth
+//!   faster here, as PyTorch's `reduce_range` does on x86 for the same saturation;
+//! - portable (`L = 127`): plain i32 loops.
 //!
 //! The sums are then scaled back in f32 (on AVX-512 with one fused multiply-add, so the last
 //! bit of an output may differ between paths).
@@ -34,23 +40,37 @@ pub struct QuantWeights {
     packed: Vec<i8>,
     /// Scale of each column, `[n16]` (0 in the padding).
     scales: Vec<f32>,
-    /// `128 * sum_k q[k, n]`, `[n16]`: the VNNI path's correction for its unsigned shift.
-    shifted_sums: Vec<i32>,
+    /// `sum_k q[k, n]`, `[n16]`: times the row's shift, the correction the VNNI and AVX2 paths
+    /// subtract for their unsigned rows.
+    column_sums: Vec<i32>,
     /// The layer's bias, `[n16]` (zeros where it has none, and in the padding).
     bias: Vec<f32>,
 }
 
-/// Rounds `x / scale` into `[-127, 127]` (to nearest, ties to even).
-#[inline(always)]
-fn quantize(x: f32, inverse_scale: f32) -> i8 {
-    round((x * inverse_scale).clamp(-127.0, 127.0)).1 as i8
+/// The largest `|q_x|` of the activations `isa`'s product takes (see the module docs): 63 on
+/// AVX2, whose unsigned-by-signed product saturates above `2 * 127 * 127`, else 127.
+pub const fn activation_levels(isa: Isa) -> i32 {
+    if matches!(isa, Isa::Avx2) { 63 } else { 127 }
 }
 
-/// A row's scale `max / 127` and its inverse `127 / max` for the largest `|x|` of the row (1 and
-/// 1 for a zero or non-finite maximum): two independent divisions, not one after the other.
+/// What a row of [`activation_levels`] `levels` is shifted by to be unsigned: `levels + 1`.
+#[cfg(target_arch = "x86_64")]
+const fn shift_of(levels: i32) -> i32 {
+    levels + 1
+}
+
+/// Rounds `x / scale` into `[-levels, levels]` (to nearest, ties to even).
 #[inline(always)]
-fn scales_of(max: f32) -> (f32, f32) {
-    if max > 0.0 && max.is_finite() { (max / 127.0, 127.0 / max) } else { (1.0, 1.0) }
+fn quantize(x: f32, inverse_scale: f32, levels: f32) -> i8 {
+    round((x * inverse_scale).clamp(-levels, levels)).1 as i8
+}
+
+/// A row's scale `max / levels` and its inverse `levels / max` for the largest `|x|` of the row
+/// (1 and 1 for a zero or non-finite maximum): two independent divisions, not one after the
+/// other.
+#[inline(always)]
+fn scales_of(max: f32, levels: f32) -> (f32, f32) {
+    if max > 0.0 && max.is_finite() { (max / levels, levels / max) } else { (1.0, 1.0) }
 }
 
 /// Rows the AVX2 quantisation takes per batch (see `x86::quantize_rows_avx2`).
@@ -79,22 +99,22 @@ impl QuantWeights {
         let (k4, n16) = (k.div_ceil(4), n.div_ceil(16) * 16);
         let mut scales = vec![0f32; n16];
         let mut packed = vec![0i8; k4 * n16 * 4];
-        let mut shifted_sums = vec![0i32; n16];
+        let mut column_sums = vec![0i32; n16];
         for j in 0..n {
             let max = (0..k).map(|kk| w[kk * n + j].abs()).fold(0f32, f32::max);
             let scale = if max > 0.0 { max / 127.0 } else { 1.0 };
             scales[j] = scale;
             for kk in 0..k {
-                let q = quantize(w[kk * n + j], 1.0 / scale);
+                let q = quantize(w[kk * n + j], 1.0 / scale, 127.0);
                 packed[((kk / 4) * n16 + j) * 4 + kk % 4] = q;
-                shifted_sums[j] += 128 * i32::from(q);
+                column_sums[j] += i32::from(q);
             }
         }
         let mut padded_bias = vec![0f32; n16];
         if let Some(b) = bias {
             padded_bias[..n].copy_from_slice(b);
         }
-        QuantWeights { k, n, k4, n16, packed, scales, shifted_sums, bias: padded_bias }
+        QuantWeights { k, n, k4, n16, packed, scales, column_sums, bias: padded_bias }
     }
 
     /// The padded row length of quantised activations: `k` rounded up to 4.
@@ -103,7 +123,8 @@ impl QuantWeights {
     }
 }
 
-/// Quantises `x [rows, k]` per row into `q [rows, k4 * 4]` (zero padded) and `scales [rows]`.
+/// Quantises `x [rows, k]` per row into `q [rows, k4 * 4]` (zero padded) and `scales [rows]`,
+/// into `isa`'s [`activation_levels`].
 pub fn quantize_rows(isa: Isa, x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if isa == Isa::Avx512Vnni {
@@ -115,13 +136,20 @@ pub fn quantize_rows(isa: Isa, x: &[f32], k: usize, q: &mut [i8], scales: &mut [
         // SAFETY: as above.
         return unsafe { x86::quantize_rows_avx2(x, k, q, scales) };
     }
-    dispatch!(isa, (x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
+    quantize_rows_at(isa, activation_levels(isa), x, k, q, scales);
+}
+
+/// [`quantize_rows`] without architecture-specific code (compiled for `isa`), into
+/// `[-levels, levels]`: the reference the x86 quantisations give bit for bit.
+fn quantize_rows_at(isa: Isa, levels: i32, x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
+    let levels = levels as f32;
+    dispatch!(isa, (levels: f32, x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
         let padded = k.div_ceil(4) * 4;
         for ((row, qr), s) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(scales.iter_mut()) {
             let max = max_abs(row);
-            let (scale, inverse) = scales_of(max);
+            let (scale, inverse) = scales_of(max, levels);
             for (qv, &v) in qr.iter_mut().zip(row) {
-                *qv = quantize(v, inverse);
+                *qv = quantize(v, inverse, levels);
             }
             qr[k..].fill(0);
             *s = scale;
@@ -191,6 +219,7 @@ mod x86 {
     /// saturating pack to bytes. The same numbers as the portable path.
     #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
     pub(super) fn quantize_rows_avx512(x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
+        const LEVELS: f32 = super::activation_levels(super::Isa::Avx512Vnni) as f32;
         let padded = k.div_ceil(4) * 4;
         let pieces = k.div_ceil(16);
         let mask_of = |p: usize| -> __mmask16 { if (p + 1) * 16 <= k { 0xffff } else { (1u16 << (k - p * 16)) - 1 } };
@@ -202,9 +231,9 @@ mod x86 {
                 max = _mm512_max_ps(max, _mm512_abs_ps(v));
             }
             let max = _mm512_reduce_max_ps(max);
-            let (scale, inverse) = super::scales_of(max);
+            let (scale, inverse) = super::scales_of(max, LEVELS);
             let inverse = _mm512_set1_ps(inverse);
-            let (low, high) = (_mm512_set1_ps(-127.0), _mm512_set1_ps(127.0));
+            let (low, high) = (_mm512_set1_ps(-LEVELS), _mm512_set1_ps(LEVELS));
             for p in 0..pieces {
                 let mask = mask_of(p);
                 // SAFETY: as above; the store writes the same lanes of the row's `k` bytes.
@@ -226,11 +255,12 @@ mod x86 {
     /// path.
     #[target_feature(enable = "avx2")]
     pub(super) fn quantize_rows_avx2(x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
+        const LEVELS: f32 = super::activation_levels(super::Isa::Avx2) as f32;
         let padded = k.div_ceil(4) * 4;
         let whole = k / 8 * 8;
         let rows = x.len() / k;
         let magnitude = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
-        let (low, high) = (_mm256_set1_ps(-127.0), _mm256_set1_ps(127.0));
+        let (low, high) = (_mm256_set1_ps(-LEVELS), _mm256_set1_ps(LEVELS));
         // 32 at a time: two rounds of packs, then the 4-byte groups back in order.
         let order = _mm256_setr_epi32(0, 4, 1, 5, 2, 6, 3, 7);
         let whole32 = k / 32 * 32;
@@ -257,7 +287,7 @@ mod x86 {
                 *s = row[whole..].iter().fold(_mm_cvtss_f32(one), |m, v| m.max(v.abs()));
             }
             for (s, inverse) in scales.iter_mut().zip(inverses.iter_mut()) {
-                (*s, *inverse) = super::scales_of(*s);
+                (*s, *inverse) = super::scales_of(*s, LEVELS);
             }
             for ((row, qr), &inverse) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(&inverses) {
                 let wide = _mm256_set1_ps(inverse);
@@ -281,7 +311,7 @@ mod x86 {
                     unsafe { _mm_storel_epi64(out.as_mut_ptr().cast(), bytes) };
                 }
                 for (qv, &v) in qr[whole..k].iter_mut().zip(&row[whole..]) {
-                    *qv = super::quantize(v, inverse);
+                    *qv = super::quantize(v, inverse, LEVELS);
                 }
                 qr[k..].fill(0);
             }
@@ -336,7 +366,9 @@ mod x86 {
         b0: usize,
     ) {
         let (row_len, n16, n) = (w.k4 * 4, w.n16, w.n);
-        let flip = _mm512_set1_epi32(0x8080_8080u32 as i32);
+        const SHIFT: i32 = super::shift_of(super::activation_levels(super::Isa::Avx512Vnni));
+        // `q_x + 128` is `q_x` with its top bit flipped.
+        let flip = _mm512_set1_epi8(SHIFT as u8 as i8);
         let mut sum = [[_mm512_setzero_si512(); NB]; R];
         let rows: [&[i8]; R] = std::array::from_fn(|i| &q[(r0 + i) * row_len..(r0 + i + 1) * row_len]);
         for g in 0..w.k4 {
@@ -362,9 +394,11 @@ mod x86 {
                 // SAFETY: 16 readable f32.
                 unsafe { _mm512_loadu_ps(v.as_ptr()) }
             };
-            let shift: &[i32; 16] = w.shifted_sums[col..col + 16].try_into().expect("16 lanes");
+            let sums: &[i32; 16] = w.column_sums[col..col + 16].try_into().expect("16 lanes");
             // SAFETY: 16 readable i32.
-            let shift = unsafe { _mm512_loadu_si512(shift.as_ptr().cast()) };
+            let sums = unsafe { _mm512_loadu_si512(sums.as_ptr().cast()) };
+            // What the rows' shift added: `128 sum_k q_n[k]`.
+            let shift = _mm512_mullo_epi32(sums, _mm512_set1_epi32(SHIFT));
             let (scale, bias) = (lanes(&w.scales), lanes(&w.bias));
             let mask: __mmask16 = if col + 16 <= n { 0xffff } else { (1u16 << (n - col)) - 1 };
             for i in 0..R {
@@ -378,9 +412,9 @@ mod x86 {
     }
 
     /// The whole product on AVX2: each row against up to 32 columns at a time (four 8-lane
-    /// sums in registers), then scaled, biased and stored, rounding as the portable path does.
-    /// Each group of four `q_x` is broadcast with its absolute value computed once, and each
-    /// weight vector signed by it: `|q_x| (q_n sign(q_x)) = q_x q_n`.
+    /// sums in registers), then corrected for the shift, scaled, biased and stored, rounding as
+    /// the portable path does. Each group of four `q_x` is broadcast and shifted to `q_x + 64`
+    /// once, and multiplied with each weight vector as unsigned bytes.
     #[target_feature(enable = "avx2")]
     pub(super) fn matmul_avx2(q: &[i8], row_scales: &[f32], w: &QuantWeights, out: &mut [f32]) {
         // Blocks past the last column (the padding to 16) are not computed.
@@ -409,17 +443,20 @@ mod x86 {
     #[target_feature(enable = "avx2")]
     fn block<const NB: usize>(qr: &[i8], row_scale: f32, w: &QuantWeights, row: &mut [f32], b0: usize) {
         let (n16, n) = (w.n16, w.n);
+        const SHIFT: i32 = super::shift_of(super::activation_levels(super::Isa::Avx2));
         let ones = _mm256_set1_epi16(1);
+        let shift = _mm256_set1_epi8(SHIFT as i8);
         let mut sum = [_mm256_setzero_si256(); NB];
         for (g, x) in qr.chunks_exact(4).enumerate().take(w.k4) {
             let x = _mm256_set1_epi32(i32::from_le_bytes([x[0] as u8, x[1] as u8, x[2] as u8, x[3] as u8]));
-            let magnitude = _mm256_abs_epi8(x);
+            // `q_x + 64` in [1, 127].
+            let unsigned = _mm256_add_epi8(x, shift);
             let group = &w.packed[(g * n16 + b0 * 8) * 4..(g * n16 + (b0 + NB) * 8) * 4];
             for bb in 0..NB {
                 let wv: &[i8; 32] = group[bb * 32..(bb + 1) * 32].try_into().expect("32 bytes");
                 // SAFETY: `wv` is 32 readable bytes; unaligned loads are allowed.
                 let wv = unsafe { _mm256_loadu_si256(wv.as_ptr().cast()) };
-                let pairs = _mm256_maddubs_epi16(magnitude, _mm256_sign_epi8(wv, x));
+                let pairs = _mm256_maddubs_epi16(unsigned, wv);
                 sum[bb] = _mm256_add_epi32(sum[bb], _mm256_madd_epi16(pairs, ones));
             }
         }
@@ -432,8 +469,13 @@ mod x86 {
                 unsafe { _mm256_loadu_ps(v.as_ptr()) }
             };
             let (scale, bias) = (lanes(&w.scales), lanes(&w.bias));
+            let sums: &[i32; 8] = w.column_sums[col..col + 8].try_into().expect("8 lanes");
+            // SAFETY: 8 readable i32.
+            let sums = unsafe { _mm256_loadu_si256(sums.as_ptr().cast()) };
+            // What the rows' shift added: `64 sum_k q_n[k]`.
+            let total = _mm256_sub_epi32(sum[bb], _mm256_mullo_epi32(sums, _mm256_set1_epi32(SHIFT)));
             // `a * (s_x * s_n) + b`, unfused, as the portable path computes it.
-            let y = _mm256_add_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(sum[bb]), _mm256_mul_ps(row_scale, scale)), bias);
+            let y = _mm256_add_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(total), _mm256_mul_ps(row_scale, scale)), bias);
             if col + 8 <= n {
                 let o: &mut [f32; 8] = (&mut row[col..col + 8]).try_into().expect("8 lanes");
                 // SAFETY: 8 writable f32.
@@ -460,36 +502,36 @@ mod tests {
         (x, w, b, rows, k, n)
     }
 
-    /// Every instruction set gives the portable integers (so the outputs agree but for the last
+    /// Every instruction set gives the portable integers at its activation levels (so the outputs agree but for the last
     /// rounding of the scaling, fused on AVX-512), and the result is within the quantisation
     /// error of the f32 product (a relative 2 % of the output range here).
     #[test]
     fn every_instruction_set_gives_the_same_integers_close_to_f32() {
         let (x, w, b, rows, k, n) = case();
         let qw = QuantWeights::new(&w, Some(&b), k, n);
-        let mut q = vec![0i8; rows * qw.row_len()];
-        let mut s = vec![0f32; rows];
-        quantize_rows(Isa::Portable, &x, k, &mut q, &mut s);
+        let mut exact = vec![0f32; rows * n];
+        super::super::f32::matmul(Isa::Portable, &x, k, &w, Some(&b), &mut exact);
+        let range = exact.iter().fold(0f32, |m, v| m.max(v.abs()));
+        let mut acc = vec![0i32; rows * padded_columns(n)];
         for isa in Isa::available() {
+            let mut q = vec![0i8; rows * qw.row_len()];
+            let mut s = vec![0f32; rows];
+            quantize_rows_at(Isa::Portable, activation_levels(isa), &x, k, &mut q, &mut s);
             let (mut q2, mut s2) = (vec![0i8; q.len()], vec![0f32; s.len()]);
             quantize_rows(isa, &x, k, &mut q2, &mut s2);
             assert_eq!((&q2, &s2), (&q, &s), "{isa:?} quantises like the portable path");
-        }
-        let mut acc = vec![0i32; rows * padded_columns(n)];
-        let mut reference = vec![0f32; rows * n];
-        matmul(Isa::Portable, &q, &s, &qw, &mut reference, &mut acc);
-        for isa in Isa::available() {
+            let levels = activation_levels(isa) as i8;
+            assert!(q.iter().all(|v| (-levels..=levels).contains(v)) && q.iter().any(|v| v.abs() == levels));
+            let mut reference = vec![0f32; rows * n];
+            matmul(Isa::Portable, &q, &s, &qw, &mut reference, &mut acc);
             let mut out = vec![0f32; rows * n];
             matmul(isa, &q, &s, &qw, &mut out, &mut acc);
             for (a, b) in out.iter().zip(&reference) {
                 assert!((a - b).abs() <= 1e-6 * b.abs().max(1.0), "{isa:?}: {a} against {b}");
             }
+            let worst = exact.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
+            assert!(worst < 0.02 * range, "{isa:?}: {worst} of {range}");
         }
-        let mut exact = vec![0f32; rows * n];
-        super::super::f32::matmul(Isa::Portable, &x, k, &w, Some(&b), &mut exact);
-        let range = exact.iter().fold(0f32, |m, v| m.max(v.abs()));
-        let worst = exact.iter().zip(&reference).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
-        assert!(worst < 0.02 * range, "{worst} of {range}");
     }
 
     /// Rows quantised in batches (two whole batches and a part, with zero rows among them) are
@@ -502,9 +544,9 @@ mod tests {
                 .map(|i| if i / k % 17 == 5 { 0.0 } else { ((i * 71 % 103) as f32 - 51.0) / 13.0 })
                 .collect();
             let padded = k.div_ceil(4) * 4;
-            let (mut q, mut s) = (vec![0i8; rows * padded], vec![0f32; rows]);
-            quantize_rows(Isa::Portable, &x, k, &mut q, &mut s);
             for isa in Isa::available() {
+                let (mut q, mut s) = (vec![0i8; rows * padded], vec![0f32; rows]);
+                quantize_rows_at(Isa::Portable, activation_levels(isa), &x, k, &mut q, &mut s);
                 let (mut q2, mut s2) = (vec![1i8; q.len()], vec![0f32; s.len()]);
                 quantize_rows(isa, &x, k, &mut q2, &mut s2);
                 assert_eq!((&q2, &s2), (&q, &s), "{isa:?}, k = {k}");

@@ -9,7 +9,7 @@
 //! inputs per call and hands back a bare product, which at these sizes costs as much as the
 //! arithmetic. The portable path is plain Rust with no architecture-specific code; the x86-64
 //! paths are the same code compiled with `#[target_feature]`, plus explicit intrinsics for the
-//! int8 dot products (`vpdpbusd` on AVX-512 VNNI, `vpmaddubsw` with the sign trick on AVX2).
+//! int8 dot products (`vpdpbusd` on AVX-512 VNNI, `vpmaddubsw` on 7-bit rows on AVX2).
 
 pub mod f32;
 pub mod int8;
