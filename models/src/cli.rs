@@ -47,6 +47,9 @@ pub struct TrainArgs {
     /// Decoder LSTM hidden size.
     #[arg(long, default_value_t = CognitiveConfig::new().d_decoder)]
     d_decoder: usize,
+    /// Decoder GroupNorm groups (must divide the decoder's hidden size).
+    #[arg(long, default_value_t = CognitiveConfig::new().decoder_groups)]
+    decoder_groups: usize,
     /// Start from these weights (fine-tuning): their network and input scale are kept.
     #[arg(long)]
     init_from: Option<PathBuf>,
@@ -171,6 +174,12 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
         every_window: args.every_window,
         ..TrainConfig::default()
     };
+    anyhow::ensure!(
+        args.decoder_groups > 0 && args.d_decoder % args.decoder_groups == 0,
+        "--decoder-groups {} does not divide --d-decoder {}",
+        args.decoder_groups,
+        args.d_decoder
+    );
     let start = match &args.init_from {
         Some(dir) => Some(
             weights::load(dir, &Device::flex().autodiff()).with_context(|| format!("--init-from {}", dir.display()))?,
@@ -185,6 +194,7 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
                 .with_d_model(args.d_model)
                 .with_d_priority(args.d_priority)
                 .with_d_decoder(args.d_decoder)
+                .with_decoder_groups(args.decoder_groups)
                 .with_switches(Switches::ablation(args.ablation.unwrap_or('F')).unwrap_or_else(Switches::new)),
         ),
     };

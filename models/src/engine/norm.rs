@@ -21,14 +21,29 @@ impl Affine {
     fn apply(&self, isa: Isa, x: &mut [f32], width: usize) {
         let (gamma, beta) = (&self.gamma[..], &self.beta[..]);
         #[cfg(target_arch = "x86_64")]
-        if isa != Isa::Portable && width == 8 && gamma.len().is_multiple_of(32) {
+        let x = if isa != Isa::Portable && width == 8 && gamma.len().is_multiple_of(8) {
+            // The kernel takes four groups at a time: as many whole rows as fill that (1 row of
+            // 32 channels, 2 of 16, 4 of 8 or 24), the rest below.
+            let channels = gamma.len();
+            let rows_per_step = 32 / gcd(32, channels);
+            let fast = x.len() / channels / rows_per_step * rows_per_step * channels;
+            let (head, tail) = x.split_at_mut(fast);
             // SAFETY: `Isa::detect` chose AVX2 or AVX-512 only where the CPU has AVX2 and FMA.
-            return unsafe { x86::normalise_eights(gamma, beta, x) };
-        }
+            unsafe { x86::normalise_eights(gamma, beta, head) };
+            tail
+        } else {
+            x
+        };
         dispatch!(isa, (gamma: &[f32], beta: &[f32], x: &mut [f32], width: usize) {
             normalise(gamma, beta, x, width)
         })
     }
+}
+
+/// The greatest common divisor of `a` and `b`.
+#[cfg(target_arch = "x86_64")]
+fn gcd(a: usize, b: usize) -> usize {
+    if b == 0 { a } else { gcd(b, a % b) }
 }
 
 /// The body of [`Affine::apply`], compiled per instruction set: each group's mean and biased
@@ -60,27 +75,39 @@ mod x86 {
     use super::EPSILON;
     use crate::engine::kernels::math::x86::{broadcast_lanes, load8, store8, sums};
 
-    /// [`super::normalise`] for groups of 8 and a multiple of 32 channels.
+    /// [`super::normalise`] for groups of 8, on rows of a multiple of 8 channels whose total
+    /// length `x.len()` is a multiple of 32: the groups four at a time, across rows where a row
+    /// holds fewer than four, each with its channels' scale and shift.
     ///
     /// # Safety
     /// Call only where the CPU has AVX2 and FMA.
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn normalise_eights(gamma: &[f32], beta: &[f32], x: &mut [f32]) {
         let eighth = _mm_set1_ps(0.125);
-        for row in x.chunks_exact_mut(gamma.len()) {
-            for (at, row) in (0..gamma.len()).step_by(32).zip(row.chunks_exact_mut(32)) {
-                let v: [__m256; 4] = std::array::from_fn(|i| load8(row, 8 * i));
-                let mean = _mm_mul_ps(sums(v), eighth);
-                let mean = broadcast_lanes(mean);
-                let d: [__m256; 4] = std::array::from_fn(|i| _mm256_sub_ps(v[i], mean[i]));
-                let var = _mm_mul_ps(sums(std::array::from_fn(|i| _mm256_mul_ps(d[i], d[i]))), eighth);
-                let inv = _mm_div_ps(_mm_set1_ps(1.0), _mm_sqrt_ps(_mm_add_ps(var, _mm_set1_ps(EPSILON))));
-                let inv = broadcast_lanes(inv);
-                for i in 0..4 {
-                    let y =
-                        _mm256_fmadd_ps(_mm256_mul_ps(d[i], inv[i]), load8(gamma, at + 8 * i), load8(beta, at + 8 * i));
-                    store8(row, 8 * i, y);
-                }
+        let channels = gamma.len();
+        debug_assert!(channels.is_multiple_of(8) && x.len().is_multiple_of(32));
+        // `(a + b) % channels` for `a < channels` and `b <= 32`, without a division.
+        let wrap = |mut v: usize| {
+            while v >= channels {
+                v -= channels;
+            }
+            v
+        };
+        // Where the step's first group starts in its row.
+        let mut first = 0;
+        for row in x.chunks_exact_mut(32) {
+            let at: [usize; 4] = std::array::from_fn(|i| wrap(first + 8 * i));
+            first = wrap(first + 32);
+            let v: [__m256; 4] = std::array::from_fn(|i| load8(row, 8 * i));
+            let mean = _mm_mul_ps(sums(v), eighth);
+            let mean = broadcast_lanes(mean);
+            let d: [__m256; 4] = std::array::from_fn(|i| _mm256_sub_ps(v[i], mean[i]));
+            let var = _mm_mul_ps(sums(std::array::from_fn(|i| _mm256_mul_ps(d[i], d[i]))), eighth);
+            let inv = _mm_div_ps(_mm_set1_ps(1.0), _mm_sqrt_ps(_mm_add_ps(var, _mm_set1_ps(EPSILON))));
+            let inv = broadcast_lanes(inv);
+            for i in 0..4 {
+                let y = _mm256_fmadd_ps(_mm256_mul_ps(d[i], inv[i]), load8(gamma, at[i]), load8(beta, at[i]));
+                store8(row, 8 * i, y);
             }
         }
     }
@@ -136,10 +163,11 @@ mod tests {
     }
 
     /// Every instruction set normalises as the portable path does, to rounding (the sums are
-    /// taken in other orders): groups of 8 (the AVX2 kernel on 32 and 64 channels) and of 32.
+    /// taken in other orders): groups of 8 (the AVX2 kernel on 8 to 64 channels, with the rows
+    /// past its last step of four groups on the portable code) and of 32.
     #[test]
     fn every_instruction_set_normalises_alike() {
-        for (channels, groups) in [(32, 4), (64, 8), (32, 1), (48, 6)] {
+        for (channels, groups) in [(32, 4), (64, 8), (32, 1), (48, 6), (16, 2), (8, 1), (24, 3)] {
             let values =
                 |n: usize, k: usize| -> Vec<f32> { (0..n).map(|i| ((i * k % 211) as f32 - 105.0) / 37.0).collect() };
             let affine = Affine { gamma: values(channels, 31), beta: values(channels, 17) };
