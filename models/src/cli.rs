@@ -175,7 +175,7 @@ pub fn train(args: &TrainArgs) -> anyhow::Result<()> {
         ..TrainConfig::default()
     };
     anyhow::ensure!(
-        args.decoder_groups > 0 && args.d_decoder % args.decoder_groups == 0,
+        args.decoder_groups > 0 && args.d_decoder.is_multiple_of(args.decoder_groups),
         "--decoder-groups {} does not divide --d-decoder {}",
         args.decoder_groups,
         args.d_decoder
