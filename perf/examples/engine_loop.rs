@@ -1,8 +1,9 @@
 //! Runs the engine on one frame again and again, for profilers (`perf record`):
 //! `cargo run --release -p cogtraj-perf --example engine_loop -- [f32|int8] [TARGETS] [SECONDS]
 //! [PAUSE_MS] [THREADS]` (defaults: int8, 64 targets of a 100-vehicle highway, 10 s, no pause
-//! between passes, one thread). A pause shows what a server idle between frames pays: each pass
-//! is timed alone and the median and 90th percentile printed.
+//! between passes, one thread; the shipped weights, or the directory in `COGTRAJ_WEIGHTS`). A
+//! pause shows what a server idle between frames pays: each pass is timed alone and the median
+//! and 90th percentile printed.
 
 use std::time::{Duration, Instant};
 
@@ -23,7 +24,8 @@ fn main() -> anyhow::Result<()> {
     let samples = &samples[..targets];
     let ids: Vec<u32> = samples.iter().map(|s| s.vehicles[0]).collect();
     let refs: Vec<&Sample> = samples.iter().collect();
-    let dir = cogtraj_proto::package_dir!().join("../models/weights/cognitive");
+    let dir = std::env::var_os("COGTRAJ_WEIGHTS")
+        .map_or_else(|| cogtraj_proto::package_dir!().join("../models/weights/cognitive"), std::path::PathBuf::from);
     let mut engine = Engine::load(&dir, precision)?.with_threads(threads);
     let mut out = vec![TargetPrediction::default(); targets];
     let start = Instant::now();
