@@ -16,7 +16,7 @@ use cogtraj_models::engine::{Engine, EngineError, Isa, Precision, ProjectionCach
 use cogtraj_models::eval::{Accumulator, Report};
 use cogtraj_models::net::budget::Projections;
 use cogtraj_models::net::input::{Batch, Sample, samples};
-use cogtraj_models::net::to_predictions;
+use cogtraj_models::net::{CognitiveConfig, NetworkConfig, to_predictions};
 use cogtraj_models::weights;
 use cogtraj_proto::TargetPrediction;
 
@@ -32,9 +32,9 @@ fn windows_of(dataset: &Dataset, most: usize) -> Vec<Sample> {
     samples(dataset, &windows, None, |_| {}).expect("finite recordings")
 }
 
-fn burn_forward(samples: &[Sample]) -> Vec<TargetPrediction> {
+fn burn_forward(dir: &Path, samples: &[Sample]) -> Vec<TargetPrediction> {
     let device = Device::flex();
-    let (network, card) = weights::load(&shipped(), &device).expect("shipped weights");
+    let (network, card) = weights::load(dir, &device).expect("weights");
     let mut out = Vec::new();
     for chunk in samples.chunks(BATCH) {
         let refs: Vec<&Sample> = chunk.iter().collect();
@@ -75,10 +75,15 @@ fn worst_difference(a: &[TargetPrediction], b: &[TargetPrediction]) -> [f32; 4] 
 }
 
 fn assert_f32_parity(samples: &[Sample], what: &str) {
+    assert_f32_parity_of(&shipped(), samples, what);
+}
+
+/// [`assert_f32_parity`] for the weights in `dir`.
+fn assert_f32_parity_of(dir: &Path, samples: &[Sample], what: &str) {
     assert!(samples.len() > 50, "{what}: only {} windows", samples.len());
-    let reference = burn_forward(samples);
+    let reference = burn_forward(dir, samples);
     for isa in Isa::available() {
-        let mut engine = Engine::load_with(&shipped(), Precision::F32, isa).expect("shipped weights");
+        let mut engine = Engine::load_with(dir, Precision::F32, isa).expect("weights");
         let worst = worst_difference(&engine_forward(&mut engine, samples), &reference);
         eprintln!(
             "{what}, {} windows, {isa:?}: worst mu {:.2e} m, sigma {:.2e} (relative), rho {:.2e}, p {:.2e}",
@@ -141,6 +146,29 @@ fn assert_int8_accuracy(samples: &[Sample], what: &str) {
 fn engine_f32_matches_burn_on_synthetic_windows() {
     let dataset = Dataset::build(&[support::synthetic()], DatasetSpec::default());
     assert_f32_parity(&windows_of(&dataset, 600), "synthetic");
+}
+
+/// Sizes come from the model card: a network of other sizes than the shipped one (every block
+/// resized, decoder GroupNorm groups of 4 and 8 channels), freshly initialised and saved as
+/// training saves it, loads into the engine and matches burn.
+#[test]
+fn a_resized_network_needs_no_engine_change() {
+    let dataset = Dataset::build(&[support::synthetic()], DatasetSpec::default());
+    let samples = windows_of(&dataset, 200);
+    let mut card = weights::ModelCard::read(&shipped().join("model.json")).unwrap();
+    for (d_model, d_priority, d_decoder, groups, heads) in [(16, 24, 16, 2, 2), (24, 16, 24, 6, 3)] {
+        let config = CognitiveConfig::new()
+            .with_d_model(d_model)
+            .with_d_priority(d_priority)
+            .with_d_decoder(d_decoder)
+            .with_decoder_groups(groups)
+            .with_heads(heads);
+        card.network = NetworkConfig::Cognitive(config);
+        let dir = tempfile::tempdir().unwrap();
+        weights::save(&card.network.init(&Device::flex()), &mut card, dir.path()).unwrap();
+        let what = format!("{d_model}/{d_priority}/{d_decoder}, {groups} groups, {heads} heads");
+        assert_f32_parity_of(dir.path(), &samples, &what);
+    }
 }
 
 #[test]
