@@ -494,8 +494,7 @@ mod x86 {
 mod tests {
     use super::*;
 
-    fn case() -> (Vec<f32>, Vec<f32>, Vec<f32>, usize, usize, usize) {
-        let (rows, k, n) = (7, 38, 37 + 128);
+    fn case_of(rows: usize, k: usize, n: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>, usize, usize, usize) {
         let x: Vec<f32> = (0..rows * k).map(|i| ((i * 37 % 101) as f32 - 50.0) / 25.0).collect();
         let w: Vec<f32> = (0..k * n).map(|i| ((i * 53 % 97) as f32 - 48.0) / 40.0).collect();
         let b: Vec<f32> = (0..n).map(|j| j as f32 * 0.01).collect();
@@ -507,7 +506,13 @@ mod tests {
     /// error of the f32 product (a relative 2 % of the output range here).
     #[test]
     fn every_instruction_set_gives_the_same_integers_close_to_f32() {
-        let (x, w, b, rows, k, n) = case();
+        // Odd and even rows; 1 to 4 blocks of 8 columns left after the last whole step of 32.
+        for (rows, k, n) in [(7, 38, 37 + 128), (4, 16, 64), (6, 17, 24), (3, 8, 16), (2, 32, 9)] {
+            same_integers_close_to_f32(case_of(rows, k, n));
+        }
+    }
+
+    fn same_integers_close_to_f32((x, w, b, rows, k, n): (Vec<f32>, Vec<f32>, Vec<f32>, usize, usize, usize)) {
         let qw = QuantWeights::new(&w, Some(&b), k, n);
         let mut exact = vec![0f32; rows * n];
         super::super::f32::matmul(Isa::Portable, &x, k, &w, Some(&b), &mut exact);
