@@ -12,7 +12,7 @@
 //!   to `q_x + 64` (at most 127: its pairs are at most `2 * 127 * 127`, no i16 saturation),
 //!   `vpmaddwd` with ones sums them into i32 and `64 sum_k q_n[k]` is subtracted once. Full
 //!   8-bit rows would need the sign trick `vpmaddubsw(|q_x|, q_n sign(q_x))` instead, one more
-//!   instruction per 32 multiply-accumulates: the 7-bit rows make the product about a fifth
+//!   instruction per 32 multiply-accumulates: the 7-bit rows make the product about a sixth
 //!   faster here, as PyTorch's `reduce_range` does on x86 for the same saturation;
 //! - portable (`L = 127`): plain i32 loops.
 //!
