@@ -26,6 +26,11 @@ fn shipped() -> PathBuf {
     cogtraj_proto::package_dir!().join("weights/cognitive")
 }
 
+/// The smaller variant that ships beside the model.
+fn small() -> PathBuf {
+    cogtraj_proto::package_dir!().join("weights/cognitive-small")
+}
+
 fn windows_of(dataset: &Dataset, most: usize) -> Vec<Sample> {
     let step = dataset.windows.len().div_ceil(most).max(1);
     let windows: Vec<_> = dataset.windows.iter().step_by(step).collect();
@@ -125,8 +130,13 @@ fn evaluate(samples: &[Sample], predictions: &[TargetPrediction]) -> Report {
 }
 
 fn assert_int8_accuracy(samples: &[Sample], what: &str) {
-    let f32 = engine_forward(&mut Engine::load(&shipped(), Precision::F32).unwrap(), samples);
-    let int8 = engine_forward(&mut Engine::load(&shipped(), Precision::Int8).unwrap(), samples);
+    assert_int8_accuracy_of(&shipped(), samples, what);
+}
+
+/// [`assert_int8_accuracy`] for the weights in `dir`.
+fn assert_int8_accuracy_of(dir: &Path, samples: &[Sample], what: &str) {
+    let f32 = engine_forward(&mut Engine::load(dir, Precision::F32).unwrap(), samples);
+    let int8 = engine_forward(&mut Engine::load(dir, Precision::Int8).unwrap(), samples);
     let (a, b) = (evaluate(samples, &f32), evaluate(samples, &int8));
     eprintln!("{what}: f32 RMSE {:?} minADE {:.4}; int8 RMSE {:?} minADE {:.4}", a.rmse, a.min_ade, b.rmse, b.min_ade);
     for h in 0..5 {
@@ -146,6 +156,7 @@ fn assert_int8_accuracy(samples: &[Sample], what: &str) {
 fn engine_f32_matches_burn_on_synthetic_windows() {
     let dataset = Dataset::build(&[support::synthetic()], DatasetSpec::default());
     assert_f32_parity(&windows_of(&dataset, 600), "synthetic");
+    assert_f32_parity_of(&small(), &windows_of(&dataset, 600), "synthetic, cognitive-small");
 }
 
 /// Sizes come from the model card: a network of other sizes than the shipped one (every block
@@ -193,6 +204,7 @@ fn engine_matches_burn_and_int8_keeps_accuracy_on_real_maps() {
     let windows = windows_of(&dataset, usize::MAX);
     assert_f32_parity(&windows, "US-101");
     assert_int8_accuracy(&windows, "US-101");
+    assert_int8_accuracy_of(&small(), &windows, "US-101, cognitive-small");
 }
 
 /// `net/budget.rs` counts exactly the multiply-accumulates the engine tallies as it runs, on
@@ -323,12 +335,14 @@ fn bad_weights_are_refused_naming_the_file() {
     assert!(matches!(err, EngineError::Tensor { .. }) && err.to_string().contains("shape"), "{err}");
 }
 
-/// The shipped card's digests are those of the shipped files, and burn's loader checks them too.
+/// The shipped cards' digests are those of the shipped files, and burn's loader checks them too.
 #[test]
 fn the_shipped_digests_hold_and_burn_checks_them() {
-    let card = weights::ModelCard::read(&shipped().join("model.json")).unwrap();
-    for file in ["model.bpk", "model.safetensors"] {
-        assert_eq!(card.digests.get(file), Some(&weights::digest_of(&shipped().join(file)).unwrap()), "{file}");
+    for dir in [shipped(), small()] {
+        let card = weights::ModelCard::read(&dir.join("model.json")).unwrap();
+        for file in ["model.bpk", "model.safetensors"] {
+            assert_eq!(card.digests.get(file), Some(&weights::digest_of(&dir.join(file)).unwrap()), "{file}");
+        }
     }
     let dir = tempfile::tempdir().unwrap();
     for file in ["model.json", "model.bpk"] {
