@@ -53,6 +53,19 @@ fn a_missing_recording_is_refused_with_its_path() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/us101.csv"));
 }
 
+/// `--weights` reaches the server, which refuses a directory without weights, naming the file.
+#[test]
+fn missing_weights_are_refused_with_their_path() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = harness()
+        .args(["run", "--seconds", "1", "--weights", "/nonexistent/weights", "--out"])
+        .arg(dir.path())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/weights/model.json"));
+}
+
 #[test]
 fn a_load_beyond_the_bounds_is_refused() {
     let dir = tempfile::tempdir().unwrap();

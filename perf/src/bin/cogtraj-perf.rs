@@ -120,6 +120,9 @@ struct LoadArgs {
     /// Precision of the cognitive engine: `int8` or `f32`.
     #[arg(long, default_value = "int8")]
     precision: String,
+    /// The cognitive model's weights directory (default: the server's shipped model).
+    #[arg(long, default_value = "")]
+    weights: String,
     /// Features on for a physics model (the cognitive model always has them).
     #[arg(long)]
     features: bool,
@@ -150,6 +153,7 @@ impl LoadArgs {
             wait: self.wait.clone(),
             model: self.model.clone(),
             precision: self.precision.clone(),
+            weights: self.weights.clone(),
             features: self.features,
             late_ms: self.late_ms,
             seed: self.seed,

@@ -209,7 +209,7 @@ pub fn describe(r: &RunResult) -> String {
         super::traffic::TrafficSource::Recorded(p) => p.display().to_string(),
     };
     format!(
-        "{} agents ({} targets), {} frames/s x {} stream(s){}, {} zenoh subscriber(s), {} s, {} {}{}, {}, {source}",
+        "{} agents ({} targets), {} frames/s x {} stream(s){}, {} zenoh subscriber(s), {} s, {} {}{}{}, {}, {source}",
         c.agents,
         if c.targets == 0 { "all".to_string() } else { c.targets.to_string() },
         c.rate_hz,
@@ -219,6 +219,7 @@ pub fn describe(r: &RunResult) -> String {
         c.seconds,
         c.model,
         if c.model == "cognitive" { c.precision.as_str() } else { "" },
+        if c.model == "cognitive" && !c.weights.is_empty() { format!(" ({})", c.weights) } else { String::new() },
         if c.features || c.model == "cognitive" { ", features on" } else { ", features off" },
         c.wait,
     )

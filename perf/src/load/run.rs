@@ -60,6 +60,9 @@ pub struct LoadConfig {
     pub model: String,
     /// `int8` or `f32` (cognitive model).
     pub precision: String,
+    /// The cognitive model's weights directory (empty: the server's shipped model).
+    #[serde(default)]
+    pub weights: String,
     /// Cognitive features on (always on for the cognitive model).
     pub features: bool,
     /// A set later than this after its frame's intended send time counts as late, ms (0: one
@@ -87,6 +90,7 @@ impl Default for LoadConfig {
             wait: "waitset".into(),
             model: "cognitive".into(),
             precision: "int8".into(),
+            weights: String::new(),
             features: true,
             late_ms: 0.0,
             seed: 7,
@@ -260,6 +264,9 @@ pub fn run(
     command.args(["--max-streams", &config.streams.max(16).to_string()]);
     if !config.cpus.is_empty() {
         command.args(["--cpus", &config.cpus]);
+    }
+    if !config.weights.is_empty() {
+        command.args(["--weights", &config.weights]);
     }
     if config.features || config.model == "cognitive" {
         let period_ms = (1000.0 / config.rate_hz).round().max(1.0).to_string();
