@@ -41,29 +41,23 @@ fn a_short_run_writes_a_balanced_report_with_plots() {
     }
 }
 
+/// A one-second run with `flags` fails, and its error names `path`.
+fn assert_refused_naming(flags: &[&str], path: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let out = harness().args(["run", "--seconds", "1"]).args(flags).arg("--out").arg(dir.path()).output().unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains(path));
+}
+
 #[test]
 fn a_missing_recording_is_refused_with_its_path() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = harness()
-        .args(["run", "--seconds", "1", "--source", "/nonexistent/us101.csv", "--out"])
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/us101.csv"));
+    assert_refused_naming(&["--source", "/nonexistent/us101.csv"], "/nonexistent/us101.csv");
 }
 
 /// `--weights` reaches the server, which refuses a directory without weights, naming the file.
 #[test]
 fn missing_weights_are_refused_with_their_path() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = harness()
-        .args(["run", "--seconds", "1", "--weights", "/nonexistent/weights", "--out"])
-        .arg(dir.path())
-        .output()
-        .unwrap();
-    assert!(!out.status.success());
-    assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/weights/model.json"));
+    assert_refused_naming(&["--weights", "/nonexistent/weights"], "/nonexistent/weights/model.json");
 }
 
 #[test]
