@@ -212,7 +212,7 @@ mod x86 {
     use std::arch::x86_64::*;
 
     use super::{BATCH, QuantWeights};
-    use crate::engine::kernels::math::x86::load8;
+    use crate::engine::kernels::math::x86::{load8, store8};
 
     /// [`super::quantize_rows`] on AVX-512: each row in 16-lane pieces (masked at its end), the
     /// maximum reduced in registers, rounding to nearest even by the conversion itself and a
@@ -463,12 +463,7 @@ mod x86 {
         let row_scale = _mm256_set1_ps(row_scale);
         for bb in 0..NB {
             let col = (b0 + bb) * 8;
-            let lanes = |v: &[f32]| -> __m256 {
-                let v: &[f32; 8] = v[col..col + 8].try_into().expect("8 lanes");
-                // SAFETY: 8 readable f32.
-                unsafe { _mm256_loadu_ps(v.as_ptr()) }
-            };
-            let (scale, bias) = (lanes(&w.scales), lanes(&w.bias));
+            let (scale, bias) = (load8(&w.scales, col), load8(&w.bias, col));
             let sums: &[i32; 8] = w.column_sums[col..col + 8].try_into().expect("8 lanes");
             // SAFETY: 8 readable i32.
             let sums = unsafe { _mm256_loadu_si256(sums.as_ptr().cast()) };
@@ -477,13 +472,10 @@ mod x86 {
             // `a * (s_x * s_n) + b`, unfused, as the portable path computes it.
             let y = _mm256_add_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(total), _mm256_mul_ps(row_scale, scale)), bias);
             if col + 8 <= n {
-                let o: &mut [f32; 8] = (&mut row[col..col + 8]).try_into().expect("8 lanes");
-                // SAFETY: 8 writable f32.
-                unsafe { _mm256_storeu_ps(o.as_mut_ptr(), y) };
+                store8(row, col, y);
             } else {
                 let mut last = [0f32; 8];
-                // SAFETY: 8 writable f32.
-                unsafe { _mm256_storeu_ps(last.as_mut_ptr(), y) };
+                store8(&mut last, 0, y);
                 row[col..n].copy_from_slice(&last[..n - col]);
             }
         }
