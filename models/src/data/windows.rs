@@ -368,11 +368,12 @@ pub fn neighbour_grid<'a, K: Copy>(
             -1 => 2,
             _ => continue,
         };
-        let column = ((other.s - me.s) / CELL_M + GRID_COLUMNS as f32 / 2.0).floor();
-        if !(0.0..GRID_COLUMNS as f32).contains(&column) {
+        let offset = (other.s - me.s) / CELL_M + GRID_COLUMNS as f32 / 2.0;
+        if !(0.0..GRID_COLUMNS as f32).contains(&offset) {
             continue;
         }
-        let column = column as usize;
+        // Truncation is the floor for an offset in [0, 13).
+        let column = offset as usize;
         let gap = (other.s - me.s).abs();
         if gap < nearest[row][column] {
             nearest[row][column] = gap;

@@ -12,7 +12,11 @@
 //! Six centralities per agent and step, [`CENTRALITIES`] in this order:
 //! degree `|N_i|` (accumulated over the window by the assembly: `J_t = |N_t| + J_{t-1}`),
 //! closeness, eigenvector, betweenness, power and Katz (alpha 0.5 on the normalised adjacency,
-//! whose lambda_max is 1), all from [`super::centrality::Analysis`].
+//! walks of up to 8 links), all from [`super::centrality::Analysis`] at [`REACH`]: each agent's
+//! measures see its own surroundings (shortest paths up to two radii, walks of three links),
+//! the paper's graph of a vehicle and those around it, rather than the whole scene. The
+//! graph itself stays one per step, so the measures are computed once per agent and shared by
+//! every window that holds it.
 //!
 //! From the window's sequence `C_t` of the six: BMI = `|C_t|`, BTI = `|C_t - C_{t-1}| / 0.2 s`,
 //! BCI = `|C_t - 2 C_{t-1} + C_{t-2}| / (0.2 s)^2` (first and second differences; a step whose
@@ -21,14 +25,17 @@
 use petgraph::graph::NodeIndex;
 
 use super::FeatureError;
-use super::centrality::{Analysis, Link, Measures, SceneGraph, Scratch};
+use super::centrality::{Analysis, Link, Measures, Reach, SceneGraph, Scratch};
 use super::safety::check_finite;
 use crate::data::windows::{STEP_S, State};
 
 /// Interaction radius of the dynamic geometric graph, metres.
 pub const RADIUS_M: f32 = 30.0;
-/// Katz's attenuation on the normalised adjacency.
-pub const KATZ_ALPHA: f64 = 0.5;
+/// How far the centralities look from each agent: shortest paths up to two interaction radii
+/// (a pair closer than one radius is linked directly, so paths through an agent join pairs
+/// between one and two radii apart), walks of 3 links for the eigenvector measure, and Katz at
+/// attenuation 0.5 on the normalised adjacency over walks of up to 8 links.
+pub const REACH: Reach = Reach { path_cutoff_m: 2.0 * RADIUS_M as f64, walk_steps: 3, katz_alpha: 0.5, katz_steps: 8 };
 /// Centralities per agent and step.
 pub const CENTRALITIES: usize = 6;
 /// Behaviour numbers per agent and step: BMI, BTI and BCI of each centrality.
@@ -88,7 +95,7 @@ impl StepGraph {
         }
         // alpha 0.5 on the normalised adjacency (lambda_max <= 1) always converges.
         let measures = Measures { closeness, betweenness, eigenvector: eigen, power, katz };
-        self.analysis.measures_into(KATZ_ALPHA, &mut self.scratch, measures);
+        self.analysis.measures_into(&REACH, &mut self.scratch, measures);
         out.extend((0..n).map(|k| {
             [
                 self.degree[k] as f32,

@@ -3,8 +3,16 @@
 //! The graph of a step is a [`SceneGraph`]: a petgraph `UnGraph` whose edges carry a [`Link`]
 //! (length in metres for shortest paths, tie strength in (0, 1] for the spectral measures).
 //! [`Analysis::new`] lays it out once (compressed adjacency rows in a fixed neighbour order,
-//! components, weighted degrees) and every measure reads that layout. Results are per node, in
-//! node-index order, in f64.
+//! weighted degrees) and every measure reads that layout. Results are per node, in node-index
+//! order, in f64.
+//!
+//! Every measure is local: a node's value depends only on the nodes within a bounded distance
+//! of it ([`Reach`]), never on the far end of the scene. Closeness and betweenness count the
+//! shortest paths up to [`Reach::path_cutoff_m`]; the eigenvector measure counts walks of
+//! [`Reach::walk_steps`] steps; power and Katz are series of walks on the normalised adjacency,
+//! power's cut after 4 steps and Katz's after [`Reach::katz_steps`]. That is the paper's graph (a target and the vehicles
+//! around it) seen from each agent, and it keeps a step's cost proportional to the agents
+//! rather than to their square.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
@@ -23,17 +31,17 @@ pub struct Link {
 /// The dynamic geometric graph of one step.
 pub type SceneGraph = UnGraph<(), Link>;
 
-/// Why a centrality cannot be computed.
-#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-pub enum CentralityError {
-    /// Katz's series diverges: alpha must stay below 1 / lambda_max.
-    #[error("Katz alpha {alpha} is not below 1 / lambda_max = {limit}")]
-    KatzDiverges {
-        /// The alpha asked for.
-        alpha: f64,
-        /// 1 / lambda_max of the graph.
-        limit: f64,
-    },
+/// How far each measure looks from a node: the bounds that make the measures local.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reach {
+    /// Closeness and betweenness count only the shortest paths at most this long, metres.
+    pub path_cutoff_m: f64,
+    /// The eigenvector measure counts walks of this many steps.
+    pub walk_steps: usize,
+    /// Katz's attenuation on the normalised adjacency, in [0, 1).
+    pub katz_alpha: f64,
+    /// Katz's series counts walks of up to this many steps.
+    pub katz_steps: usize,
 }
 
 /// A scene graph laid out for the measures: laid out once per step, read by each of them. One
@@ -47,14 +55,9 @@ pub struct Analysis {
     weight: Vec<f64>,
     /// The normalised adjacency `D^-1/2 W D^-1/2` at each edge (eigenvalues in [-1, 1]).
     normalised: Vec<f64>,
-    /// Component `c`'s nodes, ascending, are `members[component_start[c]..component_start[c + 1]]`.
-    members: Vec<usize>,
-    component_start: Vec<usize>,
-    component_size: Vec<usize>,
     degree: Vec<f64>,
-    /// One node's edges while the layout sorts them; the nodes a component search has seen.
+    /// One node's edges while the layout sorts them.
     row: Vec<(usize, Link)>,
-    seen: Vec<bool>,
 }
 
 /// The buffers of the measures, kept from one graph to the next: once they have seen the
@@ -64,9 +67,8 @@ pub struct Scratch {
     /// Brandes' work of each thread, and which thread ran each source.
     parts: [Part; 2],
     owner: Vec<usize>,
-    lanczos: Lanczos,
-    /// The component the eigenvector is solving, in its own numbering.
-    component: ComponentRows,
+    /// The two vectors of the eigenvector measure's walks.
+    walks: [Vec<f64>; 2],
     /// Vectors of the Katz iteration, and row 2 of the adjacency's square for the power measure.
     vectors: [Vec<f64>; 3],
     touched: Vec<usize>,
@@ -77,9 +79,9 @@ pub struct Scratch {
 pub struct Measures<'a> {
     /// Closeness, 1/m.
     pub closeness: &'a mut [f64],
-    /// Betweenness, a share of the component's pairs.
+    /// Betweenness, a share of the pairs within the path cutoff.
     pub betweenness: &'a mut [f64],
-    /// Eigenvector centrality.
+    /// Local eigenvector centrality.
     pub eigenvector: &'a mut [f64],
     /// Power centrality.
     pub power: &'a mut [f64],
@@ -95,8 +97,12 @@ struct Part {
     sources: Vec<usize>,
     /// The closeness of each source it ran, by source.
     closeness: Vec<f64>,
-    /// `[n, n]`: row `s`, every node's dependency on source `s`, for the sources it ran.
-    dependency: Vec<f64>,
+    /// How many nodes each source it ran reaches within the cutoff, by source.
+    reach: Vec<usize>,
+    /// The dependencies on source `s` (node, dependency) are `dependency[range[s].0..range[s].1]`,
+    /// for the sources it ran: only the nodes the source reaches have one.
+    dependency: Vec<(usize, f64)>,
+    range: Vec<(usize, usize)>,
 }
 
 impl Analysis {
@@ -108,8 +114,8 @@ impl Analysis {
     }
 
     /// Lays out `g` in place of the last graph, reusing the buffers: adjacency rows sorted by
-    /// neighbour (so every sum runs in the same order on every path), connected components,
-    /// weighted degrees `sum_j w_ij`.
+    /// neighbour (so every sum runs in the same order on every path), weighted degrees
+    /// `sum_j w_ij`.
     pub fn lay_out(&mut self, g: &SceneGraph) {
         let n = g.node_count();
         self.start.clear();
@@ -137,15 +143,6 @@ impl Analysis {
                 self.normalised.push(self.weight[e] / (self.degree[v] * self.degree[self.target[e]]).sqrt());
             }
         }
-        self.find_components();
-        self.component_size.clear();
-        self.component_size.resize(n, 1);
-        for c in 0..self.component_start.len() - 1 {
-            let members = self.component_start[c]..self.component_start[c + 1];
-            for k in members.clone() {
-                self.component_size[self.members[k]] = members.len();
-            }
-        }
     }
 
     fn nodes(&self) -> usize {
@@ -156,97 +153,76 @@ impl Analysis {
         self.start[v]..self.start[v + 1]
     }
 
-    /// Breadth-first search from each node not yet seen, in node order.
-    fn find_components(&mut self) {
-        let n = self.nodes();
-        self.seen.clear();
-        self.seen.resize(n, false);
-        self.members.clear();
-        self.component_start.clear();
-        for first in 0..n {
-            if self.seen[first] {
-                continue;
-            }
-            self.seen[first] = true;
-            let begin = self.members.len();
-            self.component_start.push(begin);
-            self.members.push(first);
-            let mut k = begin;
-            while k < self.members.len() {
-                let v = self.members[k];
-                k += 1;
-                for e in self.start[v]..self.start[v + 1] {
-                    let u = self.target[e];
-                    if !self.seen[u] {
-                        self.seen[u] = true;
-                        self.members.push(u);
-                    }
-                }
-            }
-            self.members[begin..].sort_unstable();
-        }
-        self.component_start.push(self.members.len());
-    }
-
-    /// Connected components as lists of node indices, in order of their smallest node.
-    pub fn components(&self) -> impl Iterator<Item = &[usize]> {
-        self.component_start.windows(2).map(|w| &self.members[w[0]..w[1]])
-    }
-
     /// Weighted degrees `sum_j w_ij`.
     pub fn weighted_degree(&self) -> &[f64] {
         &self.degree
     }
 
-    /// Closeness and betweenness, new vectors (see [`Analysis::closeness_betweenness_into`]).
-    pub fn closeness_betweenness(&self) -> (Vec<f64>, Vec<f64>) {
+    /// Closeness and betweenness with paths cut at `cutoff_m` metres, new vectors (see
+    /// [`Analysis::closeness_betweenness_into`]).
+    pub fn closeness_betweenness(&self, cutoff_m: f64) -> (Vec<f64>, Vec<f64>) {
         let n = self.nodes();
         let (mut closeness, mut betweenness) = (vec![0.0; n], vec![0.0; n]);
-        self.closeness_betweenness_into(&mut Scratch::default(), &mut closeness, &mut betweenness);
+        self.closeness_betweenness_into(cutoff_m, &mut Scratch::default(), &mut closeness, &mut betweenness);
         (closeness, betweenness)
     }
 
     /// Closeness and betweenness from one pass of Brandes' algorithm with Dijkstra on edge
-    /// lengths, into `closeness` and `betweenness` (one entry per node).
+    /// lengths, counting only the shortest paths at most `cutoff_m` metres long (Brandes 2008's
+    /// bounded-distance variant), into `closeness` and `betweenness` (one entry per node). Call
+    /// `r_i` the number of other nodes within `cutoff_m` of `i`.
     ///
-    /// - Closeness of `i` in a component of `c` nodes: `(c - 1) / sum_j dist(i, j)` over the
-    ///   nodes it reaches (1/m), with the sum floored at 0.1 m per reached node so coincident
-    ///   agents stay finite; 0 for an isolated node.
-    /// - Betweenness: the share of shortest paths between other pairs of its component that pass
-    ///   through `i` (Brandes 2001), normalised by the `(c - 1)(c - 2) / 2` pairs, so the centre
-    ///   of a star is 1; 0 in components of fewer than 3 nodes.
+    /// - Closeness of `i`: `r_i / sum_j dist(i, j)` over those nodes (1/m), with the sum floored
+    ///   at 0.1 m per node so coincident agents stay finite; 0 for a node that reaches none.
+    /// - Betweenness: the share of the shortest paths between pairs of those nodes (both within
+    ///   `cutoff_m` of each other) that pass through `i`, normalised by the `r_i (r_i - 1) / 2`
+    ///   pairs, so the centre of a small star is 1; 0 when `r_i < 2`. A pair closer than the
+    ///   interaction radius is linked directly, so only pairs between one and two radii apart
+    ///   can pass through anyone: an agent's brokerage between neighbours that cannot see each
+    ///   other.
     ///
-    /// Graphs of [`PARALLEL_NODES`] nodes or more share the sources with the process's shared
-    /// helper thread ([`crate::helper::shared`]) when it is free. Each source's dependencies
-    /// are kept apart and summed in source order, so the numbers do not depend on which thread
-    /// ran which source.
-    pub fn closeness_betweenness_into(&self, scratch: &mut Scratch, closeness: &mut [f64], betweenness: &mut [f64]) {
+    /// Dijkstra from each source stops at the cutoff, so a source costs its neighbourhood, not
+    /// the graph. Graphs of [`PARALLEL_NODES`] nodes or more share the sources with the
+    /// process's shared helper thread ([`crate::helper::shared`]) when it is free. Each source's
+    /// dependencies are kept apart and summed in source order, so the numbers do not depend on
+    /// which thread ran which source.
+    pub fn closeness_betweenness_into(
+        &self,
+        cutoff_m: f64,
+        scratch: &mut Scratch,
+        closeness: &mut [f64],
+        betweenness: &mut [f64],
+    ) {
         let next = AtomicUsize::new(0);
         let [first, second] = &mut scratch.parts;
         let parallel = self.nodes() >= PARALLEL_NODES;
-        crate::helper::join_shared(parallel, || self.paths_while(&next, first), || self.paths_while(&next, second));
+        crate::helper::join_shared(
+            parallel,
+            || self.paths_while(cutoff_m, &next, first),
+            || self.paths_while(cutoff_m, &next, second),
+        );
         self.combine_parts(&scratch.parts, &mut scratch.owner, closeness, betweenness);
     }
 
     /// Every measure but the degree, as [`Analysis::closeness_betweenness_into`],
     /// [`Analysis::eigenvector_into`], [`Analysis::power_into`] and
-    /// [`Analysis::katz_below_one_into`] give them (the same numbers), on two threads for graphs
-    /// of [`PARALLEL_NODES`] nodes or more when the shared helper is free: one computes the
-    /// eigenvector, the other power and Katz, and then both take Brandes' sources one at a time
-    /// until none is left, so the two finish together whatever the measures cost.
-    pub fn measures_into(&self, katz_alpha: f64, scratch: &mut Scratch, out: Measures<'_>) {
+    /// [`Analysis::katz_into`] give them at `reach` (the same numbers), on two threads
+    /// for graphs of [`PARALLEL_NODES`] nodes or more when the shared helper is free: one
+    /// computes the eigenvector, the other power and Katz, and then both take Brandes' sources
+    /// one at a time until none is left, so the two finish together whatever the measures cost.
+    pub fn measures_into(&self, reach: &Reach, scratch: &mut Scratch, out: Measures<'_>) {
         let next = AtomicUsize::new(0);
-        let Scratch { parts: [first, second], lanczos, component, vectors: [ones_plus, y, row2], touched, .. } =
-            scratch;
+        let Scratch { parts: [first, second], walks, vectors: [ones_plus, y, row2], touched, .. } = scratch;
         let Measures { closeness, betweenness, eigenvector, power, katz } = out;
+        let cutoff = reach.path_cutoff_m;
         let part_one = || {
-            self.eigenvector_with(lanczos, component, eigenvector);
-            self.paths_while(&next, first);
+            self.eigenvector_with(reach.walk_steps, walks, eigenvector);
+            self.paths_while(cutoff, &next, first);
         };
         let part_two = || {
             self.power_with(row2, touched, power);
-            self.katz_with(katz_alpha, ones_plus, y, katz);
-            self.paths_while(&next, second);
+            self.katz_with(reach.katz_alpha, reach.katz_steps, ones_plus, y, katz);
+            self.paths_while(cutoff, &next, second);
         };
         crate::helper::join_shared(self.nodes() >= PARALLEL_NODES, part_one, part_two);
         self.combine_parts(&scratch.parts, &mut scratch.owner, closeness, betweenness);
@@ -267,26 +243,33 @@ impl Analysis {
         for (s, &k) in owner.iter().enumerate() {
             let part = &parts[k];
             closeness[s] = part.closeness[s];
-            let row = &part.dependency[s * n..(s + 1) * n];
-            betweenness[..n].iter_mut().zip(row).for_each(|(b, d)| *b += d);
+            let (from, to) = part.range[s];
+            for &(w, d) in &part.dependency[from..to] {
+                betweenness[w] += d;
+            }
         }
         for (v, b) in betweenness[..n].iter_mut().enumerate() {
-            let c = self.component_size[v] as f64;
+            let r = parts[owner[v]].reach[v] as f64;
             // Each unordered pair was counted from both ends.
-            *b = if c >= 3.0 { *b / 2.0 / ((c - 1.0) * (c - 2.0) / 2.0) } else { 0.0 };
+            *b = if r >= 2.0 { *b / 2.0 / (r * (r - 1.0) / 2.0) } else { 0.0 };
         }
     }
 
-    /// Runs Brandes' algorithm from the sources `next` hands out (one at a time, until every
-    /// node has been one) into `part`: each source's closeness and every node's dependency on it.
-    fn paths_while(&self, next: &AtomicUsize, part: &mut Part) {
+    /// Runs Brandes' algorithm with paths cut at `cutoff_m` from the sources `next` hands out
+    /// (one at a time, until every node has been one) into `part`: each source's closeness and
+    /// reach, and the dependency on it of every node it reaches.
+    fn paths_while(&self, cutoff_m: f64, next: &AtomicUsize, part: &mut Part) {
         let n = self.nodes();
-        let Part { paths, sources, closeness, dependency } = part;
+        let Part { paths, sources, closeness, reach, dependency, range } = part;
         sources.clear();
         // Room for every source: how many this part gets varies from step to step.
         sources.reserve(n);
         closeness.resize(n, 0.0);
-        dependency.resize(n * n, 0.0);
+        reach.resize(n, 0);
+        range.resize(n, (0, 0));
+        dependency.clear();
+        // Room for a dependency of every node on every source, so a part never grows mid-step.
+        dependency.reserve(n * n);
         paths.reset(n, self.target.len());
         loop {
             // Relaxed: the counter only hands out distinct indices; the join orders the results.
@@ -295,67 +278,58 @@ impl Analysis {
                 break;
             }
             sources.push(s);
-            let row = &mut dependency[s * n..(s + 1) * n];
-            row.fill(0.0);
-            closeness[s] = 0.0;
-            if self.component_size[s] < 2 {
-                continue;
+            (closeness[s], reach[s]) = (0.0, 0);
+            let from = dependency.len();
+            if !self.edges(s).is_empty() {
+                paths.run(self, s, cutoff_m);
+                let reached = paths.order.len() - 1;
+                let total: f64 = paths.order.iter().map(|&v| paths.dist[v]).sum();
+                (closeness[s], reach[s]) = (reached as f64 / total.max(0.1 * reached as f64), reached);
+                paths.accumulate(self, s, dependency);
             }
-            paths.run(self, s);
-            let reached = paths.order.len() - 1;
-            let total: f64 = paths.order.iter().map(|&v| paths.dist[v]).sum();
-            closeness[s] = reached as f64 / total.max(0.1 * reached as f64);
-            paths.accumulate(self, s, row);
+            range[s] = (from, dependency.len());
         }
     }
 
-    /// Eigenvector centrality, a new vector (see [`Analysis::eigenvector_into`]).
-    pub fn eigenvector(&self) -> Vec<f64> {
+    /// Local eigenvector centrality, a new vector (see [`Analysis::eigenvector_into`]).
+    pub fn eigenvector(&self, walk_steps: usize) -> Vec<f64> {
         let mut out = vec![0.0; self.nodes()];
-        self.eigenvector_into(&mut Scratch::default(), &mut out);
+        self.eigenvector_into(walk_steps, &mut Scratch::default(), &mut out);
         out
     }
 
-    /// Eigenvector centrality per component into `out`: the principal eigenvector of the tie
-    /// strengths `W`, scaled so the component's most central node is 1; 0 for an isolated node.
+    /// Local eigenvector centrality into `out`: `x = W^k 1` for `k = walk_steps`, the tie
+    /// strengths of every walk of `k` steps from the node (the power iteration towards the
+    /// principal eigenvector of `W`, stopped after `k` steps), divided by the largest `x` among
+    /// the node and its neighbours, so a node at least as central as everyone it is linked to
+    /// is 1; 0 for an isolated node.
     ///
-    /// Solved per component by Lanczos with full reorthogonalisation ([`principal_eigenvector`]),
-    /// which converges to a residual tolerance and is exact once its Krylov space spans the
-    /// component. A fixed number of power iterations is not enough: on a lane whose ties weaken
-    /// slowly the two largest eigenvalues are `O(1 / n^2)` apart, and 300 iterations left errors
-    /// of 0.1 at 40 vehicles.
-    pub fn eigenvector_into(&self, scratch: &mut Scratch, out: &mut [f64]) {
-        self.eigenvector_with(&mut scratch.lanczos, &mut scratch.component, out);
+    /// Why stopped: the converged eigenvector is a property of the whole connected scene. On a
+    /// lane of ties the two largest eigenvalues are `O(1 / n^2)` apart, so it takes the whole
+    /// lane (and a Krylov solver) to find, and a vehicle's value then depends on traffic a
+    /// kilometre away. After `k` steps a node's value depends on the nodes within `k + 1` links
+    /// of it, and costs `k + 1` passes over the edges.
+    pub fn eigenvector_into(&self, walk_steps: usize, scratch: &mut Scratch, out: &mut [f64]) {
+        self.eigenvector_with(walk_steps, &mut scratch.walks, out);
     }
 
     /// [`Analysis::eigenvector_into`] with its own buffers.
-    fn eigenvector_with(&self, lanczos: &mut Lanczos, rows: &mut ComponentRows, out: &mut [f64]) {
+    fn eigenvector_with(&self, walk_steps: usize, walks: &mut [Vec<f64>; 2], out: &mut [f64]) {
         let n = self.nodes();
-        out[..n].fill(0.0);
-        let ComponentRows { local, start, arcs } = rows;
-        local.clear();
-        local.resize(n, usize::MAX);
-        for c in self.components().filter(|c| c.len() > 1) {
-            for (k, &v) in c.iter().enumerate() {
-                local[v] = k;
+        let [x, y] = walks;
+        x.clear();
+        x.resize(n, 1.0);
+        y.clear();
+        y.resize(n, 0.0);
+        for _ in 0..walk_steps {
+            for (v, y) in y.iter_mut().enumerate() {
+                *y = self.edges(v).map(|e| self.weight[e] * x[self.target[e]]).sum();
             }
-            start.clear();
-            arcs.clear();
-            arcs.reserve(self.target.len());
-            for &v in c {
-                start.push(arcs.len());
-                arcs.extend(self.edges(v).map(|e| (local[self.target[e]], self.weight[e])));
-            }
-            start.push(arcs.len());
-            let product = |x: &[f64], y: &mut [f64]| {
-                for (k, y) in y.iter_mut().enumerate() {
-                    *y = arcs[start[k]..start[k + 1]].iter().map(|&(u, w)| w * x[u]).sum();
-                }
-            };
-            let x = principal_eigenvector(c.len(), product, lanczos);
-            for (k, &v) in c.iter().enumerate() {
-                out[v] = x[k];
-            }
+            std::mem::swap(x, y);
+        }
+        for (v, out) in out[..n].iter_mut().enumerate() {
+            let most = self.edges(v).map(|e| x[self.target[e]]).fold(x[v], f64::max);
+            *out = if self.edges(v).is_empty() || most <= 0.0 { 0.0 } else { x[v] / most };
         }
     }
 
@@ -366,67 +340,29 @@ impl Analysis {
         }
     }
 
-    /// The largest eigenvalue of the normalised adjacency (1 for any graph with an edge, 0
-    /// without), by power iteration.
-    pub fn normalised_lambda_max(&self) -> f64 {
-        if self.target.is_empty() {
-            return 0.0;
-        }
-        let mut x = vec![1.0; self.nodes()];
-        let mut y = vec![0.0; self.nodes()];
-        let mut lambda = 0.0;
-        for _ in 0..MAX_ITERATIONS {
-            self.normalised_product(&x, &mut y);
-            let norm = y.iter().map(|v| v * v).sum::<f64>().sqrt();
-            let xnorm = x.iter().map(|v| v * v).sum::<f64>().sqrt();
-            if norm == 0.0 {
-                return 0.0;
-            }
-            let next = norm / xnorm;
-            x.iter_mut().zip(&y).for_each(|(x, y)| *x = y / norm);
-            if (next - lambda).abs() < TOLERANCE {
-                return next;
-            }
-            lambda = next;
-        }
-        lambda
-    }
-
-    /// Katz centrality on the normalised adjacency `A`: `x = sum_{k >= 1} alpha^k A^k 1`, by the
-    /// fixed point `x = alpha A (1 + x)`.
-    ///
-    /// # Errors
-    /// [`CentralityError::KatzDiverges`] when `alpha >= 1 / lambda_max(A)`, where the series has
-    /// no limit.
-    pub fn katz(&self, alpha: f64) -> Result<Vec<f64>, CentralityError> {
-        let lambda = self.normalised_lambda_max();
-        if lambda > 0.0 && alpha * lambda >= 1.0 - 1e-12 {
-            return Err(CentralityError::KatzDiverges { alpha, limit: 1.0 / lambda });
-        }
-        Ok(self.katz_below_one(alpha))
-    }
-
-    /// Katz centrality for an `alpha` in [0, 1), a new vector (see
-    /// [`Analysis::katz_below_one_into`]).
-    pub fn katz_below_one(&self, alpha: f64) -> Vec<f64> {
+    /// Katz centrality cut after `steps` steps, a new vector (see [`Analysis::katz_into`]).
+    pub fn katz(&self, alpha: f64, steps: usize) -> Vec<f64> {
         let mut out = vec![0.0; self.nodes()];
-        self.katz_below_one_into(alpha, &mut Scratch::default(), &mut out);
+        self.katz_into(alpha, steps, &mut Scratch::default(), &mut out);
         out
     }
 
-    /// Katz centrality for an `alpha` in [0, 1) into `out`: the normalised adjacency's
-    /// lambda_max is at most 1, so such an alpha always converges and needs no eigenvalue
-    /// estimate (which costs more than the centrality itself).
+    /// Katz centrality on the normalised adjacency `A`, cut after `steps` steps, into `out`:
+    /// `x = sum_{k=1}^{steps} alpha^k A^k 1`, by `steps` rounds of `x <- alpha A (1 + x)` from
+    /// `x = 0`. `A`'s eigenvalues are in [-1, 1], so for `alpha` in [0, 1) the terms left out
+    /// weigh at most `alpha^(steps + 1) / (1 - alpha)` (at 0.5 and 8 steps, 0.004 against a
+    /// first term of up to 0.5); the cut makes a node's value depend on its `steps`-link
+    /// neighbourhood only.
     ///
     /// # Panics
     /// In debug builds, when `alpha` is outside [0, 1).
-    pub fn katz_below_one_into(&self, alpha: f64, scratch: &mut Scratch, out: &mut [f64]) {
+    pub fn katz_into(&self, alpha: f64, steps: usize, scratch: &mut Scratch, out: &mut [f64]) {
         let [ones_plus, y, _] = &mut scratch.vectors;
-        self.katz_with(alpha, ones_plus, y, out);
+        self.katz_with(alpha, steps, ones_plus, y, out);
     }
 
-    /// [`Analysis::katz_below_one_into`] with its own buffers.
-    fn katz_with(&self, alpha: f64, ones_plus: &mut Vec<f64>, y: &mut Vec<f64>, out: &mut [f64]) {
+    /// [`Analysis::katz_into`] with its own buffers.
+    fn katz_with(&self, alpha: f64, steps: usize, ones_plus: &mut Vec<f64>, y: &mut Vec<f64>, out: &mut [f64]) {
         debug_assert!((0.0..1.0).contains(&alpha), "alpha {alpha} must be in [0, 1)");
         let n = self.nodes();
         let x = &mut out[..n];
@@ -434,18 +370,10 @@ impl Analysis {
         ones_plus.resize(n, 0.0);
         y.resize(n, 0.0);
         let (ones_plus, y) = (&mut ones_plus[..n], &mut y[..n]);
-        for _ in 0..MAX_ITERATIONS {
+        for _ in 0..steps {
             ones_plus.iter_mut().zip(x.iter()).for_each(|(o, x)| *o = 1.0 + x);
             self.normalised_product(ones_plus, y);
-            let mut change = 0.0f64;
-            for (x, y) in x.iter_mut().zip(y.iter()) {
-                let next = alpha * y;
-                change = change.max((next - *x).abs());
-                *x = next;
-            }
-            if change < TOLERANCE {
-                break;
-            }
+            x.iter_mut().zip(y.iter()).for_each(|(x, y)| *x = alpha * y);
         }
     }
 
@@ -508,7 +436,8 @@ const PARALLEL_NODES: usize = 48;
 const TIE_M: f64 = 1e-9;
 
 /// The buffers of Brandes' algorithm from one source, sized once per graph and reused for every
-/// source: Dijkstra's distances, path counts and predecessors, then the dependencies.
+/// source: Dijkstra's distances, path counts and predecessors, then the dependencies. Only the
+/// nodes a source reaches are touched, and only they are reset for the next source.
 #[derive(Debug, Clone, Default)]
 struct ShortestPaths {
     dist: Vec<f64>,
@@ -526,29 +455,31 @@ struct ShortestPaths {
 }
 
 impl ShortestPaths {
-    /// Sizes the buffers for a graph of `nodes` nodes and `arcs` directed edges.
+    /// Sizes and clears the buffers for a graph of `nodes` nodes and `arcs` directed edges.
     fn reset(&mut self, nodes: usize, arcs: usize) {
-        self.dist.resize(nodes, f64::INFINITY);
-        self.sigma.resize(nodes, 0.0);
-        self.delta.resize(nodes, 0.0);
+        for (buffer, empty) in [(&mut self.dist, f64::INFINITY), (&mut self.sigma, 0.0), (&mut self.delta, 0.0)] {
+            buffer.clear();
+            buffer.resize(nodes, empty);
+        }
+        self.settled.clear();
         self.settled.resize(nodes, false);
         self.preds.resize(arcs, 0);
+        self.pred_count.clear();
         self.pred_count.resize(nodes, 0);
         self.order.clear();
         self.order.reserve(nodes);
         self.heap.reset(nodes);
     }
 
-    /// Dijkstra from `s` on the edge lengths of `a`, counting shortest paths and keeping
-    /// predecessors; nodes settle in the order of (distance, index).
-    fn run(&mut self, a: &Analysis, s: usize) {
+    /// Dijkstra from `s` on the edge lengths of `a`, up to `cutoff_m` metres, counting shortest
+    /// paths and keeping predecessors; nodes settle in the order of (distance, index). A node
+    /// farther than the cutoff is never given a distance, so every node touched is settled.
+    fn run(&mut self, a: &Analysis, s: usize, cutoff_m: f64) {
         let Self { dist, sigma, delta, settled, preds, pred_count, order, heap } = self;
         let (start, target, length) = (&a.start[..], &a.target[..], &a.length[..]);
-        dist.fill(f64::INFINITY);
-        sigma.fill(0.0);
-        delta.fill(0.0);
-        settled.fill(false);
-        pred_count.fill(0);
+        for &v in order.iter() {
+            (dist[v], sigma[v], delta[v], settled[v], pred_count[v]) = (f64::INFINITY, 0.0, 0.0, false, 0);
+        }
         order.clear();
         dist[s] = 0.0;
         sigma[s] = 1.0;
@@ -560,6 +491,9 @@ impl ShortestPaths {
             let row = start[v]..start[v + 1];
             for (&u, &len) in target[row.clone()].iter().zip(&length[row]) {
                 let nd = d + len;
+                if nd > cutoff_m {
+                    continue;
+                }
                 let du = dist[u];
                 // A settled node is at most `d` away, so it is never shortened, and the tie
                 // branch skips it (only a zero-length edge could tie it).
@@ -578,9 +512,9 @@ impl ShortestPaths {
         }
     }
 
-    /// Adds every node's dependency on the source `s` (Brandes' back-propagation, from the
-    /// farthest settled node in) to `betweenness`.
-    fn accumulate(&mut self, a: &Analysis, s: usize, betweenness: &mut [f64]) {
+    /// Appends every reached node's dependency on the source `s` (Brandes' back-propagation,
+    /// from the farthest settled node in) to `dependency`, as (node, dependency).
+    fn accumulate(&mut self, a: &Analysis, s: usize, dependency: &mut Vec<(usize, f64)>) {
         let Self { sigma, delta, preds, pred_count, order, .. } = self;
         for &w in order.iter().rev() {
             let first = a.start[w];
@@ -589,7 +523,7 @@ impl ShortestPaths {
                 delta[v] += sigma[v] / paths * beyond;
             }
             if w != s {
-                betweenness[w] += delta[w];
+                dependency.push((w, delta[w]));
             }
         }
     }
@@ -682,188 +616,6 @@ impl NodeHeap {
     }
 }
 
-/// The principal eigenvector of a symmetric `n x n` matrix with non-negative entries whose
-/// graph is connected (its Perron vector, unique and positive), given as the product
-/// `product(x, y)`: `y = W x`. Scaled so its largest entry is 1; in `lz`'s buffers.
-///
-/// Lanczos from the uniform vector (which overlaps the Perron vector, as every positive vector
-/// does), reorthogonalised twice against every earlier basis vector so the basis stays
-/// orthonormal in floating point. After each step the tridiagonal `T` of the basis gives the
-/// Ritz value `theta` (its largest eigenvalue, by multisection on Sturm counts) and its Ritz
-/// vector `s` (by the three-term recurrence run from the last row up, the direction in which it
-/// is stable for an extreme eigenvalue); the residual `||W x - theta x||` of `x = Q s` is
-/// `beta |s_last|`. It stops when that residual is below [`EIGEN_TOLERANCE`] times `theta`, or
-/// when the Krylov space is invariant (`beta` vanishes), at the latest after `n` steps, where
-/// the space is the whole component and the answer exact. The residual is tested every
-/// [`CHECK_EVERY`] steps.
-fn principal_eigenvector(n: usize, product: impl Fn(&[f64], &mut [f64]), lz: &mut Lanczos) -> &[f64] {
-    let Lanczos { basis, alpha, beta, w, ritz, x } = lz;
-    basis.clear();
-    // Room for every step the component can take, so the steps never reallocate.
-    basis.reserve(n * n);
-    alpha.clear();
-    alpha.reserve(n);
-    beta.clear();
-    beta.reserve(n);
-    ritz.reserve(n);
-    w.clear();
-    w.resize(n, 0.0);
-    basis.extend(std::iter::repeat_n(1.0 / (n as f64).sqrt(), n));
-    ritz.clear();
-    ritz.push(1.0);
-    for j in 0..n {
-        product(&basis[j * n..(j + 1) * n], w);
-        alpha.push(dot(w, &basis[j * n..(j + 1) * n]));
-        for _ in 0..2 {
-            for i in 0..=j {
-                let q = &basis[i * n..(i + 1) * n];
-                let c = dot(w, q);
-                w.iter_mut().zip(q).for_each(|(w, q)| *w -= c * q);
-            }
-        }
-        let b = dot(w, w).sqrt();
-        let scale = alpha.iter().chain(beta.iter()).fold(0.0f64, |m, v| m.max(v.abs()));
-        let invariant = b <= f64::EPSILON * scale;
-        if j + 1 == n || invariant || j % CHECK_EVERY == CHECK_EVERY - 1 {
-            let theta = largest_eigenvalue(alpha, beta);
-            ritz_vector(alpha, beta, theta, ritz);
-            let residual = b * ritz[j].abs();
-            if j + 1 == n || invariant || residual <= EIGEN_TOLERANCE * scale.max(theta.abs()) {
-                break;
-            }
-        }
-        beta.push(b);
-        basis.extend(w.iter().map(|w| w / b));
-    }
-    x.clear();
-    x.resize(n, 0.0);
-    for (i, s) in ritz.iter().enumerate() {
-        x.iter_mut().zip(&basis[i * n..(i + 1) * n]).for_each(|(x, q)| *x += s * q);
-    }
-    // The Perron vector has one sign; rounding may leave entries near zero on the other side.
-    let sign = if x.iter().sum::<f64>() < 0.0 { -1.0 } else { 1.0 };
-    x.iter_mut().for_each(|v| *v = (*v * sign).max(0.0));
-    let max = x.iter().copied().fold(0.0, f64::max);
-    if max > 0.0 {
-        x.iter_mut().for_each(|v| *v /= max);
-    }
-    x
-}
-
-/// One component's tie strengths as compressed rows in the component's own numbering (its
-/// nodes ascending), so the eigenvector's products read one array.
-#[derive(Debug, Clone, Default)]
-struct ComponentRows {
-    /// Each node's index inside its component.
-    local: Vec<usize>,
-    /// Row `k` is `arcs[start[k]..start[k + 1]]`: each neighbour's index in the component and
-    /// the tie strength, in the adjacency's neighbour order.
-    start: Vec<usize>,
-    arcs: Vec<(usize, f64)>,
-}
-
-/// The buffers of [`principal_eigenvector`]: the Krylov basis (`[steps, n]`), the tridiagonal's
-/// diagonal and off-diagonal, the next direction, the Ritz vector and the answer.
-#[derive(Debug, Clone, Default)]
-struct Lanczos {
-    basis: Vec<f64>,
-    alpha: Vec<f64>,
-    beta: Vec<f64>,
-    w: Vec<f64>,
-    ritz: Vec<f64>,
-    x: Vec<f64>,
-}
-
-/// Lanczos steps between two convergence tests: a test (the Ritz value by bisection) costs more
-/// than a step, and a few steps past convergence only make the answer more exact.
-const CHECK_EVERY: usize = 4;
-
-/// Relative residual at which the principal eigenvector is taken as converged: the eigenvector's
-/// error is about the residual over the spectral gap, far below the f32 the features keep.
-const EIGEN_TOLERANCE: f64 = 1e-13;
-
-/// `a . b`, in four interleaved partial sums so the compiler can use vector lanes.
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut lanes = [0.0f64; 4];
-    let (a4, b4) = (a.chunks_exact(4), b.chunks_exact(4));
-    let tail: f64 = a4.remainder().iter().zip(b4.remainder()).map(|(a, b)| a * b).sum();
-    for (a, b) in a4.zip(b4) {
-        for k in 0..4 {
-            lanes[k] += a[k] * b[k];
-        }
-    }
-    (lanes[0] + lanes[1]) + (lanes[2] + lanes[3]) + tail
-}
-
-/// Shifts tried at once by [`largest_eigenvalue`]: each pass over the tridiagonal cuts the
-/// interval into nine, and the eight shifts' recurrences run side by side in vector lanes.
-const SHIFTS: usize = 8;
-
-/// For each shift `x[i]`, how many eigenvalues of the symmetric tridiagonal (diagonal `alpha`,
-/// off-diagonal `beta`) are below it: the negative pivots of the LDL^T factorisation of
-/// `T - x I` (Sturm).
-fn eigenvalues_below(alpha: &[f64], beta: &[f64], x: &[f64; SHIFTS]) -> [usize; SHIFTS] {
-    let mut count = [0; SHIFTS];
-    let mut d = [1.0f64; SHIFTS];
-    for (k, a) in alpha.iter().enumerate() {
-        let b2 = if k == 0 { 0.0 } else { beta[k - 1] * beta[k - 1] };
-        for ((d, c), x) in d.iter_mut().zip(&mut count).zip(x) {
-            let pivot = a - x - b2 / *d;
-            *d = if pivot == 0.0 { f64::MIN_POSITIVE } else { pivot };
-            *c += usize::from(*d < 0.0);
-        }
-    }
-    count
-}
-
-/// The largest eigenvalue of the symmetric tridiagonal, by multisection ([`SHIFTS`] Sturm
-/// counts a pass) inside its Gershgorin interval, to the resolution of f64.
-fn largest_eigenvalue(alpha: &[f64], beta: &[f64]) -> f64 {
-    let off = |k: usize| beta.get(k).map_or(0.0, |b| b.abs()) + if k > 0 { beta[k - 1].abs() } else { 0.0 };
-    let mut lo = (0..alpha.len()).map(|k| alpha[k] - off(k)).fold(f64::INFINITY, f64::min);
-    let mut hi = (0..alpha.len()).map(|k| alpha[k] + off(k)).fold(f64::NEG_INFINITY, f64::max);
-    let all = alpha.len();
-    while hi - lo > 2.0 * f64::EPSILON * hi.abs().max(lo.abs()) + f64::MIN_POSITIVE {
-        let step = (hi - lo) / (SHIFTS + 1) as f64;
-        let x: [f64; SHIFTS] = std::array::from_fn(|i| lo + step * (i + 1) as f64);
-        // The largest eigenvalue is below the first shift that has every eigenvalue below it.
-        let (below, above) = match eigenvalues_below(alpha, beta, &x).iter().position(|&c| c == all) {
-            Some(0) => (lo, x[0]),
-            Some(i) => (x[i - 1], x[i]),
-            None => (x[SHIFTS - 1], hi),
-        };
-        if below <= lo && above >= hi {
-            break;
-        }
-        (lo, hi) = (below.max(lo), above.min(hi));
-    }
-    0.5 * (lo + hi)
-}
-
-/// The unit eigenvector of the symmetric tridiagonal for its eigenvalue `theta`, from the last
-/// row up: `s_last = 1`, then each row `beta_{k-1} s_{k-1} + alpha_k s_k + beta_k s_{k+1} =
-/// theta s_k` gives `s_{k-1}`. Rescaled as it grows so it cannot overflow. Into `s`.
-fn ritz_vector(alpha: &[f64], beta: &[f64], theta: f64, s: &mut Vec<f64>) {
-    let m = alpha.len();
-    s.clear();
-    s.resize(m, 0.0);
-    s[m - 1] = 1.0;
-    for k in (1..m).rev() {
-        let next = if k + 1 < m { beta[k] * s[k + 1] } else { 0.0 };
-        s[k - 1] = ((theta - alpha[k]) * s[k] - next) / beta[k - 1];
-        if s[k - 1].abs() > 1e150 {
-            s.iter_mut().for_each(|v| *v *= 1e-150);
-        }
-    }
-    let norm = dot(s, s).sqrt();
-    s.iter_mut().for_each(|v| *v /= norm);
-}
-
-/// Iterations of the power methods at most, and their tolerance on the max-norm change of the
-/// normalised vector (results are stored as f32, whose resolution is about 1e-7).
-const MAX_ITERATIONS: usize = 300;
-const TOLERANCE: f64 = 1e-8;
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -883,17 +635,21 @@ mod tests {
         (a - b).abs() < 1e-6
     }
 
+    /// No cutoff: the measures of the whole graph.
+    const UNBOUNDED: f64 = f64::INFINITY;
+
     /// A star, centre 0 and leaves 1..=3 at 1 m: the centre lies on all 3 leaf-to-leaf paths
     /// (betweenness 3 / 3 = 1); its closeness is 3 / (1 + 1 + 1) = 1, a leaf's 3 / (1 + 2 + 2)
-    /// = 0.6. The principal eigenvector of a star is (sqrt 3, 1, 1, 1): leaves 1 / sqrt 3.
+    /// = 0.6. Walks of 3 steps: `W^3 1` is 9 at the centre and 3 at a leaf, so a leaf is 1/3
+    /// of its most central neighbour.
     #[test]
     fn a_star_has_the_textbook_centralities() {
         let g = graph(4, &[(0, 1, 1.0), (0, 2, 1.0), (0, 3, 1.0)]);
-        let (c, b) = Analysis::new(&g).closeness_betweenness();
+        let (c, b) = Analysis::new(&g).closeness_betweenness(UNBOUNDED);
         assert!(close(b[0], 1.0) && close(b[1], 0.0), "{b:?}");
         assert!(close(c[0], 1.0) && close(c[1], 0.6), "{c:?}");
-        let e = Analysis::new(&g).eigenvector();
-        assert!(close(e[0], 1.0) && (e[1] - 1.0 / 3f64.sqrt()).abs() < 1e-6, "{e:?}");
+        let e = Analysis::new(&g).eigenvector(3);
+        assert!(close(e[0], 1.0) && close(e[1], 1.0 / 3.0), "{e:?}");
     }
 
     /// A path a - b - c with edges of 1 m and 2 m: b lies on the only a-c path (betweenness 1);
@@ -901,9 +657,39 @@ mod tests {
     #[test]
     fn a_path_has_the_textbook_centralities() {
         let g = graph(3, &[(0, 1, 1.0), (1, 2, 2.0)]);
-        let (c, b) = Analysis::new(&g).closeness_betweenness();
+        let (c, b) = Analysis::new(&g).closeness_betweenness(UNBOUNDED);
         assert!(close(b[1], 1.0) && close(b[0], 0.0) && close(b[2], 0.0), "{b:?}");
         assert!(close(c[0], 0.5) && close(c[1], 2.0 / 3.0) && close(c[2], 0.4), "{c:?}");
+    }
+
+    /// A lane of 5 nodes 20 m apart, paths cut at 60 m. The middle node reaches the other 4
+    /// (6 pairs) and lies on the paths of (0, 3), (1, 3) and (1, 4); (0, 4) is 80 m apart and not
+    /// counted: 3 / 6 = 0.5, where the whole graph gives 4 / 6. The first node reaches 3 nodes
+    /// at 20, 40 and 60 m: closeness 3 / 120.
+    #[test]
+    fn paths_beyond_the_cutoff_are_not_counted() {
+        let g = graph(5, &[(0, 1, 20.0), (1, 2, 20.0), (2, 3, 20.0), (3, 4, 20.0)]);
+        let (c, b) = Analysis::new(&g).closeness_betweenness(60.0);
+        assert!(close(b[2], 0.5) && close(c[0], 3.0 / 120.0), "{b:?} {c:?}");
+        let (c, b) = Analysis::new(&g).closeness_betweenness(UNBOUNDED);
+        assert!(close(b[2], 4.0 / 6.0) && close(c[0], 4.0 / 200.0), "{b:?} {c:?}");
+    }
+
+    /// The measures are local: the first vehicles of a lane (20 m apart, linked to the next
+    /// only) keep their closeness, betweenness and eigenvector measure, bit for bit, however far
+    /// the lane goes on behind the cutoff and the walks.
+    #[test]
+    fn far_traffic_does_not_change_an_agents_centralities() {
+        let lane = |n: usize| {
+            let edges: Vec<(usize, usize, f64)> = (0..n - 1).map(|k| (k, k + 1, 20.0)).collect();
+            let a = Analysis::new(&graph(n, &edges));
+            let (c, b) = a.closeness_betweenness(60.0);
+            (c, b, a.eigenvector(3))
+        };
+        let (short, long) = (lane(10), lane(60));
+        for k in 0..2 {
+            assert_eq!((short.0[k], short.1[k], short.2[k]), (long.0[k], long.1[k], long.2[k]), "node {k}");
+        }
     }
 
     /// Two equal shortest paths 0-1-3 and 0-2-3 share the pair (0, 3): nodes 1 and 2 each carry
@@ -911,18 +697,18 @@ mod tests {
     #[test]
     fn equal_shortest_paths_share_betweenness() {
         let g = graph(4, &[(0, 1, 1.0), (0, 2, 1.0), (1, 3, 1.0), (2, 3, 1.0)]);
-        let (_, b) = Analysis::new(&g).closeness_betweenness();
+        let (_, b) = Analysis::new(&g).closeness_betweenness(UNBOUNDED);
         assert!(close(b[1], 1.0 / 6.0) && close(b[2], 1.0 / 6.0), "{b:?}");
     }
 
     #[test]
     fn an_isolated_node_has_zero_everywhere() {
         let g = graph(1, &[]);
-        let (c, b) = Analysis::new(&g).closeness_betweenness();
+        let (c, b) = Analysis::new(&g).closeness_betweenness(60.0);
         assert_eq!((c[0], b[0]), (0.0, 0.0));
-        assert_eq!(Analysis::new(&g).eigenvector()[0], 0.0);
+        assert_eq!(Analysis::new(&g).eigenvector(3)[0], 0.0);
         assert_eq!(Analysis::new(&g).power()[0], 0.0);
-        assert_eq!(Analysis::new(&g).katz(0.5).unwrap()[0], 0.0);
+        assert_eq!(Analysis::new(&g).katz(0.5, 8)[0], 0.0);
     }
 
     /// Two nodes: A = [[0, 1], [1, 0]], so A^2 = A^4 = I and A^3 = A; power = 1/2 + 1/24 =
@@ -934,129 +720,14 @@ mod tests {
         assert!((p[0] - (1f64.cosh() - 1.0)).abs() < 0.01);
     }
 
-    /// Katz on a pair with alpha 0.5: x = alpha A (1 + x) gives x = 0.5 (1 + x), so x = 1.
-    /// lambda_max of the normalised adjacency is 1, so alpha = 1 and beyond are refused.
+    /// Katz on a pair with alpha 0.5: A = [[0, 1], [1, 0]] sends 1 to 1, so the series is
+    /// `sum_{k=1}^{steps} 0.5^k`: 0.5, 0.75, then 1 - 0.5^8 after 8 steps.
     #[test]
-    fn katz_converges_below_one_over_lambda_max_and_refuses_beyond() {
-        let g = graph(2, &[(0, 1, 5.0)]);
-        let x = Analysis::new(&g).katz(0.5).unwrap();
-        assert!(close(x[0], 1.0) && close(x[1], 1.0), "{x:?}");
-        assert!(close(Analysis::new(&g).normalised_lambda_max(), 1.0));
-        for alpha in [1.0, 1.5] {
-            assert!(matches!(Analysis::new(&g).katz(alpha), Err(CentralityError::KatzDiverges { .. })));
-        }
-    }
-
-    /// The tridiagonal of zeros and ones has the eigenvalues `2 cos(k pi / (m + 1))`; the
-    /// multisection finds the largest to a few ulps, at every size from one to a hundred.
-    #[test]
-    fn the_largest_eigenvalue_of_a_tridiagonal_is_found_to_the_last_bits() {
-        for m in 1..=100usize {
-            let (alpha, beta) = (vec![0.0; m], vec![1.0; m.saturating_sub(1)]);
-            let exact = 2.0 * (std::f64::consts::PI / (m + 1) as f64).cos();
-            let found = largest_eigenvalue(&alpha, &beta);
-            assert!(
-                (found - exact).abs() <= 8.0 * f64::EPSILON * exact.abs().max(1.0),
-                "m {m}: {found} against {exact}"
-            );
-        }
-        // A shifted diagonal and off-diagonals of either sign.
-        let (alpha, beta) = ([3.0, 3.0, 3.0], [-1.0, 1.0]);
-        assert!((largest_eigenvalue(&alpha, &beta) - (3.0 + 2f64.sqrt())).abs() < 1e-14);
-    }
-
-    /// A uniform path of `n` nodes has the closed-form principal eigenvector
-    /// `x_k = sin(pi k / (n + 1))`, k = 1..n, with the gap between its two largest eigenvalues
-    /// shrinking as `1 / n^2`: at n = 60 a fixed 300 power iterations stop far from it.
-    #[test]
-    fn a_long_uniform_path_has_the_closed_form_eigenvector() {
-        for n in [40usize, 60, 120] {
-            let edges: Vec<(usize, usize, f64)> = (0..n - 1).map(|k| (k, k + 1, 20.0)).collect();
-            let mut g = graph(n, &edges);
-            g.edge_weights_mut().for_each(|l| l.weight = 1.0 / 3.0);
-            let e = Analysis::new(&g).eigenvector();
-            let peak = (1..=n).map(|k| (std::f64::consts::PI * k as f64 / (n + 1) as f64).sin()).fold(0.0, f64::max);
-            for (k, x) in e.iter().enumerate() {
-                let exact = (std::f64::consts::PI * (k + 1) as f64 / (n + 1) as f64).sin() / peak;
-                assert!((x - exact).abs() < 1e-6, "n {n}, node {k}: {x} against {exact}");
-            }
-        }
-    }
-
-    /// The dominant eigenvector of a dense symmetric matrix by cyclic Jacobi rotations: an
-    /// independent method (no Krylov space, no power iteration) to check against.
-    fn jacobi_principal(mut a: Vec<Vec<f64>>) -> Vec<f64> {
-        let n = a.len();
-        let mut v: Vec<Vec<f64>> = (0..n).map(|i| (0..n).map(|j| f64::from(u8::from(i == j))).collect()).collect();
-        for _ in 0..100 {
-            let off: f64 = (0..n)
-                .flat_map(|i| (0..n).filter(move |&j| j != i).map(move |j| (i, j)))
-                .map(|(i, j)| a[i][j] * a[i][j])
-                .sum();
-            if off < 1e-28 {
-                break;
-            }
-            for p in 0..n {
-                for q in p + 1..n {
-                    if a[p][q].abs() < 1e-300 {
-                        continue;
-                    }
-                    let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-                    let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                    let t = if theta == 0.0 { 1.0 } else { t };
-                    let (c, s) = (1.0 / (t * t + 1.0).sqrt(), t / (t * t + 1.0).sqrt());
-                    for row in a.iter_mut() {
-                        let (akp, akq) = (row[p], row[q]);
-                        row[p] = c * akp - s * akq;
-                        row[q] = s * akp + c * akq;
-                    }
-                    let (top, bottom) = a.split_at_mut(q);
-                    for (apk, aqk) in top[p].iter_mut().zip(bottom[0].iter_mut()) {
-                        let (x, y) = (*apk, *aqk);
-                        *apk = c * x - s * y;
-                        *aqk = s * x + c * y;
-                    }
-                    for row in v.iter_mut() {
-                        let (vp, vq) = (row[p], row[q]);
-                        row[p] = c * vp - s * vq;
-                        row[q] = s * vp + c * vq;
-                    }
-                }
-            }
-        }
-        let top = (0..n).max_by(|&i, &j| a[i][i].total_cmp(&a[j][j])).unwrap_or(0);
-        let x: Vec<f64> = v.iter().map(|row| row[top].abs()).collect();
-        let max = x.iter().copied().fold(0.0, f64::max);
-        x.into_iter().map(|x| x / max).collect()
-    }
-
-    /// The case found by an independent implementation: one lane of `n` vehicles at
-    /// `s_k = 20 k + 0.002 k^2` m, ties weakening along it. A fixed 300 power iterations were
-    /// 0.10 off at n = 40 and 0.24 at n = 60.
-    #[test]
-    fn a_lane_with_weakening_ties_matches_an_independent_eigensolver() {
-        for n in [40usize, 60] {
-            let s: Vec<f64> = (0..n).map(|k| 20.0 * k as f64 + 0.002 * (k * k) as f64).collect();
-            let mut g = SceneGraph::new_undirected();
-            let mut dense = vec![vec![0.0; n]; n];
-            for _ in 0..n {
-                g.add_node(());
-            }
-            for a in 0..n {
-                for b in a + 1..n {
-                    let d = s[b] - s[a];
-                    if d < 30.0 {
-                        let w = 1.0 - d / 30.0;
-                        g.add_edge(NodeIndex::new(a), NodeIndex::new(b), Link { length: d, weight: w });
-                        dense[a][b] = w;
-                        dense[b][a] = w;
-                    }
-                }
-            }
-            let got = Analysis::new(&g).eigenvector();
-            let want = jacobi_principal(dense);
-            let worst = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
-            assert!(worst < 1e-6, "n {n}: worst difference {worst}");
+    fn katz_of_a_pair_is_its_geometric_series() {
+        let g = Analysis::new(&graph(2, &[(0, 1, 5.0)]));
+        for (steps, want) in [(1, 0.5), (2, 0.75), (8, 1.0 - 0.5f64.powi(8))] {
+            let x = g.katz(0.5, steps);
+            assert!(close(x[0], want) && close(x[1], want), "{steps} steps: {x:?}");
         }
     }
 
@@ -1065,33 +736,24 @@ mod tests {
     /// sums as on two.
     #[test]
     fn all_measures_at_once_are_the_measures_one_by_one() {
+        let reach = Reach { path_cutoff_m: 25.0, walk_steps: 3, katz_alpha: 0.5, katz_steps: 8 };
         for n in [5, 60] {
             let edges: Vec<(usize, usize, f64)> = (0..n)
                 .flat_map(|a| (a + 1..n.min(a + 4)).map(move |b| (a, b, 7.0 + ((a * 7 + b * 3) % 11) as f64)))
                 .collect();
             let a = Analysis::new(&graph(n, &edges));
-            let (closeness, betweenness) = a.closeness_betweenness();
+            let (closeness, betweenness) = a.closeness_betweenness(reach.path_cutoff_m);
             // With the shared helper held here, every source runs on this thread: the same sums.
             let one_thread = {
                 let _held = crate::helper::shared();
-                a.closeness_betweenness()
+                a.closeness_betweenness(reach.path_cutoff_m)
             };
             assert_eq!(one_thread, (closeness.clone(), betweenness.clone()), "{n} nodes, one thread");
-            let one_by_one = [closeness, betweenness, a.eigenvector(), a.power(), a.katz_below_one(0.5)];
+            let one_by_one = [closeness, betweenness, a.eigenvector(3), a.power(), a.katz(0.5, 8)];
             let mut at_once: [Vec<f64>; 5] = std::array::from_fn(|_| vec![0.0; n]);
             let [closeness, betweenness, eigenvector, power, katz] = &mut at_once;
-            a.measures_into(
-                0.5,
-                &mut Scratch::default(),
-                Measures { closeness, betweenness, eigenvector, power, katz },
-            );
+            a.measures_into(&reach, &mut Scratch::default(), Measures { closeness, betweenness, eigenvector, power, katz });
             assert_eq!(at_once, one_by_one, "{n} nodes");
         }
-    }
-
-    #[test]
-    fn components_are_found() {
-        let g = graph(5, &[(0, 1, 1.0), (3, 4, 1.0)]);
-        assert_eq!(Analysis::new(&g).components().collect::<Vec<_>>(), [&[0, 1][..], &[2], &[3, 4]]);
     }
 }

@@ -192,8 +192,14 @@ impl OnlineFeatures {
     /// The target's states over the 16 history steps ending at the last observed step (`None`
     /// where unknown): what [`crate::net::input::Sample::new`] needs beside the features.
     pub fn history(&self, target: u32) -> [Option<State>; HISTORY] {
+        let history = |steps: &AgentSteps| std::array::from_fn(|k| steps.states[k + STEPS_KEPT - HISTORY]);
+        // An agent of the last scene has its steps gathered already.
+        let found = self.current.binary_search_by_key(&target, |(id, _)| *id).ok();
+        if let Some((steps, _)) = found.and_then(|me| self.own.get(me)) {
+            return history(steps);
+        }
         let steps = self.last_step.and_then(|step| self.steps_of(target, step));
-        std::array::from_fn(|k| steps.as_ref().and_then(|s| s.states[k + STEPS_KEPT - HISTORY]))
+        steps.as_ref().map_or([None; HISTORY], history)
     }
 
     /// The features of the window of `target` at the last observed step, its neighbours found
