@@ -22,7 +22,7 @@ use cogtraj_proto::{BehaviourScores, FUTURE_STEPS, ModelId, STEP_SECONDS, Safety
 
 use crate::data::windows::FUTURE;
 use crate::engine::{Engine, EngineError, Precision, ProjectionCache};
-use crate::features::SlotFeatures;
+use crate::features::PairSlot;
 use crate::features::scores::slot_scores;
 use crate::features::stream::STEP_NS;
 use crate::net::input::{Batch, InputScale, Sample};
@@ -46,12 +46,12 @@ fn build_windows(
     targets: &[u32],
     samples: &mut [Sample],
     built: &mut [Option<(SafetyScores, BehaviourScores)>],
-    slots: &mut Vec<(u32, SlotFeatures)>,
+    slots: &mut Vec<PairSlot>,
 ) {
     for ((&id, sample), built) in targets.iter().zip(samples).zip(built) {
         if features.slot_features(id, slots).is_ok() {
-            sample.fill_from_slots(slots, &features.history(id), &[None; FUTURE], 0);
-            *built = Some(slot_scores(slots));
+            sample.fill_from_slots(slots, features, &features.history(id), &[None; FUTURE], 0);
+            *built = Some(slot_scores(slots, features));
         }
     }
 }
@@ -98,7 +98,7 @@ pub struct CognitivePredictor {
     /// Each sample's target scores, from the same window.
     scores: Vec<(SafetyScores, BehaviourScores)>,
     /// The occupied slots of the window being built, per half of the targets.
-    slots: [Vec<(u32, SlotFeatures)>; 2],
+    slots: [Vec<PairSlot>; 2],
     /// Per target of the frame: its scores when its window was built.
     built: Vec<Option<(SafetyScores, BehaviourScores)>>,
     fresh: Vec<TargetPrediction>,
@@ -204,7 +204,7 @@ impl Predictor for CognitivePredictor {
         // late (10 to 100 us on a virtual machine) or a half with larger windows delays nothing.
         let chunks = frame.targets.chunks(WINDOWS_PER_TAKE).zip(self.samples[..n].chunks_mut(WINDOWS_PER_TAKE));
         let next = std::sync::Mutex::new(chunks.zip(self.built.chunks_mut(WINDOWS_PER_TAKE)));
-        let build = |slots: &mut Vec<(u32, SlotFeatures)>| loop {
+        let build = |slots: &mut Vec<PairSlot>| loop {
             let taken = next.lock().unwrap_or_else(std::sync::PoisonError::into_inner).next();
             let Some(((targets, samples), built)) = taken else { break };
             build_windows(features, targets, samples, built, slots);

@@ -42,8 +42,9 @@ fn samples_and_scores_from_slots_equal_those_from_the_window() {
             let history = online.history(*id);
             online.slot_features(*id, &mut slots).unwrap();
             let future = [None; cogtraj_models::data::windows::FUTURE];
-            assert_eq!(Sample::from_slots(&slots, &history, &future, 0), Sample::new(&window, &history, &future, 0));
-            assert_eq!(slot_scores(&slots), target_scores(&window));
+            let sample = Sample::from_slots(&slots, &online, &history, &future, 0);
+            assert_eq!(sample, Sample::new(&window, &history, &future, 0));
+            assert_eq!(slot_scores(&slots, &online), target_scores(&window));
             compared += 1;
         }
     }

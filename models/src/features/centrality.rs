@@ -752,7 +752,11 @@ mod tests {
             let one_by_one = [closeness, betweenness, a.eigenvector(3), a.power(), a.katz(0.5, 8)];
             let mut at_once: [Vec<f64>; 5] = std::array::from_fn(|_| vec![0.0; n]);
             let [closeness, betweenness, eigenvector, power, katz] = &mut at_once;
-            a.measures_into(&reach, &mut Scratch::default(), Measures { closeness, betweenness, eigenvector, power, katz });
+            a.measures_into(
+                &reach,
+                &mut Scratch::default(),
+                Measures { closeness, betweenness, eigenvector, power, katz },
+            );
             assert_eq!(at_once, one_by_one, "{n} nodes");
         }
     }

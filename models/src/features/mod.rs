@@ -109,54 +109,51 @@ impl WindowFeatures {
     }
 }
 
-/// One agent's features over the 16 history steps of a window, against the window's target:
-/// what [`assemble`] writes into the agent's slot, and what a server reads to build the
-/// network's input without the 40-slot window.
+/// The features of one agent's window against the window's target over the 16 history steps:
+/// what depends on the pair, so what each window computes for each of its agents.
 #[derive(Debug, Clone, Default, PartialEq)]
-pub struct SlotFeatures {
-    /// 1 where the agent is in the scene at the step.
-    pub present: [f32; HISTORY],
+pub struct PairFeatures {
     /// Against the target: 1/TTC, TET, TIT, SPR, DRV (zero for the target itself).
     pub safety: [[f32; PAIR_FEATURES]; HISTORY],
-    /// BMI, BTI, BCI of the six centralities.
-    pub behaviour: [[f32; BEHAVIOUR_FEATURES]; HISTORY],
-    /// S: the agent's own step deltas.
-    pub deltas: [[f32; PRIORITY_FEATURES]; HISTORY],
     /// P: the agent minus the target.
     pub relative: [[f32; PRIORITY_FEATURES]; HISTORY],
 }
 
-impl SlotFeatures {
-    /// The features of `agent` in the window of `target` (`is_target`: the agent is the target,
-    /// which has no pair values against itself).
-    pub fn new(target: &AgentSteps, agent: &AgentSteps, is_target: bool) -> SlotFeatures {
-        SlotFeatures::with_own(target, agent, &OwnFeatures::new(agent), is_target)
-    }
-
-    /// [`SlotFeatures::new`] with the agent's own features already computed (`own` is
-    /// `OwnFeatures::new(agent)`): what a server reuses for every target that sees the agent.
-    pub fn with_own(target: &AgentSteps, agent: &AgentSteps, own: &OwnFeatures, is_target: bool) -> SlotFeatures {
-        let mut features = SlotFeatures::default();
-        features.set_with_own(target, agent, own, is_target);
+impl PairFeatures {
+    /// The pair features of `agent` in the window of `target` (`is_target`: the agent is the
+    /// target, which has no safety values against itself).
+    pub fn new(target: &AgentSteps, agent: &AgentSteps, is_target: bool) -> PairFeatures {
+        let mut features = PairFeatures::default();
+        features.set(target, agent, is_target);
         features
     }
 
-    /// [`SlotFeatures::with_own`] written over `self`, so a kept buffer of slots is filled in
-    /// place rather than built and moved.
-    pub fn set_with_own(&mut self, target: &AgentSteps, agent: &AgentSteps, own: &OwnFeatures, is_target: bool) {
+    /// [`PairFeatures::new`] written over `self`, so a kept buffer of slots is filled in place.
+    pub fn set(&mut self, target: &AgentSteps, agent: &AgentSteps, is_target: bool) {
         let (target_window, window) = (&target.states[2..], &agent.states[2..]);
         if is_target {
             self.safety = [[0.0; PAIR_FEATURES]; HISTORY];
         } else {
             self.safety.iter_mut().zip(pair_steps(target_window, window)).for_each(|(out, p)| *out = p);
         }
-        self.present = own.present;
-        self.behaviour = own.behaviour;
-        self.deltas = own.deltas;
         for (out, (a, t)) in self.relative.iter_mut().zip(window.iter().zip(target_window)) {
             *out = relative(a.as_ref(), t.as_ref());
         }
     }
+}
+
+/// One occupied slot of a window as a server builds it: the slot's vehicle, its pair features
+/// against the target, and where its agent's own features are kept
+/// ([`online::OnlineFeatures::own_features`]), read in place by every window that holds the
+/// agent rather than copied into each.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct PairSlot {
+    /// The vehicle's id.
+    pub vehicle: u32,
+    /// The agent's index in the feature cache's last scene.
+    pub agent: usize,
+    /// Its features against the window's target.
+    pub pair: PairFeatures,
 }
 
 /// The features of one agent's window that do not depend on the target: presence, behaviour
@@ -200,14 +197,14 @@ pub fn assemble(slots: &[Option<AgentSteps>; SLOTS]) -> WindowFeatures {
     let Some(target) = &slots[0] else { return f };
     for (slot, agent) in slots.iter().enumerate() {
         let Some(agent) = agent else { continue };
-        let a = SlotFeatures::new(target, agent, slot == 0);
+        let (own, pair) = (OwnFeatures::new(agent), PairFeatures::new(target, agent, slot == 0));
         for k in 0..h {
             let at = slot * h + k;
-            f.present[at] = a.present[k];
-            f.behaviour[at * BEHAVIOUR_FEATURES..(at + 1) * BEHAVIOUR_FEATURES].copy_from_slice(&a.behaviour[k]);
-            f.deltas[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES].copy_from_slice(&a.deltas[k]);
-            f.relative[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES].copy_from_slice(&a.relative[k]);
-            f.safety[at * PAIR_FEATURES..(at + 1) * PAIR_FEATURES].copy_from_slice(&a.safety[k]);
+            f.present[at] = own.present[k];
+            f.behaviour[at * BEHAVIOUR_FEATURES..(at + 1) * BEHAVIOUR_FEATURES].copy_from_slice(&own.behaviour[k]);
+            f.deltas[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES].copy_from_slice(&own.deltas[k]);
+            f.relative[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES].copy_from_slice(&pair.relative[k]);
+            f.safety[at * PAIR_FEATURES..(at + 1) * PAIR_FEATURES].copy_from_slice(&pair.safety[k]);
         }
     }
     f

@@ -21,7 +21,7 @@ use std::collections::{HashMap, VecDeque};
 
 use super::behaviour::{Centralities, StepGraph};
 use super::safety::check_finite;
-use super::{AgentSteps, FeatureError, OwnFeatures, SLOTS, STEPS_KEPT, SlotFeatures, WindowFeatures, assemble};
+use super::{AgentSteps, FeatureError, OwnFeatures, PairSlot, SLOTS, STEPS_KEPT, WindowFeatures, assemble};
 use crate::data::windows::{GRID_COLUMNS, HISTORY, State, neighbour_grid};
 
 /// The longest run of missed steps filled by interpolation (1.6 s at 5 Hz).
@@ -211,13 +211,14 @@ impl OnlineFeatures {
         Ok(assemble(&self.slots(target)?))
     }
 
-    /// The features of every occupied slot of the window of `target`, in slot order (the
-    /// target first), with each agent's vehicle id, into `out` (cleared first; its capacity is
-    /// reused): the window without its 40-slot arrays.
+    /// Every occupied slot of the window of `target`, in slot order (the target first): each
+    /// agent's vehicle id, pair features and the index of its own features
+    /// ([`OnlineFeatures::own_features`]), into `out` (resized; its slots' buffers are reused):
+    /// the window without its 40-slot arrays, and without a copy of any agent's own features.
     ///
     /// # Errors
     /// [`FeatureError::UnknownTarget`] when the target is not in the last scene or has no steps.
-    pub fn slot_features(&self, target: u32, out: &mut Vec<(u32, SlotFeatures)>) -> Result<(), FeatureError> {
+    pub fn slot_features(&self, target: u32, out: &mut Vec<PairSlot>) -> Result<(), FeatureError> {
         let step = self.last_step.unwrap_or(0);
         let unknown = FeatureError::UnknownTarget { target, step };
         let found = self.current.binary_search_by_key(&target, |(id, _)| *id).ok();
@@ -225,21 +226,28 @@ impl OnlineFeatures {
             out.clear();
             return Err(unknown);
         };
-        let (target_steps, target_own) = &self.own[me];
+        let target_steps = &self.own[me].0;
         let others = self.current.iter().enumerate().filter(|&(k, _)| k != me).map(|(k, (_, s))| (k, s));
         let grid = neighbour_grid(&self.current[me].1, others);
-        let cells = grid.iter().flatten().flatten();
+        let agents = std::iter::once(me).chain(grid.iter().flatten().flatten().copied());
         // The slots are written in place: a kept `out` holds its largest window already.
-        out.resize_with(1 + cells.clone().count(), Default::default);
-        let (first, rest) = out.split_first_mut().expect("the target's slot");
-        first.0 = target;
-        first.1.set_with_own(target_steps, target_steps, target_own, true);
-        for ((vehicle, slot), cell) in rest.iter_mut().zip(cells) {
-            let (steps, own) = &self.own[*cell];
-            *vehicle = steps.vehicle;
-            slot.set_with_own(target_steps, steps, own, false);
+        out.resize_with(agents.clone().count(), Default::default);
+        for (slot, agent) in out.iter_mut().zip(agents) {
+            let steps = &self.own[agent].0;
+            (slot.vehicle, slot.agent) = (steps.vehicle, agent);
+            slot.pair.set(target_steps, steps, agent == me);
         }
         Ok(())
+    }
+
+    /// The features of `slot`'s agent that do not depend on the target, as kept for the last
+    /// scene (`slot` from [`OnlineFeatures::slot_features`] since the last
+    /// [`OnlineFeatures::observe`]).
+    ///
+    /// # Panics
+    /// When `slot` names no agent of the last scene.
+    pub fn own_features(&self, slot: &PairSlot) -> &OwnFeatures {
+        &self.own[slot.agent].1
     }
 
     /// The steps of the window of `target` at the last observed step, slot by slot (slot 0 the

@@ -10,8 +10,9 @@
 use cogtraj_proto::{BehaviourScores, SafetyScores};
 
 use super::behaviour::{BEHAVIOUR_FEATURES, CENTRALITIES};
+use super::online::OnlineFeatures;
 use super::safety::PAIR_FEATURES;
-use super::{SLOTS, SlotFeatures, WindowFeatures};
+use super::{PairSlot, SLOTS, WindowFeatures};
 use crate::data::windows::HISTORY;
 
 /// The scores of a window's target at its current step.
@@ -28,10 +29,11 @@ pub fn target_scores(f: &WindowFeatures) -> (SafetyScores, BehaviourScores) {
 /// The scores from the per-slot features of a window's agents with their vehicle ids (slot 0,
 /// the target, first; [`super::online::OnlineFeatures::slot_features`]): the same numbers as
 /// [`target_scores`] on the assembled window.
-pub fn slot_scores(slots: &[(u32, SlotFeatures)]) -> (SafetyScores, BehaviourScores) {
+pub fn slot_scores(slots: &[PairSlot], features: &OnlineFeatures) -> (SafetyScores, BehaviourScores) {
     let now = HISTORY - 1;
-    let behaviour = slots.first().map_or([0.0; BEHAVIOUR_FEATURES], |(_, target)| target.behaviour[now]);
-    scores(slots.iter().skip(1).map(|(_, s)| s.safety[now]), &behaviour)
+    let behaviour =
+        slots.first().map_or([0.0; BEHAVIOUR_FEATURES], |target| features.own_features(target).behaviour[now]);
+    scores(slots.iter().skip(1).map(|s| s.pair.safety[now]), &behaviour)
 }
 
 /// The largest of each pair value over the neighbours at the current step, and the target's

@@ -15,9 +15,10 @@ use serde::{Deserialize, Serialize};
 use crate::data::windows::{Dataset, Drop, FUTURE, HISTORY, State, Window};
 use crate::features::behaviour::{BEHAVIOUR_FEATURES, tie_strength};
 use crate::features::offline::OfflineFeatures;
+use crate::features::online::OnlineFeatures;
 use crate::features::priority::PRIORITY_FEATURES;
 use crate::features::safety::PAIR_FEATURES;
-use crate::features::{FeatureError, SLOTS, SlotFeatures, WindowFeatures};
+use crate::features::{FeatureError, PairSlot, SLOTS, WindowFeatures};
 
 /// Neighbours kept per window: the nearest at the current step.
 pub const MAX_NEIGHBOURS: usize = 12;
@@ -87,17 +88,18 @@ impl Sample {
         Sample { agents: slots.len(), vehicles, steps, target_history, future, maneuver }
     }
 
-    /// The same sample from the features of the window's occupied slots, in slot order (the
-    /// target first, with its vehicle id each): what a server has without assembling the 40-slot
-    /// window ([`crate::features::online::OnlineFeatures::slots`], [`SlotFeatures::new`]).
+    /// The same sample from the window's occupied slots, in slot order (the target first), as
+    /// `features` gave them ([`OnlineFeatures::slot_features`]): what a server has without
+    /// assembling the 40-slot window.
     pub fn from_slots(
-        slots: &[(u32, SlotFeatures)],
+        slots: &[PairSlot],
+        features: &OnlineFeatures,
         target_history: &[Option<State>; HISTORY],
         future: &[Option<State>; FUTURE],
         maneuver: usize,
     ) -> Sample {
         let mut sample = Sample::default();
-        sample.fill_from_slots(slots, target_history, future, maneuver);
+        sample.fill_from_slots(slots, features, target_history, future, maneuver);
         sample
     }
 
@@ -106,13 +108,14 @@ impl Sample {
     /// target first.
     pub fn fill_from_slots(
         &mut self,
-        slots: &[(u32, SlotFeatures)],
+        slots: &[PairSlot],
+        features: &OnlineFeatures,
         target_history: &[Option<State>; HISTORY],
         future: &[Option<State>; FUTURE],
         maneuver: usize,
     ) {
         let now = HISTORY - 1;
-        let distance = |i: usize| slots[i].1.relative[now][0].hypot(slots[i].1.relative[now][1]);
+        let distance = |i: usize| slots[i].pair.relative[now][0].hypot(slots[i].pair.relative[now][1]);
         // The neighbours by distance, ties in slot order (a stable sort, on the stack).
         let others = slots.len().saturating_sub(1).min(SLOTS - 1);
         let mut order = [0usize; SLOTS - 1];
@@ -127,14 +130,14 @@ impl Sample {
         self.steps.truncate(self.agents * HISTORY * STEP_VALUES);
         self.steps.resize(self.agents * HISTORY * STEP_VALUES, 0.0);
         for (i, agent) in chosen.zip(self.steps.chunks_exact_mut(HISTORY * STEP_VALUES)) {
-            let (vehicle, f) = &slots[i];
-            self.vehicles.push(*vehicle);
+            let (pair, own) = (&slots[i].pair, features.own_features(&slots[i]));
+            self.vehicles.push(slots[i].vehicle);
             for (k, step) in agent.chunks_exact_mut(STEP_VALUES).enumerate() {
-                step[0] = f.present[k];
-                step[SAFETY_AT..BEHAVIOUR_AT].copy_from_slice(&f.safety[k]);
-                step[BEHAVIOUR_AT..DELTAS_AT].copy_from_slice(&f.behaviour[k]);
-                step[DELTAS_AT..RELATIVE_AT].copy_from_slice(&f.deltas[k]);
-                step[RELATIVE_AT..].copy_from_slice(&f.relative[k]);
+                step[0] = own.present[k];
+                step[SAFETY_AT..BEHAVIOUR_AT].copy_from_slice(&pair.safety[k]);
+                step[BEHAVIOUR_AT..DELTAS_AT].copy_from_slice(&own.behaviour[k]);
+                step[DELTAS_AT..RELATIVE_AT].copy_from_slice(&own.deltas[k]);
+                step[RELATIVE_AT..].copy_from_slice(&pair.relative[k]);
             }
         }
         (self.target_history, self.future) = history_and_future(target_history, future);
