@@ -224,7 +224,7 @@ mod tests {
     }
 
     /// A step graph kept across scenes of 60, 5, 0, 1 and 60 agents (in two groups, through
-    /// the two-thread paths and the component search) gives bit for bit what fresh buffers give:
+    /// the two-thread paths and the walks) gives bit for bit what fresh buffers give:
     /// nothing of a larger scene leaks into a smaller one.
     #[test]
     fn kept_buffers_give_the_numbers_of_fresh_ones() {

@@ -2,8 +2,8 @@
 //!
 //! [`OnlineFeatures`] takes one scene per 5 Hz step. For that step it builds the step's graph once
 //! (all agents) and appends every agent's state and centralities to its ring of the last
-//! [`STEPS_KEPT`] steps: work independent of the history length, dominated by the step's
-//! shortest paths (about agents x edges, see `perf/benches/features.rs`). It also computes,
+//! [`STEPS_KEPT`] steps: work independent of the history length and, since every centrality is
+//! local, proportional to the agents (see `perf/benches/features.rs`). It also computes,
 //! once per agent, the features that do not depend on the target ([`OwnFeatures`]), which every
 //! window holding the agent shares. A window is then assembled from the rings of the target and
 //! its grid neighbours.
