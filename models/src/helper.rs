@@ -13,7 +13,7 @@
 //! once the frame loop waits for it: the two halves of a job then take as long as one thread.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, OnceLock, PoisonError, TryLockError};
 use std::thread::JoinHandle;
 
@@ -101,7 +101,14 @@ enum Slot {
 struct State {
     slot: Mutex<Slot>,
     changed: Condvar,
+    /// Set when the slot turns `Done`: what a caller polls before it sleeps on `changed`.
+    done: AtomicBool,
 }
+
+/// How long a caller polls for the helper's result before it sleeps: about 30 us. A sleeping
+/// caller is woken by the helper's notification, which costs tens of microseconds on a virtual
+/// machine; the helper's last task usually ends well within this.
+const POLL_ROUNDS: u32 = 4096;
 
 impl State {
     fn lock(&self) -> MutexGuard<'_, Slot> {
@@ -132,7 +139,8 @@ impl Helper {
     /// # Errors
     /// When the operating system cannot start a thread.
     pub fn new() -> std::io::Result<Helper> {
-        let state = Arc::new(State { slot: Mutex::new(Slot::Idle), changed: Condvar::new() });
+        let state =
+            Arc::new(State { slot: Mutex::new(Slot::Idle), changed: Condvar::new(), done: AtomicBool::new(false) });
         let shared = Arc::clone(&state);
         // Relaxed: a plain setting, read once here.
         let cpu = HELPER_CPU.load(Ordering::Relaxed);
@@ -152,6 +160,7 @@ impl Helper {
                         let panicked = catch_unwind(AssertUnwindSafe(|| unsafe { (*job)() })).is_err();
                         slot = shared.lock();
                         *slot = Slot::Done(panicked);
+                        shared.done.store(true, Ordering::Release);
                         shared.changed.notify_all();
                     }
                     Slot::Stop => return,
@@ -166,23 +175,39 @@ impl Helper {
     }
 
     /// Runs `here` on the calling thread and `there` on the helper, and returns when both have
-    /// finished. (`&mut`: one job at a time.)
+    /// finished. (`&mut`: one job at a time.) When `here` is done before the helper has woken
+    /// up to take `there`, the calling thread takes it back and runs it itself, as rayon's
+    /// `join` does: a helper that wakes late (tens of microseconds on a virtual machine) then
+    /// costs nothing, where waiting for it would cost its whole wake-up.
     ///
     /// # Panics
     /// When either job panicked.
     pub fn join(&mut self, here: impl FnOnce(), mut there: impl FnMut() + Send) {
         let job: *mut (dyn FnMut() + Send + '_) = &mut there;
         // SAFETY: only the lifetime is erased; the guard below does not return (or unwind) past
-        // this frame before the helper has finished with `there`.
+        // this frame before the helper has finished with `there` or the job was taken back.
         let job: *mut (dyn FnMut() + Send + 'static) = unsafe { std::mem::transmute(job) };
         {
             let mut slot = self.state.lock();
             *slot = Slot::Ready(Job(job));
+            self.state.done.store(false, Ordering::Relaxed);
             self.state.changed.notify_all();
         }
         let finished = Finished(&self.state);
         here();
-        if finished.wait() {
+        let taken_back = {
+            let mut slot = self.state.lock();
+            let ready = matches!(*slot, Slot::Ready(_));
+            if ready {
+                // The helper has not started it and, finding the slot idle, never will.
+                *slot = Slot::Idle;
+            }
+            ready
+        };
+        if taken_back {
+            std::mem::forget(finished);
+            there();
+        } else if finished.wait() {
             panic!("the helper thread's job panicked");
         }
     }
@@ -207,6 +232,12 @@ impl Drop for Finished<'_> {
 }
 
 fn wait_done(state: &State) -> bool {
+    for _ in 0..POLL_ROUNDS {
+        if state.done.load(Ordering::Acquire) {
+            break;
+        }
+        std::hint::spin_loop();
+    }
     let mut slot = state.lock();
     loop {
         if let Slot::Done(panicked) = *slot {
@@ -276,12 +307,43 @@ mod tests {
         let pinned = Helper::new();
         pin_helpers_to(None);
         let (mut pinned, mut free) = (pinned.unwrap(), Helper::new().unwrap());
-        let (mut on_pinned, mut on_free) = (Vec::new(), Vec::new());
-        pinned.join(|| {}, || on_pinned = allowed_cpus());
-        free.join(|| {}, || on_free = allowed_cpus());
+        let (on_pinned, on_free) = (on_the_helper(&mut pinned, allowed_cpus), on_the_helper(&mut free, allowed_cpus));
         assert_eq!(on_pinned, [cpu]);
         assert_eq!(on_free, allowed);
         assert!(pin_current_thread(usize::MAX).is_err());
+    }
+
+    /// Runs `job` on `helper`'s thread: the caller's half waits until the helper has started,
+    /// so it cannot take the job back.
+    fn on_the_helper<T: Send>(helper: &mut Helper, job: impl Fn() -> T + Send + Sync) -> T {
+        let started = std::sync::atomic::AtomicBool::new(false);
+        let mut out = None;
+        helper.join(
+            || {
+                while !started.load(Ordering::Acquire) {
+                    std::hint::spin_loop();
+                }
+            },
+            || {
+                started.store(true, Ordering::Release);
+                out = Some(job());
+            },
+        );
+        out.expect("the job ran")
+    }
+
+    /// Whether the helper runs a job or the caller takes it back (its half done first), each job
+    /// runs exactly once, on the helper when the caller waits for it, and its writes are seen.
+    #[test]
+    fn a_job_runs_once_on_either_thread() {
+        let mut helper = Helper::new().unwrap();
+        let caller = std::thread::current().id();
+        let runs = std::sync::atomic::AtomicUsize::new(0);
+        for _ in 0..200 {
+            helper.join(|| {}, || _ = runs.fetch_add(1, Ordering::Relaxed));
+        }
+        assert_eq!(runs.load(Ordering::Relaxed), 200);
+        assert_ne!(on_the_helper(&mut helper, || std::thread::current().id()), caller);
     }
 
     #[test]
@@ -297,7 +359,7 @@ mod tests {
     #[test]
     fn a_panic_on_the_helper_reaches_the_caller_and_the_helper_goes_on() {
         let mut helper = Helper::new().unwrap();
-        let result = catch_unwind(AssertUnwindSafe(|| helper.join(|| {}, || panic!("job"))));
+        let result = catch_unwind(AssertUnwindSafe(|| on_the_helper(&mut helper, || panic!("job"))));
         assert!(result.is_err());
         let mut b = 0;
         helper.join(|| {}, || b = 1);

@@ -196,10 +196,12 @@ impl Analysis {
         let next = AtomicUsize::new(0);
         let [first, second] = &mut scratch.parts;
         let parallel = self.nodes() >= PARALLEL_NODES;
+        // Relaxed: the counter only hands out distinct indices; the join orders the results.
+        let take = || Some(next.fetch_add(1, Ordering::Relaxed));
         crate::helper::join_shared(
             parallel,
-            || self.paths_while(cutoff_m, &next, first),
-            || self.paths_while(cutoff_m, &next, second),
+            || self.paths_from(cutoff_m, &mut { take }, first),
+            || self.paths_from(cutoff_m, &mut { take }, second),
         );
         self.combine_parts(&scratch.parts, &mut scratch.owner, closeness, betweenness);
     }
@@ -207,24 +209,37 @@ impl Analysis {
     /// Every measure but the degree, as [`Analysis::closeness_betweenness_into`],
     /// [`Analysis::eigenvector_into`], [`Analysis::power_into`] and
     /// [`Analysis::katz_into`] give them at `reach` (the same numbers), on two threads
-    /// for graphs of [`PARALLEL_NODES`] nodes or more when the shared helper is free: one
-    /// computes the eigenvector, the other power and Katz, and then both take Brandes' sources
-    /// one at a time until none is left, so the two finish together whatever the measures cost.
+    /// for graphs of [`PARALLEL_NODES`] nodes or more when the shared helper is free. Both
+    /// threads take the next task until none is left: power and Katz first (the largest), then
+    /// the eigenvector, then Brandes' sources one at a time. So a helper that wakes late
+    /// (up to 100 us after an idle 100 ms, `docs/performance.md`) finds the first tasks taken
+    /// and is waited for only for the task it took, and the two finish together whatever the
+    /// measures cost.
     pub fn measures_into(&self, reach: &Reach, scratch: &mut Scratch, out: Measures<'_>) {
         let next = AtomicUsize::new(0);
         let Scratch { parts: [first, second], walks, vectors: [ones_plus, y, row2], touched, .. } = scratch;
         let Measures { closeness, betweenness, eigenvector, power, katz } = out;
-        let cutoff = reach.path_cutoff_m;
-        let part_one = || {
-            self.eigenvector_with(reach.walk_steps, walks, eigenvector);
-            self.paths_while(cutoff, &next, first);
+        // Each of the two tasks is taken by one thread only: their locks are never contended.
+        let power_katz = std::sync::Mutex::new((ones_plus, y, row2, touched, power, katz));
+        let walks = std::sync::Mutex::new((walks, eigenvector));
+        // Task 0 is power and Katz, task 1 the eigenvector; then source `task - 2`.
+        let run = |part: &mut Part| {
+            let mut take = || {
+                // Relaxed: the counter only hands out distinct tasks; the join orders the results.
+                let task = next.fetch_add(1, Ordering::Relaxed);
+                if task == 0 {
+                    let (ones_plus, y, row2, touched, power, katz) = &mut *lock(&power_katz);
+                    self.power_with(row2, touched, power);
+                    self.katz_with(reach.katz_alpha, reach.katz_steps, ones_plus, y, katz);
+                } else if task == 1 {
+                    let (walks, eigenvector) = &mut *lock(&walks);
+                    self.eigenvector_with(reach.walk_steps, walks, eigenvector);
+                }
+                task.checked_sub(2)
+            };
+            self.paths_from(reach.path_cutoff_m, &mut take, part);
         };
-        let part_two = || {
-            self.power_with(row2, touched, power);
-            self.katz_with(reach.katz_alpha, reach.katz_steps, ones_plus, y, katz);
-            self.paths_while(cutoff, &next, second);
-        };
-        crate::helper::join_shared(self.nodes() >= PARALLEL_NODES, part_one, part_two);
+        crate::helper::join_shared(self.nodes() >= PARALLEL_NODES, || run(first), || run(second));
         self.combine_parts(&scratch.parts, &mut scratch.owner, closeness, betweenness);
     }
 
@@ -255,10 +270,10 @@ impl Analysis {
         }
     }
 
-    /// Runs Brandes' algorithm with paths cut at `cutoff_m` from the sources `next` hands out
-    /// (one at a time, until every node has been one) into `part`: each source's closeness and
-    /// reach, and the dependency on it of every node it reaches.
-    fn paths_while(&self, cutoff_m: f64, next: &AtomicUsize, part: &mut Part) {
+    /// Runs Brandes' algorithm with paths cut at `cutoff_m` from the sources `take` hands out
+    /// (`None`: a task that is not a source; at or past the node count: none left) into `part`:
+    /// each source's closeness and reach, and the dependency on it of every node it reaches.
+    fn paths_from(&self, cutoff_m: f64, take: &mut impl FnMut() -> Option<usize>, part: &mut Part) {
         let n = self.nodes();
         let Part { paths, sources, closeness, reach, dependency, range } = part;
         sources.clear();
@@ -272,8 +287,7 @@ impl Analysis {
         dependency.reserve(n * n);
         paths.reset(n, self.target.len());
         loop {
-            // Relaxed: the counter only hands out distinct indices; the join orders the results.
-            let s = next.fetch_add(1, Ordering::Relaxed);
+            let Some(s) = take() else { continue };
             if s >= n {
                 break;
             }
@@ -426,6 +440,11 @@ impl Analysis {
             touched.clear();
         }
     }
+}
+
+/// Locks `m`; a panic of the other thread leaves its buffers usable (the join resumes it).
+fn lock<T>(m: &std::sync::Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 /// Graphs of at least this many nodes share Brandes' sources between two threads:
