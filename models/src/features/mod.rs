@@ -64,7 +64,7 @@ pub enum FeatureError {
 }
 
 /// One agent's last [`STEPS_KEPT`] steps, oldest first, as the assembly reads them.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct AgentSteps {
     /// The vehicle's id.
     pub vehicle: u32,
@@ -159,7 +159,7 @@ pub struct PairSlot {
 /// The features of one agent's window that do not depend on the target: presence, behaviour
 /// indices and step deltas over the 16 history steps. The same in every window that holds the
 /// agent at the same step, so computed once per agent and step.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct OwnFeatures {
     /// 1 where the agent is in the scene at the step.
     pub present: [f32; HISTORY],
@@ -172,14 +172,17 @@ pub struct OwnFeatures {
 impl OwnFeatures {
     /// The target-free features of `agent`'s last 16 steps.
     pub fn new(agent: &AgentSteps) -> OwnFeatures {
+        let mut own = OwnFeatures::default();
+        own.set(agent);
+        own
+    }
+
+    /// [`OwnFeatures::new`] written over `self`, so a kept buffer is filled in place.
+    pub fn set(&mut self, agent: &AgentSteps) {
         let window = &agent.states[2..];
-        let mut behaviour = [[0.0; BEHAVIOUR_FEATURES]; HISTORY];
-        behaviour_window_into(&agent.centralities, &mut behaviour);
-        OwnFeatures {
-            present: std::array::from_fn(|k| f32::from(u8::from(window[k].is_some()))),
-            behaviour,
-            deltas: std::array::from_fn(|k| step_delta(agent.states[k + 2].as_ref(), agent.states[k + 1].as_ref())),
-        }
+        behaviour_window_into(&agent.centralities, &mut self.behaviour);
+        self.present = std::array::from_fn(|k| f32::from(u8::from(window[k].is_some())));
+        self.deltas = std::array::from_fn(|k| step_delta(agent.states[k + 2].as_ref(), agent.states[k + 1].as_ref()));
     }
 }
 

@@ -143,16 +143,12 @@ impl OnlineFeatures {
                 self.spare_rings.push(ring);
             }
         }
-        self.own.clear();
-        for &(id, _) in &self.current {
+        // Written in place: each entry is 3 KB, which a push would move.
+        self.own.resize_with(self.current.len(), Default::default);
+        for (&(id, _), (steps, own)) in self.current.iter().zip(&mut self.own) {
             // Every agent of the scene was just pushed, so it has steps.
-            let steps = self.steps_of(id, step).unwrap_or(AgentSteps {
-                vehicle: id,
-                states: [None; STEPS_KEPT],
-                centralities: [None; STEPS_KEPT],
-            });
-            let own = OwnFeatures::new(&steps);
-            self.own.push((steps, own));
+            steps_into(self.agents.get(&id), id, step, steps);
+            own.set(steps);
         }
         Ok(())
     }
@@ -176,16 +172,8 @@ impl OnlineFeatures {
 
     fn steps_of(&self, id: u32, step: i64) -> Option<AgentSteps> {
         let ring = self.agents.get(&id)?;
-        let first = step - (STEPS_KEPT as i64 - 1);
-        let mut steps = AgentSteps { vehicle: id, states: [None; STEPS_KEPT], centralities: [None; STEPS_KEPT] };
-        for &(s, state, c) in &ring.steps {
-            if let Ok(k) = usize::try_from(s - first)
-                && k < STEPS_KEPT
-            {
-                steps.states[k] = Some(state);
-                steps.centralities[k] = Some(c);
-            }
-        }
+        let mut steps = AgentSteps::default();
+        steps_into(Some(ring), id, step, &mut steps);
         Some(steps)
     }
 
@@ -271,5 +259,22 @@ impl OnlineFeatures {
             }
         }
         Ok(slots)
+    }
+}
+
+/// The steps of agent `id` in the [`STEPS_KEPT`] steps ending at `step`, from its ring (none
+/// without one), written over `out`.
+fn steps_into(ring: Option<&Ring>, id: u32, step: i64, out: &mut AgentSteps) {
+    out.vehicle = id;
+    out.states = [None; STEPS_KEPT];
+    out.centralities = [None; STEPS_KEPT];
+    let first = step - (STEPS_KEPT as i64 - 1);
+    for &(s, state, c) in ring.iter().flat_map(|r| &r.steps) {
+        if let Ok(k) = usize::try_from(s - first)
+            && k < STEPS_KEPT
+        {
+            out.states[k] = Some(state);
+            out.centralities[k] = Some(c);
+        }
     }
 }

@@ -115,12 +115,16 @@ impl Sample {
         maneuver: usize,
     ) {
         let now = HISTORY - 1;
-        let distance = |i: usize| slots[i].pair.relative[now][0].hypot(slots[i].pair.relative[now][1]);
-        // The neighbours by distance, ties in slot order (a stable sort, on the stack).
+        // The neighbours by distance, ties in slot order (a stable sort, on the stack), each
+        // distance computed once.
         let others = slots.len().saturating_sub(1).min(SLOTS - 1);
+        let mut distance = [0.0f32; SLOTS];
+        for (d, slot) in distance.iter_mut().zip(slots) {
+            *d = slot.pair.relative[now][0].hypot(slot.pair.relative[now][1]);
+        }
         let mut order = [0usize; SLOTS - 1];
         order.iter_mut().enumerate().for_each(|(k, o)| *o = k + 1);
-        order[..others].sort_by(|&a, &b| distance(a).total_cmp(&distance(b)));
+        order[..others].sort_by(|&a, &b| distance[a].total_cmp(&distance[b]));
         let chosen = std::iter::once(0).chain(order[..others.min(MAX_NEIGHBOURS)].iter().copied());
         self.agents = 1 + others.min(MAX_NEIGHBOURS);
         self.vehicles.clear();
