@@ -9,10 +9,10 @@
 //! Every measure is local: a node's value depends only on the nodes within a bounded distance
 //! of it ([`Reach`]), never on the far end of the scene. Closeness and betweenness count the
 //! shortest paths up to [`Reach::path_cutoff_m`]; the eigenvector measure counts walks of
-//! [`Reach::walk_steps`] steps; power and Katz are series of walks on the normalised adjacency,
-//! power's cut after 4 steps and Katz's after [`Reach::katz_steps`]. That is the paper's graph (a target and the vehicles
-//! around it) seen from each agent, and it keeps a step's cost proportional to the agents
-//! rather than to their square.
+//! [`Reach::walk_steps`] steps; power and Katz are series of walks on the normalised
+//! adjacency, power's cut after 4 steps and Katz's after [`Reach::katz_steps`]. That is the
+//! paper's graph (a target and the vehicles around it) seen from each agent, and it keeps a
+//! step's cost proportional to the agents rather than to their square.
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
