@@ -336,9 +336,7 @@ impl Analysis {
         y.clear();
         y.resize(n, 0.0);
         for _ in 0..walk_steps {
-            for (v, y) in y.iter_mut().enumerate() {
-                *y = self.edges(v).map(|e| self.weight[e] * x[self.target[e]]).sum();
-            }
+            self.product(&self.weight, x, y);
             std::mem::swap(x, y);
         }
         for (v, out) in out[..n].iter_mut().enumerate() {
@@ -347,10 +345,11 @@ impl Analysis {
         }
     }
 
-    /// `y = A x` for the normalised adjacency `A`.
-    fn normalised_product(&self, x: &[f64], y: &mut [f64]) {
+    /// `y = M x` for the matrix with the adjacency's pattern and `entries` at its edges (the
+    /// tie strengths `W`, or the normalised adjacency `A`).
+    fn product(&self, entries: &[f64], x: &[f64], y: &mut [f64]) {
         for (v, y) in y.iter_mut().enumerate() {
-            *y = self.edges(v).map(|e| self.normalised[e] * x[self.target[e]]).sum();
+            *y = self.edges(v).map(|e| entries[e] * x[self.target[e]]).sum();
         }
     }
 
@@ -386,7 +385,7 @@ impl Analysis {
         let (ones_plus, y) = (&mut ones_plus[..n], &mut y[..n]);
         for _ in 0..steps {
             ones_plus.iter_mut().zip(x.iter()).for_each(|(o, x)| *o = 1.0 + x);
-            self.normalised_product(ones_plus, y);
+            self.product(&self.normalised, ones_plus, y);
             x.iter_mut().zip(y.iter()).for_each(|(x, y)| *x = alpha * y);
         }
     }
