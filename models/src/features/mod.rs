@@ -21,6 +21,7 @@ pub mod behaviour;
 pub mod centrality;
 pub mod offline;
 pub mod online;
+pub mod pairs;
 pub mod priority;
 pub mod safety;
 pub mod scores;
@@ -28,8 +29,9 @@ pub mod stream;
 
 use crate::data::windows::{GRID_CELLS, HISTORY, State};
 use behaviour::{BEHAVIOUR_FEATURES, Centralities, behaviour_window_into};
+use pairs::PairSteps;
 use priority::{PRIORITY_FEATURES, relative, step_delta};
-use safety::{PAIR_FEATURES, pair_steps};
+use safety::{PAIR_FEATURES, pair_steps, with_exposure};
 
 /// Agent slots of a window: the target and the 39 grid cells.
 pub const SLOTS: usize = 1 + GRID_CELLS;
@@ -130,13 +132,24 @@ impl PairFeatures {
 
     /// [`PairFeatures::new`] written over `self`, so a kept buffer of slots is filled in place.
     pub fn set(&mut self, target: &AgentSteps, agent: &AgentSteps, is_target: bool) {
-        let (target_window, window) = (&target.states[2..], &agent.states[2..]);
         if is_target {
             self.safety = [[0.0; PAIR_FEATURES]; HISTORY];
         } else {
-            self.safety.iter_mut().zip(pair_steps(target_window, window)).for_each(|(out, p)| *out = p);
+            let window = pair_steps(&target.states[2..], &agent.states[2..]);
+            self.safety.iter_mut().zip(window).for_each(|(out, p)| *out = p);
         }
-        for (out, (a, t)) in self.relative.iter_mut().zip(window.iter().zip(target_window)) {
+        self.set_relative(target, agent);
+    }
+
+    /// [`PairFeatures::set`] for a neighbour whose per-step safety values over the window are
+    /// `steps` (kept by a [`pairs::PairMemory`]): the same numbers, past steps not recomputed.
+    pub fn set_from_steps(&mut self, target: &AgentSteps, agent: &AgentSteps, steps: &PairSteps) {
+        self.safety.iter_mut().zip(with_exposure(steps.iter().copied())).for_each(|(out, p)| *out = p);
+        self.set_relative(target, agent);
+    }
+
+    fn set_relative(&mut self, target: &AgentSteps, agent: &AgentSteps) {
+        for (out, (a, t)) in self.relative.iter_mut().zip(agent.states[2..].iter().zip(&target.states[2..])) {
             *out = relative(a.as_ref(), t.as_ref());
         }
     }

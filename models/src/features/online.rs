@@ -6,10 +6,11 @@
 //! local, proportional to the agents (see `perf/benches/features.rs`). It also computes,
 //! once per agent, the features that do not depend on the target ([`OwnFeatures`]), which every
 //! window holding the agent shares. A window is then assembled from the rings of the target and
-//! its grid neighbours.
+//! its grid neighbours; the target's safety values against each neighbour at past steps are
+//! kept in its ring ([`PairMemory`]), so a window computes them for its newest step only.
 //!
 //! Every buffer is kept from step to step (the step's [`StepGraph`], the rings of agents that
-//! left, the scenes being sorted and filled): once a cache has seen its largest scene, or was
+//! left, the scenes being sorted and filled; a target's pair memory once it held a full grid): once a cache has seen its largest scene, or was
 //! made [`OnlineFeatures::with_capacity`] for it, a step allocates nothing.
 //!
 //! Missed perception frames: when the step jumps by up to [`MAX_GAP_STEPS`] + 1, every agent seen
@@ -17,9 +18,11 @@
 //! their own graphs, exactly as the drop-k test sets are built offline. Longer gaps are not
 //! filled: the steps stay unknown.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::HashMap;
+use std::sync::{Mutex, MutexGuard, PoisonError};
 
 use super::behaviour::{Centralities, StepGraph};
+use super::pairs::{PairMemory, PairSteps};
 use super::safety::check_finite;
 use super::{AgentSteps, FeatureError, OwnFeatures, PairSlot, SLOTS, STEPS_KEPT, WindowFeatures, assemble};
 use crate::data::windows::{GRID_COLUMNS, HISTORY, State, neighbour_grid};
@@ -27,9 +30,83 @@ use crate::data::windows::{GRID_COLUMNS, HISTORY, State, neighbour_grid};
 /// The longest run of missed steps filled by interpolation (1.6 s at 5 Hz).
 pub const MAX_GAP_STEPS: i64 = 8;
 
-#[derive(Debug, Clone)]
+/// One agent's last [`STEPS_KEPT`] steps, kept as the windows read them.
+#[derive(Debug)]
 struct Ring {
-    steps: VecDeque<(i64, State, Centralities)>,
+    /// The steps ending at `last`.
+    steps: AgentSteps,
+    /// The step of `steps`' last entry; [`NO_STEP`] for a ring with none.
+    last: i64,
+    /// The agent's safety values against its neighbours when it is a target, kept from step to
+    /// step. Locked by whichever thread builds the agent's window (one at a time), so the
+    /// windows of a frame are built from a shared cache.
+    pairs: Mutex<PairMemory>,
+}
+
+/// The last step of a ring that holds none: far enough back that any step shifts it all out.
+const NO_STEP: i64 = i64::MIN / 2;
+
+impl Ring {
+    fn new(vehicle: u32) -> Ring {
+        Ring { steps: AgentSteps { vehicle, ..AgentSteps::default() }, last: NO_STEP, pairs: Mutex::default() }
+    }
+
+    /// Empties the ring for the agent `vehicle`.
+    fn reset(&mut self, vehicle: u32) {
+        self.steps = AgentSteps { vehicle, ..AgentSteps::default() };
+        self.last = NO_STEP;
+        self.pairs.get_mut().unwrap_or_else(PoisonError::into_inner).clear();
+    }
+
+    /// Appends `step` (after the ring's last one); the steps in between are unknown.
+    fn push(&mut self, step: i64, state: State, centralities: Centralities) {
+        let shift = step - self.last;
+        shift_in_place(&mut self.steps, shift);
+        self.steps.states[STEPS_KEPT - 1] = Some(state);
+        self.steps.centralities[STEPS_KEPT - 1] = Some(centralities);
+        self.last = step;
+    }
+
+    /// The state at the ring's last step.
+    fn last_state(&self) -> Option<State> {
+        self.steps.states[STEPS_KEPT - 1]
+    }
+
+    /// The agent's steps in the [`STEPS_KEPT`] steps ending at `step` (not before the ring's
+    /// last), written over `out`.
+    fn steps_into(&self, step: i64, out: &mut AgentSteps) {
+        out.clone_from(&self.steps);
+        shift_in_place(out, step - self.last);
+    }
+}
+
+/// Moves `steps` `shift` steps on (older entries out at the front, unknown ones in at the end).
+fn shift_in_place(steps: &mut AgentSteps, shift: i64) {
+    match usize::try_from(shift) {
+        Ok(0) => {}
+        Ok(shift) if shift < STEPS_KEPT => {
+            steps.states.rotate_left(shift);
+            steps.centralities.rotate_left(shift);
+            steps.states[STEPS_KEPT - shift..].fill(None);
+            steps.centralities[STEPS_KEPT - shift..].fill(None);
+        }
+        _ => {
+            steps.states = [None; STEPS_KEPT];
+            steps.centralities = [None; STEPS_KEPT];
+        }
+    }
+}
+
+impl Clone for Ring {
+    fn clone(&self) -> Ring {
+        Ring { steps: self.steps.clone(), last: self.last, pairs: Mutex::new(lock(&self.pairs).clone()) }
+    }
+}
+
+/// Locks `m`; a panic while it was held leaves a memory that is still right (each pair's values
+/// are written before its last step is).
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
 /// The per-stream feature cache.
@@ -113,8 +190,7 @@ impl OnlineFeatures {
             before.clear();
             before.extend(now.iter().filter_map(|(id, _)| {
                 let ring = self.agents.get(id)?;
-                let &(s, state, _) = ring.steps.back()?;
-                (s == last).then_some((*id, state))
+                ring.last_state().filter(|_| ring.last == last).map(|state| (*id, state))
             }));
             let mut filled = std::mem::take(&mut self.filled);
             for k in last + 1..step {
@@ -135,11 +211,10 @@ impl OnlineFeatures {
         // Agents unseen for longer than the kept steps can no longer be in any window; their
         // rings are kept for the agents that come.
         self.leaving.clear();
-        let gone = |ring: &Ring| ring.steps.back().is_none_or(|(s, _, _)| step - s >= STEPS_KEPT as i64);
+        let gone = |ring: &Ring| step - ring.last >= STEPS_KEPT as i64;
         self.leaving.extend(self.agents.iter().filter(|(_, ring)| gone(ring)).map(|(id, _)| *id));
         for id in &self.leaving {
-            if let Some(mut ring) = self.agents.remove(id) {
-                ring.steps.clear();
+            if let Some(ring) = self.agents.remove(id) {
                 self.spare_rings.push(ring);
             }
         }
@@ -147,7 +222,9 @@ impl OnlineFeatures {
         self.own.resize_with(self.current.len(), Default::default);
         for (&(id, _), (steps, own)) in self.current.iter().zip(&mut self.own) {
             // Every agent of the scene was just pushed, so it has steps.
-            steps_into(self.agents.get(&id), id, step, steps);
+            if let Some(ring) = self.agents.get(&id) {
+                ring.steps_into(step, steps);
+            }
             own.set(steps);
         }
         Ok(())
@@ -157,23 +234,22 @@ impl OnlineFeatures {
         self.graph.centralities_into(agents, &mut self.centralities)?;
         for ((id, state), c) in agents.iter().zip(&self.centralities) {
             let spare = &mut self.spare_rings;
-            let ring = self
-                .agents
-                .entry(*id)
-                .or_insert_with(|| spare.pop().unwrap_or_else(|| Ring { steps: VecDeque::with_capacity(STEPS_KEPT) }));
-            if ring.steps.len() == STEPS_KEPT {
-                ring.steps.pop_front();
-            }
-            ring.steps.push_back((step, *state, *c));
+            let ring = self.agents.entry(*id).or_insert_with(|| match spare.pop() {
+                Some(mut ring) => {
+                    ring.reset(*id);
+                    ring
+                }
+                None => Ring::new(*id),
+            });
+            ring.push(step, *state, *c);
         }
         self.last_step = Some(step);
         Ok(())
     }
 
     fn steps_of(&self, id: u32, step: i64) -> Option<AgentSteps> {
-        let ring = self.agents.get(&id)?;
         let mut steps = AgentSteps::default();
-        steps_into(Some(ring), id, step, &mut steps);
+        self.agents.get(&id)?.steps_into(step, &mut steps);
         Some(steps)
     }
 
@@ -215,6 +291,9 @@ impl OnlineFeatures {
             return Err(unknown);
         };
         let target_steps = &self.own[me].0;
+        // Every agent of the last scene has a ring.
+        let mut memory = self.agents.get(&target).map(|ring| lock(&ring.pairs));
+        let mut kept: PairSteps = Default::default();
         let others = self.current.iter().enumerate().filter(|&(k, _)| k != me).map(|(k, (_, s))| (k, s));
         let grid = neighbour_grid(&self.current[me].1, others);
         let agents = std::iter::once(me).chain(grid.iter().flatten().flatten().copied());
@@ -223,7 +302,13 @@ impl OnlineFeatures {
         for (slot, agent) in out.iter_mut().zip(agents) {
             let steps = &self.own[agent].0;
             (slot.vehicle, slot.agent) = (steps.vehicle, agent);
-            slot.pair.set(target_steps, steps, agent == me);
+            match memory.as_mut().filter(|_| agent != me) {
+                Some(memory) => {
+                    memory.window(step, target_steps, steps, &mut kept);
+                    slot.pair.set_from_steps(target_steps, steps, &kept);
+                }
+                None => slot.pair.set(target_steps, steps, agent == me),
+            }
         }
         Ok(())
     }
@@ -259,22 +344,5 @@ impl OnlineFeatures {
             }
         }
         Ok(slots)
-    }
-}
-
-/// The steps of agent `id` in the [`STEPS_KEPT`] steps ending at `step`, from its ring (none
-/// without one), written over `out`.
-fn steps_into(ring: Option<&Ring>, id: u32, step: i64, out: &mut AgentSteps) {
-    out.vehicle = id;
-    out.states = [None; STEPS_KEPT];
-    out.centralities = [None; STEPS_KEPT];
-    let first = step - (STEPS_KEPT as i64 - 1);
-    for &(s, state, c) in ring.iter().flat_map(|r| &r.steps) {
-        if let Ok(k) = usize::try_from(s - first)
-            && k < STEPS_KEPT
-        {
-            out.states[k] = Some(state);
-            out.centralities[k] = Some(c);
-        }
     }
 }

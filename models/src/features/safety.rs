@@ -85,6 +85,36 @@ pub fn check_finite(agent: u32, s: &State) -> Result<(), FeatureError> {
     if values.iter().all(|v| v.is_finite()) { Ok(()) } else { Err(FeatureError::NonFinite { agent }) }
 }
 
+/// Numbers per pair and step that depend on that step's two states alone: inverse TTC, SPR,
+/// DRV. TET and TIT are sums over them ([`with_exposure`]).
+pub const STEP_PAIR_VALUES: usize = 3;
+
+/// `[inverse TTC, SPR, DRV]` of `i` against `j` at one step; zero when either is absent.
+pub fn pair_step(i: Option<&State>, j: Option<&State>) -> [f32; STEP_PAIR_VALUES] {
+    match (i, j) {
+        (Some(i), Some(j)) => [inverse_ttc(i, j), spr(i, j), drv(i, j)],
+        _ => [0.0; STEP_PAIR_VALUES],
+    }
+}
+
+/// The pair features `[inverse TTC, TET, TIT, SPR, DRV]` of a window's steps, oldest first,
+/// from each step's [`pair_step`] values: TET and TIT run over the steps so far (eq. 9 to 11).
+/// A step without both agents has an inverse TTC of 0, so it does not count towards them.
+pub fn with_exposure(
+    steps: impl Iterator<Item = [f32; STEP_PAIR_VALUES]>,
+) -> impl Iterator<Item = [f32; PAIR_FEATURES]> {
+    let mut tet = 0.0f32;
+    let mut tit = 0.0f32;
+    steps.map(move |[inv, spr, drv]| {
+        // 0 <= TTC <= TTC*  <=>  1/TTC >= 1/TTC* (which is only reached when closing).
+        if inv >= 1.0 / TTC_CRITICAL_S {
+            tet += STEP_S as f32;
+            tit += (TTC_CRITICAL_S - 1.0 / inv) * STEP_S as f32;
+        }
+        [inv, tet, tit, spr, drv]
+    })
+}
+
 /// The pair features of a history window, `[step][inverse TTC, TET, TIT, SPR, DRV]`, from the
 /// target's and the neighbour's states; steps where either is absent are zero and do not count
 /// towards TET and TIT.
@@ -97,20 +127,7 @@ pub fn pair_steps<'a>(
     target: &'a [Option<State>],
     neighbour: &'a [Option<State>],
 ) -> impl Iterator<Item = [f32; PAIR_FEATURES]> + 'a {
-    let mut tet = 0.0f32;
-    let mut tit = 0.0f32;
-    target.iter().zip(neighbour).map(move |(i, j)| match (i, j) {
-        (Some(i), Some(j)) => {
-            let inv = inverse_ttc(i, j);
-            // 0 <= TTC <= TTC*  <=>  1/TTC >= 1/TTC* (which is only reached when closing).
-            if inv >= 1.0 / TTC_CRITICAL_S {
-                tet += STEP_S as f32;
-                tit += (TTC_CRITICAL_S - 1.0 / inv) * STEP_S as f32;
-            }
-            [inv, tet, tit, spr(i, j), drv(i, j)]
-        }
-        _ => [0.0, tet, tit, 0.0, 0.0],
-    })
+    with_exposure(target.iter().zip(neighbour).map(|(i, j)| pair_step(i.as_ref(), j.as_ref())))
 }
 
 #[cfg(test)]
