@@ -10,8 +10,9 @@
 //! kept in its ring ([`PairMemory`]), so a window computes them for its newest step only.
 //!
 //! Every buffer is kept from step to step (the step's [`StepGraph`], the rings of agents that
-//! left, the scenes being sorted and filled; a target's pair memory once it held a full grid): once a cache has seen its largest scene, or was
-//! made [`OnlineFeatures::with_capacity`] for it, a step allocates nothing.
+//! left, the scenes being sorted and filled, a target's pair memory once it held a full grid):
+//! once a cache has seen its largest scene, or was made [`OnlineFeatures::with_capacity`] for
+//! it, a step allocates nothing.
 //!
 //! Missed perception frames: when the step jumps by up to [`MAX_GAP_STEPS`] + 1, every agent seen
 //! both before and after the gap is filled in by linear interpolation, and the filled steps get
