@@ -23,8 +23,8 @@ use cogtraj_client::{HighwayConfig, HighwayScene};
 use cogtraj_models::cognitive::Backend;
 use cogtraj_models::data::windows::State;
 use cogtraj_models::engine::Precision;
-use cogtraj_models::features::behaviour::{REACH, scene_graph_into};
-use cogtraj_models::features::centrality::{Analysis, SceneGraph, Scratch};
+use cogtraj_models::features::behaviour::{REACH, scene_edges_into};
+use cogtraj_models::features::centrality::{Analysis, Scratch};
 use cogtraj_models::features::online::OnlineFeatures;
 use cogtraj_models::features::stream::{STEP_NS, StreamFeatures};
 use cogtraj_models::{CognitivePredictor, Frame, Predictor, Scene};
@@ -78,7 +78,7 @@ fn inside(config: HighwayConfig) -> [f64; 6] {
     let mut parts: [Vec<f64>; 6] = Default::default();
     // The buffers a feature cache keeps from step to step.
     let (mut graph, mut degree, mut analysis, mut scratch) =
-        (SceneGraph::default(), Vec::new(), Analysis::default(), Scratch::default());
+        (Vec::new(), Vec::new(), Analysis::default(), Scratch::default());
     let mut measures: [Vec<f64>; 5] = Default::default();
     for step in 0..(WARM_UP + MEASURED / 2) as i64 {
         highway.step(0.2);
@@ -91,8 +91,8 @@ fn inside(config: HighwayConfig) -> [f64; 6] {
         measures.iter_mut().for_each(|m| m.resize(f.len(), 0.0));
         let [closeness, betweenness, eigen, power, katz] = &mut measures;
         let t = Instant::now();
-        scene_graph_into(&f, &mut graph, &mut degree).expect("finite states");
-        analysis.lay_out(&graph);
+        scene_edges_into(&f, &mut graph, &mut degree).expect("finite states");
+        analysis.lay_out_edges(f.len(), &graph);
         let t_graph = micros(t);
         let t = Instant::now();
         analysis.closeness_betweenness_into(REACH.path_cutoff_m, &mut scratch, closeness, betweenness);

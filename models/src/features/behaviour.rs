@@ -22,10 +22,8 @@
 //! BCI = `|C_t - 2 C_{t-1} + C_{t-2}| / (0.2 s)^2` (first and second differences; a step whose
 //! predecessor is unknown differences against 0 change), 18 numbers per agent and step.
 
-use petgraph::graph::NodeIndex;
-
 use super::FeatureError;
-use super::centrality::{Analysis, Link, Measures, Reach, SceneGraph, Scratch};
+use super::centrality::{Analysis, Edge, Link, Measures, Reach, Scratch};
 use super::safety::check_finite;
 use crate::data::windows::{STEP_S, State};
 
@@ -66,7 +64,7 @@ pub fn step_centralities(agents: &[(u32, State)]) -> Result<Vec<Centralities>, F
 /// cache that keeps one computes its steps without allocating once it has seen its largest scene.
 #[derive(Debug, Clone, Default)]
 pub struct StepGraph {
-    graph: SceneGraph,
+    edges: Vec<Edge>,
     degree: Vec<u32>,
     analysis: Analysis,
     scratch: Scratch,
@@ -86,9 +84,9 @@ impl StepGraph {
         out: &mut Vec<Centralities>,
     ) -> Result<(), FeatureError> {
         out.clear();
-        scene_graph_into(agents, &mut self.graph, &mut self.degree)?;
+        scene_edges_into(agents, &mut self.edges, &mut self.degree)?;
         let n = agents.len();
-        self.analysis.lay_out(&self.graph);
+        self.analysis.lay_out_edges(n, &self.edges);
         let [closeness, betweenness, eigen, power, katz] = &mut self.measures;
         for m in [&mut *closeness, &mut *betweenness, &mut *eigen, &mut *power, &mut *katz] {
             m.resize(n, 0.0);
@@ -110,27 +108,23 @@ impl StepGraph {
     }
 }
 
-/// The dynamic geometric graph of one step, into `g` (replacing what it held, keeping its
-/// capacity): a node per agent in the order of `agents` (sorted by id), an edge between agents
-/// closer than [`RADIUS_M`]; each agent's neighbour count into `degree`.
+/// The edges of the dynamic geometric graph of one step, into `edges` (replacing what it
+/// held, keeping its capacity): nodes are the agents in the order of `agents` (sorted by id),
+/// an edge `(a, b)`, `a < b`, between agents closer than [`RADIUS_M`], sorted by `(a, b)`;
+/// each agent's neighbour count into `degree`.
 ///
 /// # Errors
 /// [`FeatureError::NonFinite`] for a NaN or infinite state.
-pub fn scene_graph_into(
+pub fn scene_edges_into(
     agents: &[(u32, State)],
-    g: &mut SceneGraph,
+    edges: &mut Vec<Edge>,
     degree: &mut Vec<u32>,
 ) -> Result<(), FeatureError> {
     debug_assert!(agents.windows(2).all(|w| w[0].0 < w[1].0), "agents sorted by id");
     for (id, s) in agents {
         check_finite(*id, s)?;
     }
-    g.clear();
-    g.reserve_nodes(agents.len());
-    g.reserve_edges(agents.len() * 8);
-    for _ in agents {
-        g.add_node(());
-    }
+    edges.clear();
     degree.clear();
     degree.resize(agents.len(), 0);
     for (a, (_, si)) in agents.iter().enumerate() {
@@ -141,8 +135,7 @@ pub fn scene_graph_into(
             }
             let d = (ds * ds + dd * dd).sqrt();
             if d < RADIUS_M {
-                let link = Link { length: f64::from(d), weight: f64::from(tie_strength(d)) };
-                g.add_edge(NodeIndex::new(a), NodeIndex::new(b), link);
+                edges.push((a, b, Link { length: f64::from(d), weight: f64::from(tie_strength(d)) }));
                 degree[a] += 1;
                 degree[b] += 1;
             }

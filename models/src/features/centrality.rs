@@ -1,10 +1,10 @@
 //! Graph centralities that petgraph does not provide, on a weighted undirected graph.
 //!
-//! The graph of a step is a [`SceneGraph`]: a petgraph `UnGraph` whose edges carry a [`Link`]
-//! (length in metres for shortest paths, tie strength in (0, 1] for the spectral measures).
-//! [`Analysis::new`] lays it out once (compressed adjacency rows in a fixed neighbour order,
-//! weighted degrees) and every measure reads that layout. Results are per node, in node-index
-//! order, in f64.
+//! The graph of a step is a list of [`Edge`]s, each carrying a [`Link`] (length in metres for
+//! shortest paths, tie strength in (0, 1] for the spectral measures), or any petgraph
+//! [`SceneGraph`]. [`Analysis::lay_out_edges`] (or [`Analysis::new`] for a petgraph graph) lays
+//! it out once (compressed adjacency rows in a fixed neighbour order, weighted degrees) and
+//! every measure reads that layout. Results are per node, in node-index order, in f64.
 //!
 //! Every measure is local: a node's value depends only on the nodes within a bounded distance
 //! of it ([`Reach`]), never on the far end of the scene. Closeness and betweenness count the
@@ -16,7 +16,7 @@
 
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-use petgraph::graph::{NodeIndex, UnGraph};
+use petgraph::graph::UnGraph;
 use petgraph::visit::EdgeRef;
 
 /// One edge of the scene graph.
@@ -28,8 +28,11 @@ pub struct Link {
     pub weight: f64,
 }
 
-/// The dynamic geometric graph of one step.
+/// The dynamic geometric graph of one step, as a petgraph graph.
 pub type SceneGraph = UnGraph<(), Link>;
+
+/// One edge of a graph given as a list: nodes `a < b` and their link.
+pub type Edge = (usize, usize, Link);
 
 /// How far each measure looks from a node: the bounds that make the measures local.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -56,8 +59,9 @@ pub struct Analysis {
     /// The normalised adjacency `D^-1/2 W D^-1/2` at each edge (eigenvalues in [-1, 1]).
     normalised: Vec<f64>,
     degree: Vec<f64>,
-    /// One node's edges while the layout sorts them.
-    row: Vec<(usize, Link)>,
+    /// The edges of a petgraph graph being laid out, and each row's next free entry.
+    edges: Vec<Edge>,
+    cursor: Vec<usize>,
 }
 
 /// The buffers of the measures, kept from one graph to the next: once they have seen the
@@ -113,32 +117,61 @@ impl Analysis {
         a
     }
 
-    /// Lays out `g` in place of the last graph, reusing the buffers: adjacency rows sorted by
-    /// neighbour (so every sum runs in the same order on every path), weighted degrees
-    /// `sum_j w_ij`.
+    /// Lays out the petgraph graph `g` in place of the last graph, as
+    /// [`Analysis::lay_out_edges`] lays out its edges.
     pub fn lay_out(&mut self, g: &SceneGraph) {
-        let n = g.node_count();
+        let mut edges = std::mem::take(&mut self.edges);
+        edges.clear();
+        edges.extend(g.edge_references().map(|e| {
+            let (a, b) = (e.source().index(), e.target().index());
+            (a.min(b), a.max(b), *e.weight())
+        }));
+        edges.sort_unstable_by_key(|&(a, b, _)| (a, b));
+        self.lay_out_edges(g.node_count(), &edges);
+        self.edges = edges;
+    }
+
+    /// Lays out the graph of `nodes` nodes and the undirected `edges` (each `a < b`, sorted by
+    /// `(a, b)`, no pair twice) in place of the last graph, reusing the buffers: adjacency rows
+    /// sorted by neighbour (so every sum runs in the same order on every path), weighted
+    /// degrees `sum_j w_ij`.
+    pub fn lay_out_edges(&mut self, nodes: usize, edges: &[Edge]) {
+        debug_assert!(edges.iter().all(|&(a, b, _)| a < b && b < nodes), "edges a < b within the nodes");
+        debug_assert!(edges.windows(2).all(|w| (w[0].0, w[0].1) < (w[1].0, w[1].1)), "edges sorted");
+        // Row sizes, then their offsets.
         self.start.clear();
-        self.target.clear();
-        self.length.clear();
-        self.weight.clear();
-        self.degree.clear();
-        self.degree.resize(n, 0.0);
-        for v in 0..n {
-            self.start.push(self.target.len());
-            self.row.clear();
-            self.row.extend(g.edges(NodeIndex::new(v)).map(|e| (e.target().index(), *e.weight())));
-            self.row.sort_unstable_by_key(|(u, _)| *u);
-            for &(u, link) in &self.row {
-                self.target.push(u);
-                self.length.push(link.length);
-                self.weight.push(link.weight);
-                self.degree[v] += link.weight;
+        self.start.resize(nodes + 1, 0);
+        for &(a, b, _) in edges {
+            self.start[a + 1] += 1;
+            self.start[b + 1] += 1;
+        }
+        for v in 0..nodes {
+            self.start[v + 1] += self.start[v];
+        }
+        // Edges sorted by (a, b) fill each row in order of neighbour: row `v` gets its `a < v`
+        // entries as the scan passes each `a`, then its `b > v` entries when it reaches `v`.
+        self.cursor.clear();
+        self.cursor.extend_from_slice(&self.start[..nodes]);
+        let arcs = 2 * edges.len();
+        self.target.resize(arcs, 0);
+        self.length.resize(arcs, 0.0);
+        self.weight.resize(arcs, 0.0);
+        for &(a, b, link) in edges {
+            for (from, to) in [(a, b), (b, a)] {
+                let at = self.cursor[from];
+                (self.target[at], self.length[at], self.weight[at]) = (to, link.length, link.weight);
+                self.cursor[from] += 1;
             }
         }
-        self.start.push(self.target.len());
+        self.degree.clear();
+        self.degree.resize(nodes, 0.0);
+        for v in 0..nodes {
+            for e in self.edges(v) {
+                self.degree[v] += self.weight[e];
+            }
+        }
         self.normalised.clear();
-        for v in 0..n {
+        for v in 0..nodes {
             for e in self.edges(v) {
                 self.normalised.push(self.weight[e] / (self.degree[v] * self.degree[self.target[e]]).sqrt());
             }
@@ -636,6 +669,8 @@ impl NodeHeap {
 
 #[cfg(test)]
 mod tests {
+    use petgraph::graph::NodeIndex;
+
     use super::*;
 
     fn graph(n: usize, edges: &[(usize, usize, f64)]) -> SceneGraph {
@@ -777,5 +812,30 @@ mod tests {
             );
             assert_eq!(at_once, one_by_one, "{n} nodes");
         }
+    }
+
+    /// A petgraph graph whose edges were added in any order and any direction is laid out as
+    /// its sorted edge list: the same measures, bit for bit.
+    #[test]
+    fn a_petgraph_graph_lays_out_as_its_edge_list() {
+        let n = 30;
+        let mut edges: Vec<Edge> = (0..n)
+            .flat_map(|a| (a + 1..n.min(a + 5)).map(move |b| (a, b)))
+            .map(|(a, b)| {
+                (a, b, Link { length: 3.0 + ((a * 5 + b) % 7) as f64, weight: 0.1 + ((a + b * 3) % 9) as f64 / 10.0 })
+            })
+            .collect();
+        let mut g = SceneGraph::new_undirected();
+        (0..n).for_each(|_| _ = g.add_node(()));
+        // Added from the last edge to the first, each from its larger end.
+        for &(a, b, link) in edges.iter().rev() {
+            g.add_edge(NodeIndex::new(b), NodeIndex::new(a), link);
+        }
+        edges.sort_unstable_by_key(|&(a, b, _)| (a, b));
+        let mut listed = Analysis::default();
+        listed.lay_out_edges(n, &edges);
+        let measures = |a: &Analysis| (a.closeness_betweenness(60.0), a.eigenvector(3), a.power(), a.katz(0.5, 8));
+        assert_eq!(measures(&Analysis::new(&g)), measures(&listed));
+        assert_eq!(Analysis::new(&g).weighted_degree(), listed.weighted_degree());
     }
 }
