@@ -541,10 +541,9 @@ impl ShortestPaths {
             let (d, paths) = (dist[v], sigma[v]);
             let row = start[v]..start[v + 1];
             for (&u, &len) in target[row.clone()].iter().zip(&length[row]) {
-                let nd = d + len;
-                if nd > cutoff_m {
-                    continue;
-                }
+                // Beyond the cutoff the path is infinitely long: it neither shortens nor ties
+                // any distance (a select rather than a branch, which the data would mispredict).
+                let nd = if d + len > cutoff_m { f64::INFINITY } else { d + len };
                 let du = dist[u];
                 // A settled node is at most `d` away, so it is never shortened, and the tie
                 // branch skips it (only a zero-length edge could tie it).
