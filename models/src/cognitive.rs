@@ -3,7 +3,8 @@
 //!
 //! The network reads the 5 Hz feature windows, which change only when a frame completes a 5 Hz
 //! step. So the network runs once per step, for every target of that frame in one batch (on the
-//! engine, with each stream's past-step input projections cached, [`ProjectionCache`]), and
+//! engine, with each stream's past-step input projections cached, [`ProjectionCache`], and the
+//! windows read in place from the feature cache, [`SlotWindows`]), and
 //! its answer is kept per target as offsets from the target's position at the step. Frames in
 //! between (10 Hz perception gives one in two; 100 Hz gives nine in ten) are answered from that
 //! answer, re-anchored to the target's state in the frame itself: with the decoder's own form
@@ -22,10 +23,11 @@ use cogtraj_proto::{BehaviourScores, FUTURE_STEPS, ModelId, STEP_SECONDS, Safety
 
 use crate::data::windows::FUTURE;
 use crate::engine::{Engine, EngineError, Precision, ProjectionCache};
-use crate::features::PairSlot;
+use crate::features::online::OnlineFeatures;
 use crate::features::scores::slot_scores;
 use crate::features::stream::STEP_NS;
 use crate::net::input::{Batch, InputScale, Sample};
+use crate::net::window::{SlotWindow, SlotWindows};
 use crate::net::{Network, to_predictions};
 use crate::{Extrapolation, Frame, PredictError, Predictor, weights};
 
@@ -39,19 +41,17 @@ pub const MIN_TARGETS_PER_HALF: usize = 8;
 /// Windows a thread takes at a time when two build a frame's windows.
 const WINDOWS_PER_TAKE: usize = 4;
 
-/// Builds the window of each of `targets` into `samples` (the same index), with its scores in
+/// Builds the window of each of `targets` into `windows` (the same index), with its scores in
 /// `built` (left `None` when the target's window cannot be built).
 fn build_windows(
-    features: &crate::features::online::OnlineFeatures,
+    features: &OnlineFeatures,
     targets: &[u32],
-    samples: &mut [Sample],
+    windows: &mut [SlotWindow],
     built: &mut [Option<(SafetyScores, BehaviourScores)>],
-    slots: &mut Vec<PairSlot>,
 ) {
-    for ((&id, sample), built) in targets.iter().zip(samples).zip(built) {
-        if features.slot_features(id, slots).is_ok() {
-            sample.fill_from_slots(slots, features, &features.history(id), &[None; FUTURE], 0);
-            *built = Some(slot_scores(slots, features));
+    for ((&id, window), built) in targets.iter().zip(windows).zip(built) {
+        if window.fill(features, id).is_ok() {
+            *built = Some(slot_scores(window.slots(), features));
         }
     }
 }
@@ -90,19 +90,18 @@ pub struct CognitivePredictor {
     answers: HashMap<u32, HashMap<u32, Answer>>,
     /// Per stream, the engine's input projections of past steps.
     projections: HashMap<u32, ProjectionCache>,
-    /// The frame's network inputs are `samples[..ids.len()]`; the rest keep their buffers for
-    /// later frames.
+    /// The frame's network inputs are `windows[..ids.len()]` (and, for burn, the same as
+    /// `samples[..ids.len()]`); the rest keep their buffers for later frames.
+    windows: Vec<SlotWindow>,
     samples: Vec<Sample>,
-    /// The target of each of the frame's samples.
+    /// The target of each of the frame's windows.
     ids: Vec<u32>,
-    /// Each sample's target scores, from the same window.
+    /// Each window's target scores.
     scores: Vec<(SafetyScores, BehaviourScores)>,
-    /// The occupied slots of the window being built, per half of the targets.
-    slots: [Vec<PairSlot>; 2],
     /// Per target of the frame: its scores when its window was built.
     built: Vec<Option<(SafetyScores, BehaviourScores)>>,
     fresh: Vec<TargetPrediction>,
-    /// Whether `samples` waits for the network (built in the features stage of this frame).
+    /// Whether `windows` waits for the network (built in the features stage of this frame).
     pending: bool,
     fallback: Extrapolation,
     fallbacks: u64,
@@ -138,10 +137,10 @@ impl CognitivePredictor {
             model: ModelId::new(&format!("cognitive/{backend_name}-{}", precision.name())),
             answers: HashMap::new(),
             projections: HashMap::new(),
+            windows: Vec::new(),
             samples: Vec::new(),
             ids: Vec::new(),
             scores: Vec::new(),
-            slots: Default::default(),
             built: Vec::new(),
             fresh: Vec::new(),
             pending: false,
@@ -159,7 +158,9 @@ impl CognitivePredictor {
         self
     }
 
-    fn run_network(&mut self, stream_id: u32) {
+    /// The network on the frame's windows, read from `features` (the cache they were built
+    /// from, unchanged since).
+    fn run_network(&mut self, stream_id: u32, features: &OnlineFeatures) {
         let n = self.ids.len();
         if self.fresh.len() < n {
             self.fresh.resize(n, TargetPrediction::default());
@@ -167,7 +168,8 @@ impl CognitivePredictor {
         match &mut self.runner {
             Runner::Engine(engine) => {
                 let cache = self.projections.entry(stream_id).or_default();
-                engine.forward_cached(cache, &self.samples[..n], &self.ids, &mut self.fresh[..n]);
+                let windows = SlotWindows { windows: &self.windows[..n], features };
+                engine.forward_cached(cache, &windows, &self.ids, &mut self.fresh[..n]);
             }
             Runner::Burn { network, scale, device } => {
                 let refs: Vec<&Sample> = self.samples[..n].iter().collect();
@@ -190,33 +192,49 @@ impl Predictor for CognitivePredictor {
 
     /// At a frame that completed a 5 Hz step: the window of every target, the targets shared
     /// with the process's shared helper thread when there are [`MIN_TARGETS_PER_HALF`] or more
-    /// per half (each target's window goes to its own sample; the same windows either way).
+    /// per half (each target's window goes to its own [`SlotWindow`], which the engine reads in
+    /// place at inference; the same windows either way).
     fn update_features(&mut self, frame: &Frame<'_>) -> Result<(), PredictError> {
         self.pending = false;
         let Some(features) = frame.features.filter(|_| frame.new_steps > 0) else { return Ok(()) };
         let n = frame.targets.len();
-        if self.samples.len() < n {
+        let burn = matches!(self.runner, Runner::Burn { .. });
+        if self.windows.len() < n {
+            self.windows.resize_with(n, SlotWindow::default);
+        }
+        if burn && self.samples.len() < n {
             self.samples.resize_with(n, Sample::default);
         }
         self.built.clear();
         self.built.resize(n, None);
         // Both threads take the next few targets until none is left, so a helper that wakes
         // late (10 to 100 us on a virtual machine) or a half with larger windows delays nothing.
-        let chunks = frame.targets.chunks(WINDOWS_PER_TAKE).zip(self.samples[..n].chunks_mut(WINDOWS_PER_TAKE));
+        let chunks = frame.targets.chunks(WINDOWS_PER_TAKE).zip(self.windows[..n].chunks_mut(WINDOWS_PER_TAKE));
         let next = std::sync::Mutex::new(chunks.zip(self.built.chunks_mut(WINDOWS_PER_TAKE)));
-        let build = |slots: &mut Vec<PairSlot>| loop {
+        let build = || loop {
             let taken = next.lock().unwrap_or_else(std::sync::PoisonError::into_inner).next();
-            let Some(((targets, samples), built)) = taken else { break };
-            build_windows(features, targets, samples, built, slots);
+            let Some(((targets, windows), built)) = taken else { break };
+            build_windows(features, targets, windows, built);
         };
-        let [slots_a, slots_b] = &mut self.slots;
-        crate::helper::join_shared(n / 2 >= MIN_TARGETS_PER_HALF, || build(slots_a), || build(slots_b));
-        // The targets whose window was built, in frame order, their samples moved to the front.
+        crate::helper::join_shared(n / 2 >= MIN_TARGETS_PER_HALF, build, build);
+        // The burn backend reads samples: the windows copied (the reference, not the fast path).
+        if burn {
+            let windows = self.windows[..n].iter().zip(&mut self.samples[..n]).zip(&self.built).zip(frame.targets);
+            for (((window, sample), built), &id) in windows {
+                if built.is_some() {
+                    sample.fill_from_slots(window.slots(), features, &features.history(id), &[None; FUTURE], 0);
+                }
+            }
+        }
+        // The targets whose window was built, in frame order, their windows moved to the front.
         self.ids.clear();
         self.scores.clear();
         for (i, &id) in frame.targets.iter().enumerate() {
             if let Some(scores) = self.built[i] {
-                self.samples.swap(self.ids.len(), i);
+                self.windows.swap(self.ids.len(), i);
+                if burn {
+                    self.samples.swap(self.ids.len(), i);
+                }
                 self.ids.push(id);
                 self.scores.push(scores);
             }
@@ -232,15 +250,18 @@ impl Predictor for CognitivePredictor {
         let now_ns = frame.scene.latest_ns().unwrap_or(0);
         if self.pending {
             self.pending = false;
-            if !self.ids.is_empty() {
-                self.run_network(frame.stream_id);
+            // The windows were built from this frame's features in its features stage.
+            let features = frame.features.filter(|_| !self.ids.is_empty());
+            if let Some(features) = features {
+                self.run_network(frame.stream_id, features);
             }
             let answers = self.answers.entry(frame.stream_id).or_default();
             answers.clear();
-            let fresh = self.samples[..self.ids.len()].iter().zip(&self.ids).zip(&mut self.fresh).zip(&self.scores);
-            for (((sample, &id), prediction), &(safety, behaviour)) in fresh {
+            let built = if features.is_some() { self.ids.len() } else { 0 };
+            let fresh = self.windows[..built].iter().zip(&self.ids).zip(&mut self.fresh).zip(&self.scores);
+            for (((window, &id), prediction), &(safety, behaviour)) in fresh {
                 (prediction.safety, prediction.behaviour) = (safety, behaviour);
-                answers.insert(id, Answer { prediction: *prediction, velocity: sample.velocity(), at_ns: now_ns });
+                answers.insert(id, Answer { prediction: *prediction, velocity: window.velocity(), at_ns: now_ns });
             }
         }
         let answers = self.answers.get(&frame.stream_id);

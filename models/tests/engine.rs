@@ -14,8 +14,10 @@ use cogtraj_models::data::sumo::{self, SumoSpec};
 use cogtraj_models::data::windows::{Dataset, DatasetSpec, FUTURE};
 use cogtraj_models::engine::{Engine, EngineError, Isa, Precision, ProjectionCache};
 use cogtraj_models::eval::{Accumulator, Report};
+use cogtraj_models::features::online::OnlineFeatures;
 use cogtraj_models::net::budget::Projections;
 use cogtraj_models::net::input::{Batch, Sample, samples};
+use cogtraj_models::net::window::{SlotWindow, SlotWindows};
 use cogtraj_models::net::{CognitiveConfig, NetworkConfig, to_predictions};
 use cogtraj_models::weights;
 use cogtraj_proto::TargetPrediction;
@@ -289,6 +291,51 @@ fn cached_projections_change_no_answer() {
                 let budget = config.frame_macs(&agents, distinct.len(), projections);
                 assert_eq!(cached.macs() as f64, budget.total(), "{what}");
             }
+        }
+    }
+}
+
+/// A server's windows read in place from its feature cache (`SlotWindows`) give the engine the
+/// same answers, bit for bit, as the same windows copied into samples, in both precisions, on
+/// one and two threads, frame after frame with the projections cached.
+#[test]
+fn windows_read_in_place_answer_as_their_samples() {
+    let dataset = Dataset::build(&[support::synthetic()], DatasetSpec::default());
+    let scenes = &dataset.scenes[0];
+    for precision in [Precision::F32, Precision::Int8] {
+        for threads in [1, 2] {
+            let mut from_samples = Engine::load(&shipped(), precision).unwrap().with_threads(threads);
+            let mut in_place = Engine::load(&shipped(), precision).unwrap().with_threads(threads);
+            let (mut cache_samples, mut cache_in_place) = (ProjectionCache::new(), ProjectionCache::new());
+            let mut online = OnlineFeatures::new();
+            let mut compared = 0;
+            for step in 0..120 {
+                let frame: Vec<(u32, State)> =
+                    scenes.agents.iter().filter_map(|a| a.at(step).map(|s| (a.vehicle, *s))).collect();
+                online.observe(step, &frame).unwrap();
+                if step < 30 {
+                    continue;
+                }
+                let mut windows = vec![SlotWindow::default(); frame.len()];
+                let mut ids = Vec::new();
+                for ((id, _), window) in frame.iter().zip(&mut windows) {
+                    window.fill(&online, *id).unwrap();
+                    ids.push(*id);
+                }
+                let samples: Vec<Sample> = windows
+                    .iter()
+                    .zip(&ids)
+                    .map(|(w, &id)| Sample::from_slots(w.slots(), &online, &online.history(id), &[None; FUTURE], 0))
+                    .collect();
+                let mut want = vec![TargetPrediction::default(); ids.len()];
+                let mut got = want.clone();
+                from_samples.forward_cached(&mut cache_samples, &samples, &ids, &mut want);
+                let slot_windows = SlotWindows { windows: &windows, features: &online };
+                in_place.forward_cached(&mut cache_in_place, &slot_windows, &ids, &mut got);
+                assert!(want == got, "{precision:?}, {threads} threads, step {step}");
+                compared += ids.len();
+            }
+            assert!(compared > 1000, "{compared} windows");
         }
     }
 }

@@ -15,6 +15,7 @@ use burn::optim::{AdamConfig, GradientsParams};
 use burn::tensor::Device;
 use cogtraj_models::net::budget::Scene;
 use cogtraj_models::net::input::{Batch, Sample};
+use cogtraj_models::net::window::WindowInput;
 use cogtraj_models::net::{NetworkConfig, to_predictions};
 use cogtraj_models::train::loss::{Objective, TaskWeights, Terms};
 use cogtraj_models::weights;

@@ -5,14 +5,15 @@
 //! Rows: window `i` owns rows `offsets[i] .. offsets[i + 1]`, its target first. Sequences are
 //! time-major (`[T, rows, features]`), so each recurrent step reads one contiguous block.
 
-use std::borrow::Borrow;
 use std::collections::HashMap;
+use std::ops::Range;
 
 use super::linear::grow;
 use crate::data::windows::HISTORY;
 use crate::features::behaviour::BEHAVIOUR_FEATURES;
 use crate::features::safety::PAIR_FEATURES;
-use crate::net::input::{InputScale, PRIORITY_INPUTS, Sample, Standardiser, write_adjacency};
+use crate::net::input::{InputScale, PRIORITY_INPUTS, Standardiser, write_adjacency};
+use crate::net::window::{WindowInput, Windows};
 
 /// No further unique agent with the same vehicle id.
 const END: u32 = u32::MAX;
@@ -66,10 +67,10 @@ fn same_bits(a: &[f32], b: &[f32]) -> bool {
 }
 
 impl Packed {
-    /// Packs `samples` with `scale`, reusing the buffers.
-    pub fn fill<S: Borrow<Sample>>(&mut self, samples: &[S], scale: &InputScale) {
-        let rows: usize = samples.iter().map(|s| s.borrow().agents).sum();
-        let (b, t) = (samples.len(), HISTORY);
+    /// Packs the windows `range` of `windows` with `scale`, reusing the buffers.
+    pub fn fill<W: Windows + ?Sized>(&mut self, windows: &W, range: Range<usize>, scale: &InputScale) {
+        let rows: usize = range.clone().map(|i| windows.window(i).agents()).sum();
+        let (b, t) = (range.len(), HISTORY);
         self.windows = b;
         self.rows = rows;
         self.offsets.clear();
@@ -87,22 +88,22 @@ impl Packed {
         self.next_same_vehicle.clear();
         self.vehicle_of_unique.clear();
         self.unique = 0;
-        let adjacency_len: usize = samples.iter().map(|s| s.borrow().agents.pow(2)).sum();
+        let adjacency_len: usize = range.clone().map(|i| windows.window(i).agents().pow(2)).sum();
         grow(&mut self.adjacency, adjacency_len);
         let (mut row, mut adjacency_at) = (0, 0);
         let standardiser = scale.standardiser();
-        for (i, s) in samples.iter().map(Borrow::borrow).enumerate() {
+        for (i, s) in range.map(|i| windows.window(i)).enumerate() {
             self.offsets.push(row);
             self.adjacency_offsets.push(adjacency_at);
-            let a = s.agents;
+            let a = s.agents();
             let adjacency = &mut self.adjacency[adjacency_at..adjacency_at + a * a];
             adjacency.fill(0.0);
-            write_adjacency(s, adjacency, a);
+            write_adjacency(&s, adjacency, a);
             adjacency_at += a * a;
             self.velocity[i * 2..i * 2 + 2].copy_from_slice(&s.velocity());
             for agent in 0..a {
                 self.window_of[row] = i as u32;
-                self.pack_row(s, agent, row, &standardiser);
+                self.pack_row(&s, agent, row, &standardiser);
                 row += 1;
             }
         }
@@ -120,7 +121,7 @@ impl Packed {
         }
     }
 
-    fn pack_row(&mut self, s: &Sample, agent: usize, row: usize, scale: &Standardiser) {
+    fn pack_row<S: WindowInput>(&mut self, s: &S, agent: usize, row: usize, scale: &Standardiser) {
         let (t, rows) = (HISTORY, self.rows);
         // The candidate distinct agent's behaviour inputs, written at the next free slot.
         let u = self.unique;
@@ -138,7 +139,7 @@ impl Packed {
                 &mut self.priority[priority..priority + PRIORITY_INPUTS],
             );
         }
-        let vehicle = s.vehicles.get(agent).copied().unwrap_or(0);
+        let vehicle = s.vehicle(agent);
         self.vehicle_of_row[row] = vehicle;
         let len = t * BEHAVIOUR_FEATURES;
         let mut previous = END;

@@ -44,14 +44,14 @@ pub mod priority;
 pub mod safety;
 pub mod tensors;
 
-use std::borrow::Borrow;
 use std::path::Path;
 
 use cogtraj_proto::TargetPrediction;
 
 use crate::helper::Helper;
 use crate::net::NetworkConfig;
-use crate::net::input::{InputScale, Sample};
+use crate::net::input::InputScale;
+use crate::net::window::Windows;
 use crate::weights::{self, SAFETENSORS_FILE};
 use behaviour::{BehaviourEncoder, BehaviourScratch};
 use cache::LaneCache;
@@ -221,7 +221,7 @@ impl Engine {
     ///
     /// # Panics
     /// If `ids` or `out` are shorter than `samples`.
-    pub fn forward<S: Borrow<Sample> + Sync>(&mut self, samples: &[S], ids: &[u32], out: &mut [TargetPrediction]) {
+    pub fn forward<W: Windows + ?Sized>(&mut self, samples: &W, ids: &[u32], out: &mut [TargetPrediction]) {
         self.run(samples, ids, out, None);
     }
 
@@ -232,19 +232,19 @@ impl Engine {
     ///
     /// # Panics
     /// If `ids` or `out` are shorter than `samples`.
-    pub fn forward_cached<S: Borrow<Sample> + Sync>(
+    pub fn forward_cached<W: Windows + ?Sized>(
         &mut self,
         cache: &mut ProjectionCache,
-        samples: &[S],
+        samples: &W,
         ids: &[u32],
         out: &mut [TargetPrediction],
     ) {
         self.run(samples, ids, out, Some(cache));
     }
 
-    fn run<S: Borrow<Sample> + Sync>(
+    fn run<W: Windows + ?Sized>(
         &mut self,
-        samples: &[S],
+        samples: &W,
         ids: &[u32],
         out: &mut [TargetPrediction],
         cache: Option<&mut ProjectionCache>,
@@ -263,8 +263,8 @@ impl Engine {
                     _ => (None, None),
                 };
                 helper.join(
-                    || network.forward(isa, scale, &samples[..half], ids_a, out_a, cache_a, first),
-                    || network.forward(isa, scale, &samples[half..], ids_b, out_b, cache_b.as_deref_mut(), second),
+                    || network.forward(isa, scale, samples, 0..half, ids_a, out_a, cache_a, first),
+                    || network.forward(isa, scale, samples, half..n, ids_b, out_b, cache_b.as_deref_mut(), second),
                 );
             }
             (lanes, _) => {
@@ -272,7 +272,7 @@ impl Engine {
                     Some([first, rest @ ..]) => (Some(first), rest),
                     _ => (None, &mut [][..]),
                 };
-                network.forward(isa, scale, samples, ids, out, cache, &mut lanes[0]);
+                network.forward(isa, scale, samples, 0..n, ids, out, cache, &mut lanes[0]);
                 for lane in &mut lanes[1..] {
                     lane.work.macs = 0;
                 }
@@ -285,24 +285,25 @@ impl Engine {
 impl Cognitive {
     /// The forward pass of one thread's share of a frame.
     #[allow(clippy::too_many_arguments)]
-    fn forward<S: Borrow<Sample>>(
+    fn forward<W: Windows + ?Sized>(
         &self,
         isa: Isa,
         scale: &InputScale,
-        samples: &[S],
+        samples: &W,
+        range: std::ops::Range<usize>,
         ids: &[u32],
         out: &mut [TargetPrediction],
         mut cache: Option<&mut LaneCache>,
         s: &mut Scratch,
     ) {
         s.work.macs = 0;
-        if samples.is_empty() {
+        if range.is_empty() {
             if let Some(cache) = cache {
                 cache.idle();
             }
             return;
         }
-        s.packed.fill(samples, scale);
+        s.packed.fill(samples, range, scale);
         let input = &s.packed;
         let (rows, b, d) = (input.rows, input.windows, self.interaction.fuse.n);
         let streams = self.interaction.fuse.k / d;

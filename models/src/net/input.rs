@@ -12,6 +12,7 @@ use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+use super::window::WindowInput;
 use crate::data::windows::{Dataset, Drop, FUTURE, HISTORY, State, Window};
 use crate::features::behaviour::{BEHAVIOUR_FEATURES, tie_strength};
 use crate::features::offline::OfflineFeatures;
@@ -34,8 +35,8 @@ pub const ABSOLUTE_S_SCALE_M: f32 = 100.0;
 
 pub(crate) const SAFETY_AT: usize = 1;
 pub(crate) const BEHAVIOUR_AT: usize = SAFETY_AT + PAIR_FEATURES;
-const DELTAS_AT: usize = BEHAVIOUR_AT + BEHAVIOUR_FEATURES;
-const RELATIVE_AT: usize = DELTAS_AT + PRIORITY_FEATURES;
+pub(crate) const DELTAS_AT: usize = BEHAVIOUR_AT + BEHAVIOUR_FEATURES;
+pub(crate) const RELATIVE_AT: usize = DELTAS_AT + PRIORITY_FEATURES;
 
 /// One window as the network reads it.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -114,26 +115,15 @@ impl Sample {
         future: &[Option<State>; FUTURE],
         maneuver: usize,
     ) {
-        let now = HISTORY - 1;
-        // The neighbours by distance, ties in slot order (a stable sort, on the stack), each
-        // distance computed once.
-        let others = slots.len().saturating_sub(1).min(SLOTS - 1);
-        let mut distance = [0.0f32; SLOTS];
-        for (d, slot) in distance.iter_mut().zip(slots) {
-            *d = slot.pair.relative[now][0].hypot(slot.pair.relative[now][1]);
-        }
-        let mut order = [0usize; SLOTS - 1];
-        order.iter_mut().enumerate().for_each(|(k, o)| *o = k + 1);
-        order[..others].sort_by(|&a, &b| distance[a].total_cmp(&distance[b]));
-        let chosen = std::iter::once(0).chain(order[..others.min(MAX_NEIGHBOURS)].iter().copied());
-        self.agents = 1 + others.min(MAX_NEIGHBOURS);
+        let (chosen, agents) = nearest_slots(slots);
+        self.agents = agents;
         self.vehicles.clear();
         self.vehicles.reserve(MAX_AGENTS);
         // Every value is written below: only a longer window than the last zeroes its growth.
         self.steps.reserve(MAX_AGENTS * HISTORY * STEP_VALUES);
         self.steps.truncate(self.agents * HISTORY * STEP_VALUES);
         self.steps.resize(self.agents * HISTORY * STEP_VALUES, 0.0);
-        for (i, agent) in chosen.zip(self.steps.chunks_exact_mut(HISTORY * STEP_VALUES)) {
+        for (&i, agent) in chosen[..agents].iter().zip(self.steps.chunks_exact_mut(HISTORY * STEP_VALUES)) {
             let (pair, own) = (&slots[i].pair, features.own_features(&slots[i]));
             self.vehicles.push(slots[i].vehicle);
             for (k, step) in agent.chunks_exact_mut(STEP_VALUES).enumerate() {
@@ -152,39 +142,52 @@ impl Sample {
         self.steps[(agent * HISTORY + step) * STEP_VALUES + at]
     }
 
-    /// The [`STEP_VALUES`] values of `agent` at `step`.
-    fn step(&self, agent: usize, step: usize) -> &[f32] {
-        let at = (agent * HISTORY + step) * STEP_VALUES;
-        &self.steps[at..at + STEP_VALUES]
-    }
-
     /// The target's current position (s, d), metres.
     pub fn position(&self) -> [f32; 2] {
         [self.target_history[HISTORY - 1][0], self.target_history[HISTORY - 1][1]]
     }
+}
 
-    /// The target's current velocity (v_s, v_d), m/s.
-    pub fn velocity(&self) -> [f32; 2] {
-        [self.target_history[HISTORY - 1][2], self.target_history[HISTORY - 1][3]]
-    }
-
-    /// The Priority-Aware inputs of one agent at one step, unscaled: `S` then `P`, or with
-    /// `absolute` the agent's own road state in place of `P` (ablation C; s scaled by
-    /// [`ABSOLUTE_S_SCALE_M`] / the position scale so it stays in range).
-    pub(crate) fn priority(&self, agent: usize, step: usize, absolute: bool) -> [f32; PRIORITY_INPUTS] {
-        let mut out = [0.0; PRIORITY_INPUTS];
+/// The Priority-Aware inputs of one agent of `w` at one step, unscaled: `S` then `P`, or with
+/// `absolute` the agent's own road state in place of `P` (ablation C; s scaled by
+/// [`ABSOLUTE_S_SCALE_M`] / the position scale so it stays in range).
+pub(crate) fn priority_inputs<W: WindowInput + ?Sized>(
+    w: &W,
+    agent: usize,
+    k: usize,
+    absolute: bool,
+) -> [f32; PRIORITY_INPUTS] {
+    let step = w.step(agent, k);
+    let mut out = [0.0; PRIORITY_INPUTS];
+    out[..PRIORITY_FEATURES].copy_from_slice(step.deltas);
+    out[PRIORITY_FEATURES..].copy_from_slice(step.relative);
+    if absolute && step.present > 0.0 {
         for f in 0..PRIORITY_FEATURES {
-            out[f] = self.value(agent, step, DELTAS_AT + f);
-            out[PRIORITY_FEATURES + f] = self.value(agent, step, RELATIVE_AT + f);
+            out[PRIORITY_FEATURES + f] += w.target_history()[k][f];
         }
-        if absolute && self.value(agent, step, 0) > 0.0 {
-            for f in 0..PRIORITY_FEATURES {
-                out[PRIORITY_FEATURES + f] += self.target_history[step][f];
-            }
-            out[PRIORITY_FEATURES] /= ABSOLUTE_S_SCALE_M;
-        }
-        out
+        out[PRIORITY_FEATURES] /= ABSOLUTE_S_SCALE_M;
     }
+    out
+}
+
+/// The slots a window holds, as indices into `slots` (a window's occupied slots in slot order,
+/// the target first): the target, then its [`MAX_NEIGHBOURS`] nearest neighbours at the current
+/// step by distance, ties in slot order; and how many there are.
+pub(crate) fn nearest_slots(slots: &[PairSlot]) -> ([usize; MAX_AGENTS], usize) {
+    let now = HISTORY - 1;
+    // A stable sort on the stack, each distance computed once.
+    let others = slots.len().saturating_sub(1).min(SLOTS - 1);
+    let mut distance = [0.0f32; SLOTS];
+    for (d, slot) in distance.iter_mut().zip(slots) {
+        *d = slot.pair.relative[now][0].hypot(slot.pair.relative[now][1]);
+    }
+    let mut order = [0usize; SLOTS - 1];
+    order.iter_mut().enumerate().for_each(|(k, o)| *o = k + 1);
+    order[..others].sort_by(|&a, &b| distance[a].total_cmp(&distance[b]));
+    let agents = 1 + others.min(MAX_NEIGHBOURS);
+    let mut chosen = [0; MAX_AGENTS];
+    chosen[1..agents].copy_from_slice(&order[..agents - 1]);
+    (chosen, agents)
 }
 
 /// The target's own states over the history (zero where unknown) and its future as offsets
@@ -275,7 +278,7 @@ impl InputScale {
             steps().filter(|(_, a, _)| *a > 0).map(|(s, a, k)| std::array::from_fn(|f| s.value(a, k, SAFETY_AT + f))),
         );
         let behaviour = moments(steps().map(|(s, a, k)| std::array::from_fn(|f| s.value(a, k, BEHAVIOUR_AT + f))));
-        let priority = moments(steps().map(|(s, a, k)| s.priority(a, k, absolute)));
+        let priority = moments(steps().map(|(s, a, k)| priority_inputs(s, a, k, absolute)));
         InputScale { safety, behaviour, priority, absolute }
     }
 }
@@ -337,28 +340,31 @@ impl Standardiser {
     /// The network inputs of `agent` at step `k` of `s`, standardised: its pair values into
     /// `safety` (agents other than the target), its behaviour indices into `behaviour` and its
     /// priority inputs into `priority`. Nothing is written where the agent is absent.
-    pub(crate) fn step(
+    pub(crate) fn step<W: WindowInput + ?Sized>(
         &self,
-        s: &Sample,
+        w: &W,
         agent: usize,
         k: usize,
         safety: &mut [f32],
         behaviour: &mut [f32],
         priority: &mut [f32],
     ) {
-        let values = s.step(agent, k);
-        if values[0] == 0.0 {
+        let step = w.step(agent, k);
+        if step.present == 0.0 {
             return;
         }
         if agent > 0 {
-            standardise(safety, &values[SAFETY_AT..BEHAVIOUR_AT], &self.safety);
+            standardise(safety, step.safety, &self.safety);
         }
-        standardise(behaviour, &values[BEHAVIOUR_AT..DELTAS_AT], &self.behaviour);
+        standardise(behaviour, step.behaviour, &self.behaviour);
         if self.absolute {
-            standardise(priority, &s.priority(agent, k, true), &self.priority);
+            standardise(priority, &priority_inputs(w, agent, k, true), &self.priority);
         } else {
             // `S` then `P`: the step's deltas and relative state, side by side.
-            standardise(priority, &values[DELTAS_AT..], &self.priority);
+            let (deltas, relative) = priority.split_at_mut(PRIORITY_FEATURES);
+            let (delta_moments, relative_moments) = self.priority.split_at(PRIORITY_FEATURES);
+            standardise(deltas, step.deltas, delta_moments);
+            standardise(relative, step.relative, relative_moments);
         }
     }
 }
@@ -456,15 +462,19 @@ impl Batch {
 
 /// The normalised adjacency `D^-1/2 (W + I) D^-1/2` of one sample at the current step into
 /// `out` (`[a, a]`); padded agents get only their self loop.
-pub(crate) fn write_adjacency(s: &Sample, out: &mut [f32], a: usize) {
+pub(crate) fn write_adjacency<W: WindowInput + ?Sized>(w: &W, out: &mut [f32], a: usize) {
     let now = HISTORY - 1;
-    let position = |agent: usize| [s.value(agent, now, RELATIVE_AT), s.value(agent, now, RELATIVE_AT + 1)];
+    let position = |agent: usize| {
+        let relative = w.step(agent, now).relative;
+        [relative[0], relative[1]]
+    };
+    let agents = w.agents();
     for i in 0..a {
         out[i * a + i] = 1.0;
-        if i >= s.agents {
+        if i >= agents {
             continue;
         }
-        for j in i + 1..s.agents {
+        for j in i + 1..agents {
             let (p, q) = (position(i), position(j));
             let w = tie_strength((p[0] - q[0]).hypot(p[1] - q[1]));
             out[i * a + j] = w;
@@ -527,10 +537,10 @@ pub(crate) mod tests {
     #[test]
     fn absolute_inputs_add_the_target_state() {
         let s = two_agents();
-        let p = s.priority(1, 15, true);
+        let p = priority_inputs(&s, 1, 15, true);
         assert!((p[PRIORITY_FEATURES] - (160.0 + 10.0) / ABSOLUTE_S_SCALE_M).abs() < 1e-6);
         assert!((p[PRIORITY_FEATURES + 2] - 18.0).abs() < 1e-6, "v_s 20 - 2");
-        assert_eq!(s.priority(1, 15, false)[PRIORITY_FEATURES], 10.0);
+        assert_eq!(priority_inputs(&s, 1, 15, false)[PRIORITY_FEATURES], 10.0);
     }
 
     #[test]

@@ -9,7 +9,7 @@
 //! | 4.4 Multimodal decoder | [`decoder`] | 9 modes: LSTM, GroupNorm, MLP, maneuver heads |
 //!
 //! The encoders' shared tail is [`attention`], their recurrences [`lstm`]; what the network
-//! reads is [`input`], and the plain LSTM encoder-decoder baseline is [`lstm_baseline`].
+//! reads is [`input`] (packed from any [`window::WindowInput`]), and the plain LSTM encoder-decoder baseline is [`lstm_baseline`].
 //! [`CognitiveConfig`] holds every size and the ablation [`Switches`] (`MODEL.md`: A to F).
 //!
 //! The network predicts in the target's road frame: positions are offsets from the target's
@@ -25,6 +25,7 @@ pub mod lstm;
 pub mod lstm_baseline;
 pub mod priority;
 pub mod safety;
+pub mod window;
 
 use burn::config::Config;
 use burn::module::Module;
