@@ -1,7 +1,8 @@
 //! Runs the server's features stage on a highway again and again, for profilers (`perf record`):
-//! `cargo run --release -p cogtraj-perf --example features_loop -- [AGENTS] [TARGETS] [STEPS]`
-//! (defaults: 100 agents on 600 m of the demo's highway, 64 targets, 2,000 steps of 5 Hz, one
-//! 10 Hz frame in between each). The threads are pinned as the server pins them by default. It
+//! `cargo run --release -p cogtraj-perf --example features_loop -- [AGENTS] [TARGETS] [STEPS]
+//! [PAUSE_MS]` (defaults: 100 agents on 600 m of the demo's highway, 64 targets, 2,000 steps of
+//! 5 Hz, one 10 Hz frame in between each, no pause between frames). A pause shows what a server
+//! idle between frames pays (its helper asleep, its caches cooled). The threads are pinned as the server pins them by default. It
 //! prints the median and 99th percentile of the step frames' stage and of its update (the 5 Hz
 //! step's graph, centralities and rings, before the windows), microseconds.
 
@@ -19,6 +20,7 @@ fn main() -> anyhow::Result<()> {
     let agents: u32 = args.first().map_or(Ok(100), |a| a.parse())?;
     let targets: usize = args.get(1).map_or(Ok(64), |a| a.parse())?;
     let steps: usize = args.get(2).map_or(Ok(2000), |a| a.parse())?;
+    let pause = std::time::Duration::from_millis(args.get(3).map_or(Ok(0), |a| a.parse())?);
     if let Some(cpus) = cogtraj_server::config::ServerConfig::default().cpus {
         cogtraj_models::helper::pin_helpers_to(Some(cpus.helpers));
         cogtraj_models::helper::pin_current_thread(cpus.frame_loop)?;
@@ -33,6 +35,7 @@ fn main() -> anyhow::Result<()> {
     let mut stream = StreamFeatures::new(frame_ns).with_capacity(agents as usize);
     let (mut states, mut ids, mut times, mut updates) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for k in 0..2 * steps as u64 {
+        std::thread::sleep(pause);
         highway.step(0.1);
         let t_ns = 10 * STEP_NS + k * frame_ns;
         scene.observe(t_ns, highway.agents());
