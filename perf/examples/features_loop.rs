@@ -2,9 +2,10 @@
 //! `cargo run --release -p cogtraj-perf --example features_loop -- [AGENTS] [TARGETS] [STEPS]
 //! [PAUSE_MS]` (defaults: 100 agents on 600 m of the demo's highway, 64 targets, 2,000 steps of
 //! 5 Hz, one 10 Hz frame in between each, no pause between frames). A pause shows what a server
-//! idle between frames pays (its helper asleep, its caches cooled). The threads are pinned as the server pins them by default. It
-//! prints the median and 99th percentile of the step frames' stage and of its update (the 5 Hz
-//! step's graph, centralities and rings, before the windows), microseconds.
+//! idle between frames pays (its helper asleep, its caches cooled). The threads are pinned as
+//! the server pins them by default. It prints the median and 99th percentile of the step
+//! frames' stage and of its update (the 5 Hz step's graph, centralities and rings, before the
+//! windows), microseconds.
 
 use std::time::Instant;
 
