@@ -1,8 +1,10 @@
 //! Runs the server's features stage on a highway again and again, for profilers (`perf record`):
 //! `cargo run --release -p cogtraj-perf --example features_loop -- [AGENTS] [TARGETS] [STEPS]
-//! [PAUSE_MS]` (defaults: 100 agents on 600 m of the demo's highway, 64 targets, 2,000 steps of
-//! 5 Hz, one 10 Hz frame in between each, no pause between frames). A pause shows what a server
-//! idle between frames pays (its helper asleep, its caches cooled). The threads are pinned as
+//! [PAUSE_MS] [THREADS]` (defaults: 100 agents on 600 m of the demo's highway, 64 targets, 2,000
+//! steps of 5 Hz, one 10 Hz frame in between each, no pause between frames, two threads). A
+//! pause shows what a server idle between frames pays (its helper asleep, its caches cooled);
+//! one thread (the shared helper held here) measures the work itself, which this noisy host
+//! repeats to within a few per cent where two threads vary by tens. The threads are pinned as
 //! the server pins them by default. It prints the median and 99th percentile of the step
 //! frames' stage and of its update (the 5 Hz step's graph, centralities and rings, before the
 //! windows), microseconds.
@@ -22,6 +24,9 @@ fn main() -> anyhow::Result<()> {
     let targets: usize = args.get(1).map_or(Ok(64), |a| a.parse())?;
     let steps: usize = args.get(2).map_or(Ok(2000), |a| a.parse())?;
     let pause = std::time::Duration::from_millis(args.get(3).map_or(Ok(0), |a| a.parse())?);
+    let threads: usize = args.get(4).map_or(Ok(2), |a| a.parse())?;
+    // Holding the shared helper makes the stage run both halves of its work on this thread.
+    let _one_thread = if threads == 1 { cogtraj_models::helper::shared() } else { None };
     if let Some(cpus) = cogtraj_server::config::ServerConfig::default().cpus {
         cogtraj_models::helper::pin_helpers_to(Some(cpus.helpers));
         cogtraj_models::helper::pin_current_thread(cpus.frame_loop)?;
