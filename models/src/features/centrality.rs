@@ -215,7 +215,7 @@ impl Analysis {
     ///   other.
     ///
     /// Dijkstra from each source stops at the cutoff, so a source costs its neighbourhood, not
-    /// the graph. Graphs of [`PARALLEL_NODES`] nodes or more share the sources with the
+    /// the graph. Graphs of 48 nodes or more (`PARALLEL_NODES`) share the sources with the
     /// process's shared helper thread ([`crate::helper::shared`]) when it is free. Each source's
     /// dependencies are kept apart and summed in source order, so the numbers do not depend on
     /// which thread ran which source.
@@ -242,7 +242,7 @@ impl Analysis {
     /// Every measure but the degree, as [`Analysis::closeness_betweenness_into`],
     /// [`Analysis::eigenvector_into`], [`Analysis::power_into`] and
     /// [`Analysis::katz_into`] give them at `reach` (the same numbers), on two threads
-    /// for graphs of [`PARALLEL_NODES`] nodes or more when the shared helper is free. Both
+    /// for graphs of 48 nodes or more (`PARALLEL_NODES`) when the shared helper is free. Both
     /// threads take the next task until none is left: power and Katz first (the largest), then
     /// the eigenvector, then Brandes' sources one at a time. So a helper that wakes late
     /// (up to 100 us after an idle 100 ms, `docs/performance.md`) finds the first tasks taken

@@ -28,7 +28,7 @@ pub struct TrainConfig {
     pub validation_windows: usize,
     /// Train on the 25 % subset of the training vehicles only.
     pub quarter: bool,
-    /// Also train the mode the model ranks first ([`loss`]); off for the shipped model.
+    /// Also train the mode the model ranks first ([`crate::train::loss`]); off for the shipped model.
     #[serde(default)]
     pub train_ranked_mode: bool,
     /// Train on the test split's windows too (the validation split still picks the epoch): for

@@ -1,8 +1,8 @@
 //! Mixed-autonomy highway traffic generated with Eclipse SUMO.
 //!
-//! Each run drives one of three US-101-like freeway layouts ([`road`]: a weaving section between
+//! Each run drives one of three US-101-like freeway layouts (`road.rs`: a weaving section between
 //! an on- and an off-ramp, a lane drop before a bottleneck, an on-ramp with an acceleration lane)
-//! at one demand level, from free flow to stop-and-go, with a population of drivers ([`drivers`])
+//! at one demand level, from free flow to stop-and-go, with a population of drivers (`drivers.rs`)
 //! whose parameters are drawn per vehicle type from distributions calibrated against NGSIM
 //! US-101 (`cogtraj data compare`), 80 % human and 20 % automated (ACC, CACC). Run `k` takes
 //! road `k mod roads` and demand level `(k / roads) mod levels`, so 12 runs cover every pair of
@@ -12,7 +12,7 @@
 //! and the seed that ran is recorded in the recording's name.
 //!
 //! SUMO keeps vehicles on their lane's centre line; each vehicle gets a smooth lateral wander of
-//! its own ([`wander`]), as real drivers have.
+//! its own (`wander.rs`), as real drivers have.
 //!
 //! [`SumoSpec::free_flow`] is the original generator (one road, one demand, five fixed driver
 //! types), kept to compare against.

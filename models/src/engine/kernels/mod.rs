@@ -1,4 +1,4 @@
-//! The engine's numerical kernels: f32 matrix products ([`f32`]), int8 matrix products
+//! The engine's numerical kernels: f32 matrix products ([`mod@f32`]), int8 matrix products
 //! ([`int8`]) and the element-wise functions of the network ([`math`]), each compiled for the
 //! instruction sets of [`Isa`] and chosen once at run time, so one binary runs on any x86-64
 //! machine (and any other architecture through the portable path).
