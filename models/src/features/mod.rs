@@ -111,14 +111,22 @@ impl WindowFeatures {
     }
 }
 
-/// The features of one agent's window against the window's target over the 16 history steps:
-/// what depends on the pair, so what each window computes for each of its agents.
+impl AgentSteps {
+    /// `P` at history step `k` (0 to 15): this agent minus `target` (zero when either is
+    /// unknown). A subtraction of two kept states, so computed where it is read rather than
+    /// kept per window.
+    pub fn relative_to(&self, target: &AgentSteps, k: usize) -> [f32; PRIORITY_FEATURES] {
+        relative(self.states[k + 2].as_ref(), target.states[k + 2].as_ref())
+    }
+}
+
+/// The safety features of one agent's window against the window's target over the 16 history
+/// steps: what depends on the pair and is not a plain difference of states (`P` is one,
+/// [`AgentSteps::relative_to`]), so what each window computes for each of its agents.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct PairFeatures {
     /// Against the target: 1/TTC, TET, TIT, SPR, DRV (zero for the target itself).
     pub safety: [[f32; PAIR_FEATURES]; HISTORY],
-    /// P: the agent minus the target.
-    pub relative: [[f32; PRIORITY_FEATURES]; HISTORY],
 }
 
 impl PairFeatures {
@@ -138,20 +146,12 @@ impl PairFeatures {
             let window = pair_steps(&target.states[2..], &agent.states[2..]);
             self.safety.iter_mut().zip(window).for_each(|(out, p)| *out = p);
         }
-        self.set_relative(target, agent);
     }
 
     /// [`PairFeatures::set`] for a neighbour whose per-step safety values over the window are
     /// `steps` (kept by a [`pairs::PairMemory`]): the same numbers, past steps not recomputed.
-    pub fn set_from_steps(&mut self, target: &AgentSteps, agent: &AgentSteps, steps: &PairSteps) {
+    pub fn set_from_steps(&mut self, steps: &PairSteps) {
         self.safety.iter_mut().zip(with_exposure(steps.iter().copied())).for_each(|(out, p)| *out = p);
-        self.set_relative(target, agent);
-    }
-
-    fn set_relative(&mut self, target: &AgentSteps, agent: &AgentSteps) {
-        for (out, (a, t)) in self.relative.iter_mut().zip(agent.states[2..].iter().zip(&target.states[2..])) {
-            *out = relative(a.as_ref(), t.as_ref());
-        }
     }
 }
 
@@ -219,7 +219,8 @@ pub fn assemble(slots: &[Option<AgentSteps>; SLOTS]) -> WindowFeatures {
             f.present[at] = own.present[k];
             f.behaviour[at * BEHAVIOUR_FEATURES..(at + 1) * BEHAVIOUR_FEATURES].copy_from_slice(&own.behaviour[k]);
             f.deltas[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES].copy_from_slice(&own.deltas[k]);
-            f.relative[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES].copy_from_slice(&pair.relative[k]);
+            f.relative[at * PRIORITY_FEATURES..(at + 1) * PRIORITY_FEATURES]
+                .copy_from_slice(&agent.relative_to(target, k));
             f.safety[at * PAIR_FEATURES..(at + 1) * PAIR_FEATURES].copy_from_slice(&pair.safety[k]);
         }
     }

@@ -306,7 +306,7 @@ impl OnlineFeatures {
             match memory.as_mut().filter(|_| agent != me) {
                 Some(memory) => {
                     memory.window(step, target_steps, steps, &mut kept);
-                    slot.pair.set_from_steps(target_steps, steps, &kept);
+                    slot.pair.set_from_steps(&kept);
                 }
                 None => slot.pair.set(target_steps, steps, agent == me),
             }
@@ -322,6 +322,16 @@ impl OnlineFeatures {
     /// When `slot` names no agent of the last scene.
     pub fn own_features(&self, slot: &PairSlot) -> &OwnFeatures {
         &self.own[slot.agent].1
+    }
+
+    /// The steps of `slot`'s agent at the last scene (as [`OnlineFeatures::own_features`]): what
+    /// its relative state against the window's target is computed from
+    /// ([`AgentSteps::relative_to`]).
+    ///
+    /// # Panics
+    /// When `slot` names no agent of the last scene.
+    pub fn slot_steps(&self, slot: &PairSlot) -> &AgentSteps {
+        &self.own[slot.agent].0
     }
 
     /// The steps of the window of `target` at the last observed step, slot by slot (slot 0 the

@@ -115,7 +115,7 @@ impl Sample {
         future: &[Option<State>; FUTURE],
         maneuver: usize,
     ) {
-        let (chosen, agents) = nearest_slots(slots);
+        let (chosen, agents) = nearest_slots(slots, features);
         self.agents = agents;
         self.vehicles.clear();
         self.vehicles.reserve(MAX_AGENTS);
@@ -123,15 +123,17 @@ impl Sample {
         self.steps.reserve(MAX_AGENTS * HISTORY * STEP_VALUES);
         self.steps.truncate(self.agents * HISTORY * STEP_VALUES);
         self.steps.resize(self.agents * HISTORY * STEP_VALUES, 0.0);
+        let target = slots.first().map(|slot| features.slot_steps(slot));
         for (&i, agent) in chosen[..agents].iter().zip(self.steps.chunks_exact_mut(HISTORY * STEP_VALUES)) {
-            let (pair, own) = (&slots[i].pair, features.own_features(&slots[i]));
+            let (pair, own, steps) = (&slots[i].pair, features.own_features(&slots[i]), features.slot_steps(&slots[i]));
             self.vehicles.push(slots[i].vehicle);
             for (k, step) in agent.chunks_exact_mut(STEP_VALUES).enumerate() {
                 step[0] = own.present[k];
                 step[SAFETY_AT..BEHAVIOUR_AT].copy_from_slice(&pair.safety[k]);
                 step[BEHAVIOUR_AT..DELTAS_AT].copy_from_slice(&own.behaviour[k]);
                 step[DELTAS_AT..RELATIVE_AT].copy_from_slice(&own.deltas[k]);
-                step[RELATIVE_AT..].copy_from_slice(&pair.relative[k]);
+                step[RELATIVE_AT..]
+                    .copy_from_slice(&target.map_or([0.0; PRIORITY_FEATURES], |t| steps.relative_to(t, k)));
             }
         }
         (self.target_history, self.future) = history_and_future(target_history, future);
@@ -160,7 +162,7 @@ pub(crate) fn priority_inputs<W: WindowInput + ?Sized>(
     let step = w.step(agent, k);
     let mut out = [0.0; PRIORITY_INPUTS];
     out[..PRIORITY_FEATURES].copy_from_slice(step.deltas);
-    out[PRIORITY_FEATURES..].copy_from_slice(step.relative);
+    out[PRIORITY_FEATURES..].copy_from_slice(&step.relative);
     if absolute && step.present > 0.0 {
         for f in 0..PRIORITY_FEATURES {
             out[PRIORITY_FEATURES + f] += w.target_history()[k][f];
@@ -173,13 +175,16 @@ pub(crate) fn priority_inputs<W: WindowInput + ?Sized>(
 /// The slots a window holds, as indices into `slots` (a window's occupied slots in slot order,
 /// the target first): the target, then its [`MAX_NEIGHBOURS`] nearest neighbours at the current
 /// step by distance, ties in slot order; and how many there are.
-pub(crate) fn nearest_slots(slots: &[PairSlot]) -> ([usize; MAX_AGENTS], usize) {
+pub(crate) fn nearest_slots(slots: &[PairSlot], features: &OnlineFeatures) -> ([usize; MAX_AGENTS], usize) {
     let now = HISTORY - 1;
     // A stable sort on the stack, each distance computed once.
     let others = slots.len().saturating_sub(1).min(SLOTS - 1);
     let mut distance = [0.0f32; SLOTS];
-    for (d, slot) in distance.iter_mut().zip(slots) {
-        *d = slot.pair.relative[now][0].hypot(slot.pair.relative[now][1]);
+    if let Some(target) = slots.first().map(|slot| features.slot_steps(slot)) {
+        for (d, slot) in distance.iter_mut().zip(slots) {
+            let relative = features.slot_steps(slot).relative_to(target, now);
+            *d = relative[0].hypot(relative[1]);
+        }
     }
     let mut order = [0usize; SLOTS - 1];
     order.iter_mut().enumerate().for_each(|(k, o)| *o = k + 1);
@@ -364,7 +369,7 @@ impl Standardiser {
             let (deltas, relative) = priority.split_at_mut(PRIORITY_FEATURES);
             let (delta_moments, relative_moments) = self.priority.split_at(PRIORITY_FEATURES);
             standardise(deltas, step.deltas, delta_moments);
-            standardise(relative, step.relative, relative_moments);
+            standardise(relative, &step.relative, relative_moments);
         }
     }
 }

@@ -27,7 +27,7 @@ pub struct StepInput<'a> {
     /// `S`: the agent's own step deltas.
     pub deltas: &'a [f32; PRIORITY_FEATURES],
     /// `P`: the agent minus the target.
-    pub relative: &'a [f32; PRIORITY_FEATURES],
+    pub relative: [f32; PRIORITY_FEATURES],
 }
 
 /// One window as the network's inputs are packed from it: the target (agent 0) and its nearest
@@ -71,7 +71,7 @@ impl WindowInput for Sample {
             safety: field(values, SAFETY_AT),
             behaviour: field(values, BEHAVIOUR_AT),
             deltas: field(values, DELTAS_AT),
-            relative: field(values, RELATIVE_AT),
+            relative: *field(values, RELATIVE_AT),
         }
     }
 
@@ -188,7 +188,7 @@ impl SlotWindow {
         // it holds are written over in place.
         self.slots.reserve(SLOTS.saturating_sub(self.slots.len()));
         features.slot_features(target, &mut self.slots)?;
-        (self.chosen, self.agents) = nearest_slots(&self.slots);
+        (self.chosen, self.agents) = nearest_slots(&self.slots, features);
         let fields = |s: &State| [s.s, s.d, s.v_s, s.v_d, s.a_s, s.a_d];
         let history = features.history(target);
         self.target_history = std::array::from_fn(|k| history[k].as_ref().map_or([0.0; PRIORITY_FEATURES], fields));
@@ -235,12 +235,13 @@ impl WindowInput for SlotWindowRef<'_> {
     fn step(&self, agent: usize, k: usize) -> StepInput<'_> {
         let slot = &self.window.slots[self.window.chosen[agent]];
         let own = self.features.own_features(slot);
+        let target = self.features.slot_steps(&self.window.slots[0]);
         StepInput {
             present: own.present[k],
             safety: &slot.pair.safety[k],
             behaviour: &own.behaviour[k],
             deltas: &own.deltas[k],
-            relative: &slot.pair.relative[k],
+            relative: self.features.slot_steps(slot).relative_to(target, k),
         }
     }
 
