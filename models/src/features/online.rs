@@ -113,22 +113,27 @@ fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
 /// The per-stream feature cache.
 #[derive(Debug, Clone, Default)]
 pub struct OnlineFeatures {
-    agents: HashMap<u32, Ring>,
+    /// Every kept agent's ring, and where it is in `rings`; the rings of agents that left are
+    /// `free` for the agents that come.
+    rings: Vec<Ring>,
+    index: HashMap<u32, usize>,
+    free: Vec<usize>,
     last_step: Option<i64>,
     /// The last scene, sorted by id: where the grids of the windows are looked up.
     current: Vec<(u32, State)>,
-    /// For each agent of `current`, in the same order: its steps at the last step and the
-    /// features that do not depend on the target, shared by every window that holds it.
-    own: Vec<(AgentSteps, OwnFeatures)>,
+    /// For each agent of `current`, in the same order: its ring (whose steps end at the last
+    /// step) and the features that do not depend on the target, shared by every window that
+    /// holds it.
+    own: Vec<(usize, OwnFeatures)>,
     /// Buffers kept from step to step, so that a step allocates nothing once the cache has seen
-    /// its largest scene: the step's graph and centralities, the next scene, the scenes that
-    /// fill a gap, the rings of agents that left and the ids leaving.
+    /// its largest scene: the step's graph and centralities, the rings of the scene pushed
+    /// last, the next scene, the scenes that fill a gap and the ids leaving.
     graph: StepGraph,
     centralities: Vec<Centralities>,
+    pushed: Vec<usize>,
     scene: Vec<(u32, State)>,
     before: Vec<(u32, State)>,
     filled: Vec<(u32, State)>,
-    spare_rings: Vec<Ring>,
     leaving: Vec<u32>,
 }
 
@@ -142,8 +147,10 @@ impl OnlineFeatures {
     /// within the kept steps), so that it does not grow while serving them.
     pub fn with_capacity(agents: usize) -> Self {
         let mut cache = Self::default();
-        cache.agents.reserve(2 * agents);
-        cache.spare_rings.reserve(2 * agents);
+        cache.rings.reserve(2 * agents);
+        cache.index.reserve(2 * agents);
+        cache.free.reserve(2 * agents);
+        cache.pushed.reserve(agents);
         cache.leaving.reserve(2 * agents);
         for buffer in [&mut cache.current, &mut cache.scene, &mut cache.before, &mut cache.filled] {
             buffer.reserve(agents);
@@ -160,12 +167,12 @@ impl OnlineFeatures {
 
     /// Agents with kept steps.
     pub fn len(&self) -> usize {
-        self.agents.len()
+        self.index.len()
     }
 
     /// Whether no agent is kept.
     pub fn is_empty(&self) -> bool {
-        self.agents.is_empty()
+        self.index.is_empty()
     }
 
     /// Adds the scene of `step`: every agent's id and state. Filling a gap of up to
@@ -190,7 +197,7 @@ impl OnlineFeatures {
             let mut before = std::mem::take(&mut self.before);
             before.clear();
             before.extend(now.iter().filter_map(|(id, _)| {
-                let ring = self.agents.get(id)?;
+                let ring = self.ring(*id)?;
                 ring.last_state().filter(|_| ring.last == last).map(|state| (*id, state))
             }));
             let mut filled = std::mem::take(&mut self.filled);
@@ -212,45 +219,52 @@ impl OnlineFeatures {
         // Agents unseen for longer than the kept steps can no longer be in any window; their
         // rings are kept for the agents that come.
         self.leaving.clear();
-        let gone = |ring: &Ring| step - ring.last >= STEPS_KEPT as i64;
-        self.leaving.extend(self.agents.iter().filter(|(_, ring)| gone(ring)).map(|(id, _)| *id));
+        let gone = |&k: &usize| step - self.rings[k].last >= STEPS_KEPT as i64;
+        self.leaving.extend(self.index.iter().filter(|(_, k)| gone(k)).map(|(id, _)| *id));
         for id in &self.leaving {
-            if let Some(ring) = self.agents.remove(id) {
-                self.spare_rings.push(ring);
+            if let Some(k) = self.index.remove(id) {
+                self.free.push(k);
             }
         }
-        // Written in place: each entry is 3 KB, which a push would move.
+        // Every agent of the scene was just pushed: its ring's steps end at this step, and its
+        // own features are written in place (1.6 KB each, which a push would move).
         self.own.resize_with(self.current.len(), Default::default);
-        for (&(id, _), (steps, own)) in self.current.iter().zip(&mut self.own) {
-            // Every agent of the scene was just pushed, so it has steps.
-            if let Some(ring) = self.agents.get(&id) {
-                ring.steps_into(step, steps);
-            }
-            own.set(steps);
+        for (&k, (ring, own)) in self.pushed.iter().zip(&mut self.own) {
+            *ring = k;
+            own.set(&self.rings[k].steps);
         }
         Ok(())
     }
 
     fn push(&mut self, step: i64, agents: &[(u32, State)]) -> Result<(), FeatureError> {
         self.graph.centralities_into(agents, &mut self.centralities)?;
+        self.pushed.clear();
         for ((id, state), c) in agents.iter().zip(&self.centralities) {
-            let spare = &mut self.spare_rings;
-            let ring = self.agents.entry(*id).or_insert_with(|| match spare.pop() {
-                Some(mut ring) => {
-                    ring.reset(*id);
-                    ring
+            let (rings, free) = (&mut self.rings, &mut self.free);
+            let k = *self.index.entry(*id).or_insert_with(|| match free.pop() {
+                Some(k) => {
+                    rings[k].reset(*id);
+                    k
                 }
-                None => Ring::new(*id),
+                None => {
+                    rings.push(Ring::new(*id));
+                    rings.len() - 1
+                }
             });
-            ring.push(step, *state, *c);
+            self.rings[k].push(step, *state, *c);
+            self.pushed.push(k);
         }
         self.last_step = Some(step);
         Ok(())
     }
 
+    fn ring(&self, id: u32) -> Option<&Ring> {
+        self.index.get(&id).map(|&k| &self.rings[k])
+    }
+
     fn steps_of(&self, id: u32, step: i64) -> Option<AgentSteps> {
         let mut steps = AgentSteps::default();
-        self.agents.get(&id)?.steps_into(step, &mut steps);
+        self.ring(id)?.steps_into(step, &mut steps);
         Some(steps)
     }
 
@@ -260,8 +274,8 @@ impl OnlineFeatures {
         let history = |steps: &AgentSteps| std::array::from_fn(|k| steps.states[k + STEPS_KEPT - HISTORY]);
         // An agent of the last scene has its steps gathered already.
         let found = self.current.binary_search_by_key(&target, |(id, _)| *id).ok();
-        if let Some((steps, _)) = found.and_then(|me| self.own.get(me)) {
-            return history(steps);
+        if let Some(&(ring, _)) = found.and_then(|me| self.own.get(me)) {
+            return history(&self.rings[ring].steps);
         }
         let steps = self.last_step.and_then(|step| self.steps_of(target, step));
         steps.as_ref().map_or([None; HISTORY], history)
@@ -291,9 +305,9 @@ impl OnlineFeatures {
             out.clear();
             return Err(unknown);
         };
-        let target_steps = &self.own[me].0;
-        // Every agent of the last scene has a ring.
-        let mut memory = self.agents.get(&target).map(|ring| lock(&ring.pairs));
+        let target_ring = &self.rings[self.own[me].0];
+        let target_steps = &target_ring.steps;
+        let mut memory = lock(&target_ring.pairs);
         let mut kept: PairSteps = Default::default();
         let others = self.current.iter().enumerate().filter(|&(k, _)| k != me).map(|(k, (_, s))| (k, s));
         let grid = neighbour_grid(&self.current[me].1, others);
@@ -301,14 +315,13 @@ impl OnlineFeatures {
         // The slots are written in place: a kept `out` holds its largest window already.
         out.resize_with(agents.clone().count(), Default::default);
         for (slot, agent) in out.iter_mut().zip(agents) {
-            let steps = &self.own[agent].0;
+            let steps = &self.rings[self.own[agent].0].steps;
             (slot.vehicle, slot.agent) = (steps.vehicle, agent);
-            match memory.as_mut().filter(|_| agent != me) {
-                Some(memory) => {
-                    memory.window(step, target_steps, steps, &mut kept);
-                    slot.pair.set_from_steps(&kept);
-                }
-                None => slot.pair.set(target_steps, steps, agent == me),
+            if agent == me {
+                slot.pair.set(target_steps, steps, true);
+            } else {
+                memory.window(step, target_steps, steps, &mut kept);
+                slot.pair.set_from_steps(&kept);
             }
         }
         Ok(())
@@ -331,7 +344,7 @@ impl OnlineFeatures {
     /// # Panics
     /// When `slot` names no agent of the last scene.
     pub fn slot_steps(&self, slot: &PairSlot) -> &AgentSteps {
-        &self.own[slot.agent].0
+        &self.rings[self.own[slot.agent].0].steps
     }
 
     /// The steps of the window of `target` at the last observed step, slot by slot (slot 0 the
