@@ -202,11 +202,16 @@ fn history_and_future(
     target_history: &[Option<State>; HISTORY],
     future: &[Option<State>; FUTURE],
 ) -> ([[f32; PRIORITY_FEATURES]; HISTORY], [Option<[f32; 2]>; FUTURE]) {
-    let fields = |s: &State| [s.s, s.d, s.v_s, s.v_d, s.a_s, s.a_d];
-    let history: [[f32; PRIORITY_FEATURES]; HISTORY] =
-        std::array::from_fn(|k| target_history[k].as_ref().map_or([0.0; 6], fields));
+    let history = history_values(target_history);
     let current = history[HISTORY - 1];
     (history, std::array::from_fn(|k| future[k].as_ref().map(|s| [s.s - current[0], s.d - current[1]])))
+}
+
+/// The target's own states over the history as a window keeps them: s, d, v_s, v_d, a_s, a_d
+/// per step, zero where unknown.
+pub(crate) fn history_values(target_history: &[Option<State>; HISTORY]) -> [[f32; PRIORITY_FEATURES]; HISTORY] {
+    let fields = |s: &State| [s.s, s.d, s.v_s, s.v_d, s.a_s, s.a_d];
+    std::array::from_fn(|k| target_history[k].as_ref().map_or([0.0; PRIORITY_FEATURES], fields))
 }
 
 /// The features of `windows` as samples, computed in parallel from the dataset's recordings,

@@ -7,8 +7,10 @@
 
 use std::borrow::Borrow;
 
-use super::input::{BEHAVIOUR_AT, DELTAS_AT, MAX_AGENTS, RELATIVE_AT, SAFETY_AT, STEP_VALUES, Sample, nearest_slots};
-use crate::data::windows::{HISTORY, State};
+use super::input::{
+    BEHAVIOUR_AT, DELTAS_AT, MAX_AGENTS, RELATIVE_AT, SAFETY_AT, STEP_VALUES, Sample, history_values, nearest_slots,
+};
+use crate::data::windows::HISTORY;
 use crate::features::behaviour::BEHAVIOUR_FEATURES;
 use crate::features::online::OnlineFeatures;
 use crate::features::priority::PRIORITY_FEATURES;
@@ -189,9 +191,7 @@ impl SlotWindow {
         self.slots.reserve(SLOTS.saturating_sub(self.slots.len()));
         features.slot_features(target, &mut self.slots)?;
         (self.chosen, self.agents) = nearest_slots(&self.slots, features);
-        let fields = |s: &State| [s.s, s.d, s.v_s, s.v_d, s.a_s, s.a_d];
-        let history = features.history(target);
-        self.target_history = std::array::from_fn(|k| history[k].as_ref().map_or([0.0; PRIORITY_FEATURES], fields));
+        self.target_history = history_values(&features.history(target));
         Ok(())
     }
 
