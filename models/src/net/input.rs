@@ -474,18 +474,20 @@ impl Batch {
 /// `out` (`[a, a]`); padded agents get only their self loop.
 pub(crate) fn write_adjacency<W: WindowInput + ?Sized>(w: &W, out: &mut [f32], a: usize) {
     let now = HISTORY - 1;
-    let position = |agent: usize| {
+    // Each agent's position relative to the target, read once (a window's reads may compute it).
+    let agents = w.agents().min(MAX_AGENTS);
+    let mut position = [[0f32; 2]; MAX_AGENTS];
+    for (agent, p) in position.iter_mut().enumerate().take(agents) {
         let relative = w.step(agent, now).relative;
-        [relative[0], relative[1]]
-    };
-    let agents = w.agents();
+        *p = [relative[0], relative[1]];
+    }
     for i in 0..a {
         out[i * a + i] = 1.0;
         if i >= agents {
             continue;
         }
         for j in i + 1..agents {
-            let (p, q) = (position(i), position(j));
+            let (p, q) = (position[i], position[j]);
             let w = tie_strength((p[0] - q[0]).hypot(p[1] - q[1]));
             out[i * a + j] = w;
             out[j * a + i] = w;
