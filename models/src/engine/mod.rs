@@ -214,15 +214,15 @@ impl Engine {
         self.lanes.iter().map(|l| l.work.macs).sum()
     }
 
-    /// Predicts the windows `samples` (one per target, ids `ids`; `Sample`s or references to
-    /// them), writing `out[i]` as offsets from target `i`'s current position (metres, road
+    /// Predicts the windows `windows` (one per target, ids `ids`: `Sample`s, references to them,
+    /// or a server's [`crate::net::window::SlotWindows`]), writing `out[i]` as offsets from target `i`'s current position (metres, road
     /// frame), like [`crate::net::to_predictions`] with zero positions. Every step of every
     /// window is projected; [`Engine::forward_cached`] reuses past steps' projections.
     ///
     /// # Panics
-    /// If `ids` or `out` are shorter than `samples`.
-    pub fn forward<W: Windows + ?Sized>(&mut self, samples: &W, ids: &[u32], out: &mut [TargetPrediction]) {
-        self.run(samples, ids, out, None);
+    /// If `ids` or `out` are shorter than `windows`.
+    pub fn forward<W: Windows + ?Sized>(&mut self, windows: &W, ids: &[u32], out: &mut [TargetPrediction]) {
+        self.run(windows, ids, out, None);
     }
 
     /// [`Engine::forward`] for one stream's consecutive 5 Hz steps: the input projections of
@@ -231,27 +231,27 @@ impl Engine {
     /// [`Engine::forward`], bit for bit. One cache per stream, used with one engine.
     ///
     /// # Panics
-    /// If `ids` or `out` are shorter than `samples`.
+    /// If `ids` or `out` are shorter than `windows`.
     pub fn forward_cached<W: Windows + ?Sized>(
         &mut self,
         cache: &mut ProjectionCache,
-        samples: &W,
+        windows: &W,
         ids: &[u32],
         out: &mut [TargetPrediction],
     ) {
-        self.run(samples, ids, out, Some(cache));
+        self.run(windows, ids, out, Some(cache));
     }
 
     fn run<W: Windows + ?Sized>(
         &mut self,
-        samples: &W,
+        windows: &W,
         ids: &[u32],
         out: &mut [TargetPrediction],
         cache: Option<&mut ProjectionCache>,
     ) {
-        assert!(ids.len() >= samples.len() && out.len() >= samples.len(), "one id and one slot per sample");
+        assert!(ids.len() >= windows.len() && out.len() >= windows.len(), "one id and one slot per window");
         let (network, scale, isa) = (&self.network, &self.scale, self.isa);
-        let n = samples.len();
+        let n = windows.len();
         let caches = cache.map(|c| c.lanes(self.lanes.len()));
         match (self.lanes.as_mut_slice(), &mut self.helper) {
             ([first, second], Some(helper)) if n >= 2 * MIN_TARGETS_PER_THREAD => {
@@ -263,8 +263,8 @@ impl Engine {
                     _ => (None, None),
                 };
                 helper.join(
-                    || network.forward(isa, scale, samples, 0..half, ids_a, out_a, cache_a, first),
-                    || network.forward(isa, scale, samples, half..n, ids_b, out_b, cache_b.as_deref_mut(), second),
+                    || network.forward(isa, scale, windows, 0..half, ids_a, out_a, cache_a, first),
+                    || network.forward(isa, scale, windows, half..n, ids_b, out_b, cache_b.as_deref_mut(), second),
                 );
             }
             (lanes, _) => {
@@ -272,7 +272,7 @@ impl Engine {
                     Some([first, rest @ ..]) => (Some(first), rest),
                     _ => (None, &mut [][..]),
                 };
-                network.forward(isa, scale, samples, 0..n, ids, out, cache, &mut lanes[0]);
+                network.forward(isa, scale, windows, 0..n, ids, out, cache, &mut lanes[0]);
                 for lane in &mut lanes[1..] {
                     lane.work.macs = 0;
                 }
@@ -283,13 +283,13 @@ impl Engine {
 }
 
 impl Cognitive {
-    /// The forward pass of one thread's share of a frame.
+    /// The forward pass of one thread's share of a frame: the windows `range` of `windows`.
     #[allow(clippy::too_many_arguments)]
     fn forward<W: Windows + ?Sized>(
         &self,
         isa: Isa,
         scale: &InputScale,
-        samples: &W,
+        windows: &W,
         range: std::ops::Range<usize>,
         ids: &[u32],
         out: &mut [TargetPrediction],
@@ -303,7 +303,7 @@ impl Cognitive {
             }
             return;
         }
-        s.packed.fill(samples, range, scale);
+        s.packed.fill(windows, range, scale);
         let input = &s.packed;
         let (rows, b, d) = (input.rows, input.windows, self.interaction.fuse.n);
         let streams = self.interaction.fuse.k / d;

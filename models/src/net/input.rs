@@ -90,8 +90,9 @@ impl Sample {
     }
 
     /// The same sample from the window's occupied slots, in slot order (the target first), as
-    /// `features` gave them ([`OnlineFeatures::slot_features`]): what a server has without
-    /// assembling the 40-slot window.
+    /// `features` gave them ([`OnlineFeatures::slot_features`]), without assembling the 40-slot
+    /// window: what a server's burn backend reads (the engine reads the slots in place,
+    /// [`crate::net::window::SlotWindow`]).
     pub fn from_slots(
         slots: &[PairSlot],
         features: &OnlineFeatures,
