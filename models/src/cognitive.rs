@@ -287,6 +287,17 @@ impl Predictor for CognitivePredictor {
         Ok(())
     }
 
+    /// On the engine: each stream's next step's recurrences, run ahead (see
+    /// [`Engine::prepare`]); a stream prepared already costs nothing.
+    fn prepare(&mut self) -> bool {
+        let Runner::Engine(engine) = &mut self.runner else { return false };
+        let mut worked = false;
+        for cache in self.projections.values_mut() {
+            worked |= engine.prepare(cache);
+        }
+        worked
+    }
+
     /// Targets answered by constant velocity so far (no network answer, or one too old).
     fn fallbacks(&self) -> u64 {
         self.fallbacks
@@ -377,5 +388,39 @@ mod tests {
         scene.observe(step_ns(22), &cars(22.0 * 0.2, 0.0, 0.0));
         predictor.predict(&frame(&scene, &[3], &online, 0), &mut out).unwrap();
         assert_eq!((out[0].mode_count, predictor.fallbacks()), (1, 2), "an answer 0.6 s old is not re-anchored");
+    }
+
+    /// A predictor that runs each next step's recurrences ahead between frames (as the server
+    /// does) answers every frame as one that does not, bit for bit, at step frames and between
+    /// them, and says when it had work to run ahead.
+    #[test]
+    fn running_ahead_between_frames_changes_no_answer() {
+        let load = || CognitivePredictor::load(&shipped(), Backend::Engine, Precision::Int8).unwrap();
+        let (mut ahead, mut plain) = (load(), load());
+        let (mut scene, mut online) = (Scene::new(32), OnlineFeatures::new());
+        let targets = [1, 2, 3, 4, 5, 6];
+        let (mut prepared, mut compared) = (0, 0);
+        // 10 Hz frames: every other one completes a 5 Hz step.
+        for k in 0..60i64 {
+            let states = cars(k as f32 * 0.1, 0.0, 0.0);
+            scene.observe(k as u64 * STEP_NS / 2, &states);
+            let new_steps = usize::from(k % 2 == 0);
+            if new_steps == 1 {
+                let frame: Vec<(u32, State)> = states.iter().map(|a| (a.id, State::from(a))).collect();
+                online.observe(k / 2, &frame).unwrap();
+            }
+            let frame = Frame { stream_id: 0, scene: &scene, targets: &targets, features: Some(&online), new_steps };
+            let (mut want, mut got) = ([TargetPrediction::default(); 6], [TargetPrediction::default(); 6]);
+            for (predictor, out) in [(&mut plain, &mut want), (&mut ahead, &mut got)] {
+                predictor.update_features(&frame).unwrap();
+                predictor.predict(&frame, out).unwrap();
+            }
+            assert!(want == got, "frame {k}: the answers differ");
+            compared += usize::from(want[0].mode_count == 9);
+            prepared += usize::from(ahead.prepare());
+            assert!(!ahead.prepare(), "frame {k}: prepared twice");
+        }
+        assert!(compared > 40, "{compared} frames answered by the network");
+        assert!(prepared >= 20, "{prepared} preparations");
     }
 }

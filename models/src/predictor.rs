@@ -85,6 +85,14 @@ pub trait Predictor: Send {
     /// [`PredictError::UnknownTarget`] when a target has no track.
     fn predict(&mut self, frame: &Frame<'_>, out: &mut [TargetPrediction]) -> Result<(), PredictError>;
 
+    /// Work for frames still to come that needs nothing from them: the cognitive model on the
+    /// engine runs its next 5 Hz step's recurrences ahead ([`crate::engine::Engine::prepare`]).
+    /// The server calls it when no frame waits, outside every frame's stages; returns whether
+    /// there was any work (the default: none).
+    fn prepare(&mut self) -> bool {
+        false
+    }
+
     /// Targets answered so far by a simpler model than this one (the default: none).
     fn fallbacks(&self) -> u64 {
         0

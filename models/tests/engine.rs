@@ -244,11 +244,13 @@ fn frames_at(dataset: &Dataset, steps: &[i64]) -> Vec<Vec<Sample>> {
         .collect()
 }
 
-/// Past steps' projections reused across a stream's frames change no answer, bit for bit, in
-/// both precisions, on one and two threads: over consecutive steps (one-step slides), the same
-/// step again, a skipped step and a frame without targets. A slide reuses at least 80 % of the
-/// projections (agents that enter a window need all 16 steps), the same step all of them, and
-/// the budget counts exactly the work the engine did (on one thread; two share the DBP LSTM
+/// Past steps' projections reused across a stream's frames, and the recurrences run ahead
+/// between frames (`Engine::prepare`), change no answer, bit for bit, in both precisions, on one
+/// and two threads: over consecutive steps (one-step slides), the same step again, a skipped
+/// step and a frame without targets. A slide reuses at least 80 % of the projections (agents
+/// that enter a window need all 16 steps) and resumes at least 80 % of the sequences from the
+/// state run ahead, the same step reuses every projection, and the budget counts exactly the
+/// work the engine did in each frame and each `prepare` (on one thread; two share the DBP LSTM
 /// within each thread's windows only).
 #[test]
 fn cached_projections_change_no_answer() {
@@ -261,35 +263,63 @@ fn cached_projections_change_no_answer() {
     let cogtraj_models::net::NetworkConfig::Cognitive(config) = &card.network else { panic!("the shipped model") };
     for precision in [Precision::F32, Precision::Int8] {
         for threads in [1, 2] {
-            let mut plain = Engine::load(&shipped(), precision).unwrap().with_threads(threads);
-            let mut cached = Engine::load(&shipped(), precision).unwrap().with_threads(threads);
-            let mut cache = ProjectionCache::new();
+            let load = || Engine::load(&shipped(), precision).unwrap().with_threads(threads);
+            let (mut plain, mut cached, mut ahead) = (load(), load(), load());
+            let (mut cache, mut ahead_cache) = (ProjectionCache::new(), ProjectionCache::new());
             for (k, frame) in frames.iter().enumerate() {
                 let ids: Vec<u32> = frame.iter().map(|s| s.vehicles[0]).collect();
                 let mut want = vec![TargetPrediction::default(); frame.len()];
-                let mut got = want.clone();
+                let (mut got, mut got_ahead) = (want.clone(), want.clone());
                 plain.forward(frame, &ids, &mut want);
                 cached.forward_cached(&mut cache, frame, &ids, &mut got);
+                ahead.forward_cached(&mut ahead_cache, frame, &ids, &mut got_ahead);
                 let what = format!("{precision:?}, {threads} threads, frame {k}");
                 assert!(want == got, "{what}: cached answers differ");
+                assert!(want == got_ahead, "{what}: answers resumed from states run ahead differ");
                 let ((projected, behaviour_projected), (reused, _)) = (cache.projected(), cache.reused());
+                assert_eq!((cache.projected(), cache.reused()), (ahead_cache.projected(), ahead_cache.reused()));
+                let (resumed, behaviour_resumed) = ahead_cache.resumed();
                 let rows: usize = frame.iter().map(|s| s.agents).sum();
                 assert_eq!(projected + reused, 16 * rows, "{what}");
+                // Without a prepare, only the same window again resumes (from the state its
+                // first run stored); after one, the state is the next window's.
+                let same_again = if k == 3 { rows } else { 0 };
+                assert_eq!(cache.resumed().0, same_again, "{what}: resumed without a prepare");
                 match k {
-                    0 => assert_eq!(reused, 0, "{what}: nothing to reuse yet"),
-                    3 => assert_eq!(projected, 0, "{what}: the same step again"),
-                    1 | 2 | 7 => assert!(reused * 5 >= 4 * 16 * rows, "{what}: {reused} of {}", 16 * rows),
+                    0 => assert_eq!((reused, resumed), (0, 0), "{what}: nothing to reuse yet"),
+                    3 => assert_eq!((projected, resumed), (0, 0), "{what}: the same step again, prepared for the next"),
+                    4 => assert_eq!(resumed, 0, "{what}: a skipped step"),
+                    1 | 2 | 6 | 7 => {
+                        assert!(reused * 5 >= 4 * 16 * rows, "{what}: {reused} of {}", 16 * rows);
+                        assert!(resumed * 5 >= 4 * rows, "{what}: {resumed} of {rows} resumed");
+                    }
                     _ => {}
-                }
-                if threads == 2 {
-                    // Each thread shares the DBP LSTM among its own windows only.
-                    continue;
                 }
                 let agents: Vec<usize> = frame.iter().map(|s| s.agents).collect();
                 let distinct = frame.iter().flat_map(|s| s.vehicles.iter()).collect::<std::collections::BTreeSet<_>>();
-                let projections = Projections { priority: projected, behaviour: behaviour_projected };
-                let budget = config.frame_macs(&agents, distinct.len(), projections);
-                assert_eq!(cached.macs() as f64, budget.total(), "{what}");
+                let one_thread = threads == 1;
+                if one_thread {
+                    // Two threads share the DBP LSTM among each thread's own windows only.
+                    let (priority_resumed, behaviour_resumed_here) = cache.resumed();
+                    let projections = Projections {
+                        priority: projected,
+                        behaviour: behaviour_projected,
+                        priority_resumed,
+                        behaviour_resumed: behaviour_resumed_here,
+                    };
+                    let budget = config.frame_macs(&agents, distinct.len(), projections);
+                    assert_eq!(cached.macs() as f64, budget.total(), "{what}");
+                    let projections = Projections { priority_resumed: resumed, behaviour_resumed, ..projections };
+                    let budget = config.frame_macs(&agents, distinct.len(), projections);
+                    assert_eq!(ahead.macs() as f64, budget.total(), "{what}, resumed");
+                }
+                ahead.prepare(&mut ahead_cache);
+                if one_thread && !frame.is_empty() {
+                    assert_eq!(ahead.macs() as f64, config.prepare_macs(rows, distinct.len()), "{what}, prepare");
+                }
+                // A second prepare finds the work done.
+                ahead.prepare(&mut ahead_cache);
+                assert_eq!(ahead.macs(), 0, "{what}, prepared twice");
             }
         }
     }

@@ -6,7 +6,9 @@
 //! from the windows to the wire form (burn: batch building, forward, conversion; engine:
 //! packing, forward), median of 25 runs after 3 of warm-up, one thread. "Cached": the engine as
 //! the server runs it, each run on the next 5 Hz step of the scene with the input projections
-//! of past steps kept from the step before (`Engine::forward_cached`). Also: the
+//! of past steps kept from the step before (`Engine::forward_cached`). "Ahead": the same, with
+//! the next step's recurrences run ahead before each timed run (`Engine::prepare`, as the
+//! server does between frames; the prepare is timed apart, its own column). Also: the
 //! multiply-accumulates the engine counted, the rate it achieved, and the peak of the same
 //! kernels on a large well-shaped product (`2048 x 128 x 128`), for each precision.
 //! Weights: `models/weights/cognitive` or the directory in `COGTRAJ_WEIGHTS`.
@@ -16,7 +18,8 @@
 //! this package's `cogtraj-perf serve` as the server): 4 s of warm-up, 10 s measured, latency at
 //! the planner against each frame's intended send time (coordinated omission corrected), and
 //! the per-stage times of the same frames from their set headers; with the server's threads
-//! pinned (its default) and not (`--cpus -1`). `COGTRAJ_BENCH_NO_SERVER=1` skips this part.
+//! pinned (its default), pinned without running ahead (`--run-ahead false`), and not pinned
+//! (`--cpus -1`). `COGTRAJ_BENCH_NO_SERVER=1` skips this part.
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -88,9 +91,11 @@ fn main() -> anyhow::Result<()> {
     let peaks = [peak(isa, Precision::F32), peak(isa, Precision::Int8)];
     println!("kernel peak (2048 x 128 x 128): f32 {:.1} G MAC/s, int8 {:.1} G MAC/s\n", peaks[0] / 1e9, peaks[1] / 1e9);
     println!(
-        "| scene | targets | agents/window | burn-f32 ms | engine-f32 ms | engine-int8 ms | f32, 2 threads | int8, 2 threads | f32 cached, 2 threads | int8 cached, 2 threads | burn / int8 (best) | M MAC/target | cached | f32 G MAC/s (of peak) | int8 G MAC/s (of peak) |"
+        "| scene | targets | agents/window | burn-f32 ms | engine-f32 ms | engine-int8 ms | f32, 2 threads | int8, 2 threads | f32 cached, 2 threads | int8 cached, 2 threads | f32 ahead, 2 threads | int8 ahead, 2 threads | int8 prepare, 2 threads | burn / int8 (best) | M MAC/target | cached | f32 G MAC/s (of peak) | int8 G MAC/s (of peak) |"
     );
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    println!(
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
     let cases = [(1, small), (16, small), (64, small), (128, large), (256, large)];
     let steps = [&small_steps, &small_steps, &small_steps, &large_steps, &large_steps];
     // Each implementation over every case before the next: burn and the two-thread engine leave
@@ -107,8 +112,10 @@ fn main() -> anyhow::Result<()> {
             })
             .collect()
     };
-    // A fresh cache per case, primed on the first step; each run then serves the next step.
-    let measure_cached = |engine: &mut Engine| -> Vec<(f64, f64)> {
+    // A fresh cache per case, primed on the first step; each run then serves the next step,
+    // after running its recurrences ahead when `ahead` (that prepare timed apart). Returns the
+    // median frame, the mean multiply-accumulates of a frame and the median prepare.
+    let measure_cached = |engine: &mut Engine, ahead: bool| -> Vec<(f64, f64, f64)> {
         cases
             .iter()
             .zip(steps)
@@ -122,20 +129,31 @@ fn main() -> anyhow::Result<()> {
                 let mut out = vec![TargetPrediction::default(); *targets];
                 let (chunk, ids) = frame(0);
                 engine.forward_cached(&mut cache, &chunk, &ids, &mut out);
-                let (mut k, mut macs) = (0, 0.0);
-                let seconds = time(|| {
-                    k += 1;
+                let (mut frames, mut prepares, mut macs) = (Vec::new(), Vec::new(), 0.0);
+                for k in 1..=RUNS + 3 {
+                    let t = Instant::now();
+                    if ahead {
+                        engine.prepare(&mut cache);
+                    }
+                    let prepared = t.elapsed().as_secs_f64();
                     let (chunk, ids) = frame(k);
+                    let t = Instant::now();
                     engine.forward_cached(&mut cache, &chunk, &ids, &mut out);
-                    macs += engine.macs() as f64;
-                });
-                (seconds, macs / k as f64)
+                    let seconds = t.elapsed().as_secs_f64();
+                    if k > 3 {
+                        frames.push(seconds);
+                        prepares.push(prepared);
+                        macs += engine.macs() as f64;
+                    }
+                }
+                (median(frames), macs / RUNS as f64, median(prepares))
             })
             .collect()
     };
     let (f32_1, int8_1) = (measure(&mut f32_engine), measure(&mut int8_engine));
     let (f32_2, int8_2) = (measure(&mut f32_two), measure(&mut int8_two));
-    let (f32_c, int8_c) = (measure_cached(&mut f32_two), measure_cached(&mut int8_two));
+    let (f32_c, int8_c) = (measure_cached(&mut f32_two, false), measure_cached(&mut int8_two, false));
+    let (f32_a, int8_a) = (measure_cached(&mut f32_two, true), measure_cached(&mut int8_two, true));
     let burn: Vec<f64> = cases
         .iter()
         .map(|(targets, samples)| {
@@ -154,7 +172,7 @@ fn main() -> anyhow::Result<()> {
         let rate = |seconds: f64| macs / seconds;
         let best_int8 = int8_1[k].0.min(int8_2[k].0).min(int8_c[k].0);
         println!(
-            "| {} agents | {targets} | {agents:.1} | {:.2} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.0}x | {:.2} | {:.2} | {:.1} ({:.0} %) | {:.1} ({:.0} %) |",
+            "| {} agents | {targets} | {agents:.1} | {:.2} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.3} | {:.0}x | {:.2} | {:.2} | {:.1} ({:.0} %) | {:.1} ({:.0} %) |",
             samples.len(),
             burn[k] * 1e3,
             f32_1[k].0 * 1e3,
@@ -163,6 +181,9 @@ fn main() -> anyhow::Result<()> {
             int8_2[k].0 * 1e3,
             f32_c[k].0 * 1e3,
             int8_c[k].0 * 1e3,
+            f32_a[k].0 * 1e3,
+            int8_a[k].0 * 1e3,
+            int8_a[k].2 * 1e3,
             burn[k] / best_int8,
             macs / *targets as f64 / 1e6,
             int8_c[k].1 / *targets as f64 / 1e6,
@@ -183,17 +204,40 @@ fn end_to_end() -> anyhow::Result<()> {
     let server = ServerCommand { program: env!("CARGO_BIN_EXE_cogtraj-perf").into(), prefix: Vec::new() };
     let recordings = TrafficSource::Synthetic.load()?;
     println!("\nserver end to end, cognitive/engine-int8, 100 agents, 64 targets, WaitSet, microseconds:\n");
-    println!("| frames/s | threads | measured | lost | path or stage | p50 | p90 | p99 | p99.9 |");
+    println!("| frames/s | server | measured | lost | path or stage | p50 | p90 | p99 | p99.9 |");
     println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
-    // The server's default (its threads pinned to the last two CPUs), and not pinned.
-    for (rate_hz, cpus) in [(10.0, ""), (100.0, ""), (10.0, "-1"), (100.0, "-1")] {
-        let config = LoadConfig { rate_hz, seconds: 10.0, subscribers: 0, cpus: cpus.into(), ..LoadConfig::default() };
+    // The server's default (its threads pinned to the last two CPUs, running ahead), without
+    // running ahead, and not pinned.
+    let runs = [
+        (10.0, "", true),
+        (100.0, "", true),
+        (10.0, "", false),
+        (100.0, "", false),
+        (10.0, "-1", true),
+        (100.0, "-1", true),
+    ];
+    for (rate_hz, cpus, run_ahead) in runs {
+        let config = LoadConfig {
+            rate_hz,
+            seconds: 10.0,
+            subscribers: 0,
+            cpus: cpus.into(),
+            run_ahead,
+            ..LoadConfig::default()
+        };
         let r = run(&config, &recordings, &server, &|_| {})?;
         let planner = r.planner();
+        // The work run ahead between frames, from the server's own report (warm-up included).
+        let ahead = r.server.as_ref().and_then(|m| m.stage("ahead")).filter(|s| s.count > 0);
         let rows = std::iter::once(("planner (shared memory)".to_string(), &planner.latency))
-            .chain(r.stages.iter().map(|s| (format!("stage {}", s.stage), s)));
+            .chain(r.stages.iter().map(|s| (format!("stage {}", s.stage), s)))
+            .chain(ahead.map(|s| ("server: run ahead, between frames".to_string(), s)));
         for (name, s) in rows {
-            let threads = if cpus.is_empty() { "pinned" } else { "not pinned" };
+            let threads = match (cpus.is_empty(), run_ahead) {
+                (true, true) => "pinned",
+                (true, false) => "pinned, not ahead",
+                (false, _) => "not pinned",
+            };
             println!(
                 "| {rate_hz} | {threads} | {} | {} | {name} | {:.0} | {:.0} | {:.0} | {:.0} |",
                 r.sent, planner.lost, s.p50_us, s.p90_us, s.p99_us, s.p999_us

@@ -1,16 +1,24 @@
 //! Runs the engine on one frame again and again, for profilers (`perf record`):
 //! `cargo run --release -p cogtraj-perf --example engine_loop -- [f32|int8] [TARGETS] [SECONDS]
-//! [PAUSE_MS] [THREADS]` (defaults: int8, 64 targets of a 100-vehicle highway, 10 s, no pause
-//! between passes, one thread; the shipped weights, or the directory in `COGTRAJ_WEIGHTS`). A
-//! pause shows what a server idle between frames pays: each pass is timed alone and the median
-//! and 90th percentile printed.
+//! [PAUSE_MS] [THREADS] [plain|cached|ahead]` (defaults: int8, 64 targets of a 100-vehicle
+//! highway, 10 s, no pause between passes, one thread, plain; the shipped weights, or the
+//! directory in `COGTRAJ_WEIGHTS`). A pause shows what a server idle between frames pays: each
+//! pass is timed alone and the median and 90th percentile printed.
+//!
+//! `cached` serves the scene's consecutive 5 Hz steps as a server does, the past steps'
+//! projections kept (`Engine::forward_cached`); `ahead` also runs the next step's recurrences
+//! ahead between passes (`Engine::prepare`, timed apart). Both cycle through 60 steps, so one
+//! pass in 60 starts over without a cache.
 
 use std::time::{Duration, Instant};
 
-use cogtraj_models::engine::{Engine, Precision};
+use cogtraj_models::engine::{Engine, Precision, ProjectionCache};
 use cogtraj_models::net::input::Sample;
-use cogtraj_perf::highway_windows;
+use cogtraj_perf::highway_frames;
 use cogtraj_proto::TargetPrediction;
+
+/// Steps a served run cycles through.
+const STEPS: usize = 60;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -19,25 +27,54 @@ fn main() -> anyhow::Result<()> {
     let seconds: f64 = args.get(2).map_or(Ok(10.0), |a| a.parse())?;
     let pause = Duration::from_millis(args.get(3).map_or(Ok(0), |a| a.parse())?);
     let threads: usize = args.get(4).map_or(Ok(1), |a| a.parse())?;
+    let mode = args.get(5).map_or("plain", String::as_str);
+    let (cached, ahead) = match mode {
+        "plain" => (false, false),
+        "cached" => (true, false),
+        "ahead" => (true, true),
+        other => anyhow::bail!("mode {other}: plain, cached or ahead"),
+    };
     let vehicles = targets.max(100) as u32;
-    let samples = highway_windows(vehicles, vehicles as f32 * 3.2)?;
-    let samples = &samples[..targets];
-    let ids: Vec<u32> = samples.iter().map(|s| s.vehicles[0]).collect();
-    let refs: Vec<&Sample> = samples.iter().collect();
+    let frames = highway_frames(vehicles, vehicles as f32 * 3.2, if cached { STEPS } else { 1 })?;
+    let frames: Vec<(Vec<&Sample>, Vec<u32>)> = frames
+        .iter()
+        .map(|f| (f[..targets].iter().collect::<Vec<_>>(), f[..targets].iter().map(|s| s.vehicles[0]).collect()))
+        .collect();
     let dir = std::env::var_os("COGTRAJ_WEIGHTS")
         .map_or_else(|| cogtraj_proto::package_dir!().join("../models/weights/cognitive"), std::path::PathBuf::from);
     let mut engine = Engine::load(&dir, precision)?.with_threads(threads);
+    let mut cache = ProjectionCache::new();
     let mut out = vec![TargetPrediction::default(); targets];
     let start = Instant::now();
-    let mut times = Vec::new();
-    while start.elapsed() < Duration::from_secs_f64(seconds) {
+    let (mut times, mut prepares) = (Vec::new(), Vec::new());
+    for (refs, ids) in frames.iter().cycle() {
+        if start.elapsed() >= Duration::from_secs_f64(seconds) {
+            break;
+        }
         let t = Instant::now();
-        engine.forward(&refs, &ids, &mut out);
+        if cached {
+            engine.forward_cached(&mut cache, refs, ids, &mut out);
+        } else {
+            engine.forward(refs, ids, &mut out);
+        }
         times.push(t.elapsed().as_secs_f64() * 1e3);
+        if ahead {
+            let t = Instant::now();
+            engine.prepare(&mut cache);
+            prepares.push(t.elapsed().as_secs_f64() * 1e3);
+        }
         std::thread::sleep(pause);
     }
-    times.sort_by(f64::total_cmp);
-    let at = |q: f64| times[((times.len() - 1) as f64 * q) as usize];
-    println!("{} forward passes: median {:.3} ms, p90 {:.3} ms", times.len(), at(0.5), at(0.9));
+    let summary = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        let at = |q: f64| v[((v.len() - 1) as f64 * q) as usize];
+        (v.len(), at(0.5), at(0.9))
+    };
+    let (n, median, p90) = summary(times);
+    println!("{n} forward passes ({mode}): median {median:.3} ms, p90 {p90:.3} ms");
+    if ahead {
+        let (_, median, p90) = summary(prepares);
+        println!("prepare between passes: median {median:.3} ms, p90 {p90:.3} ms");
+    }
     Ok(())
 }

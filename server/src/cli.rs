@@ -63,6 +63,10 @@ pub struct ServeArgs {
     /// (default: the last two CPUs this process may use).
     #[arg(long, value_name = "CPUS", value_delimiter = ',', allow_hyphen_values = true)]
     pub cpus: Option<Vec<i64>>,
+    /// Between frames, run ahead the work of the next 5 Hz step that needs nothing from it (the
+    /// cognitive engine's recurrences over past steps): `true` (default) or `false`.
+    #[arg(long, value_name = "BOOL")]
+    pub run_ahead: Option<bool>,
     /// Compute the cognitive features and send each target's safety and behaviour scores.
     #[arg(long)]
     pub features: bool,
@@ -130,6 +134,7 @@ impl ServeArgs {
             precision: self.precision,
             engine_threads: self.engine_threads,
             cpus: self.cpus.clone(),
+            run_ahead: self.run_ahead,
             features: self.features.then_some(true),
             frame_period_ms: self.frame_period_ms,
             history_frames: self.history_frames,

@@ -162,6 +162,8 @@ pub struct RawConfig {
     /// CPUs of the frame loop and of its helper threads: `[]` the last two this process may
     /// use, `[-1]` no pinning.
     pub cpus: Option<Vec<i64>>,
+    /// Between frames, run ahead the work of the next frames that needs nothing from them.
+    pub run_ahead: Option<bool>,
     /// Compute the cognitive features and scores.
     pub features: Option<bool>,
     /// Nominal perception frame period, milliseconds.
@@ -247,6 +249,7 @@ impl RawConfig {
             precision: over.precision.or(self.precision),
             engine_threads: over.engine_threads.or(self.engine_threads),
             cpus: over.cpus.or(self.cpus),
+            run_ahead: over.run_ahead.or(self.run_ahead),
             features: over.features.or(self.features),
             frame_period_ms: over.frame_period_ms.or(self.frame_period_ms),
             history_frames: over.history_frames.or(self.history_frames),
@@ -365,6 +368,7 @@ impl RawConfig {
             model,
             cognitive: CognitiveSpec { weights, backend, precision, threads },
             cpus,
+            run_ahead: full.run_ahead.unwrap_or(true),
             features: features.then(|| Duration::from_millis(frame_period_ms)),
             history_frames,
             evict_after: Duration::from_millis(evict_after_ms),
@@ -427,6 +431,9 @@ pub struct ServerConfig {
     pub cognitive: CognitiveSpec,
     /// CPUs the frame loop and its helper threads are pinned to; `None`: not pinned.
     pub cpus: Option<Pinning>,
+    /// Whether the frame loop runs ahead, when no frame waits, the work of the next frames that
+    /// needs nothing from them ([`cogtraj_models::Predictor::prepare`]).
+    pub run_ahead: bool,
     /// `Some(frame period)`: compute the cognitive features and send the targets' scores.
     pub features: Option<Duration>,
     /// Raw frames of history per agent.

@@ -19,6 +19,9 @@ pub enum Stage {
     Publish,
     /// From the frame's timestamp to the end of publication (wall clock).
     EndToEnd,
+    /// Between frames: the work run ahead for the next ones ([`cogtraj_models::Predictor::prepare`];
+    /// recorded when there was some, so its count is that of the preparations, not of frames).
+    Ahead,
 }
 
 thread_local! {
@@ -40,7 +43,8 @@ pub(crate) fn enter(stage: Option<Stage>) {
 
 impl Stage {
     /// Every stage, in report order.
-    pub const ALL: [Stage; 5] = [Stage::Receive, Stage::Features, Stage::Inference, Stage::Publish, Stage::EndToEnd];
+    pub const ALL: [Stage; 6] =
+        [Stage::Receive, Stage::Features, Stage::Inference, Stage::Publish, Stage::EndToEnd, Stage::Ahead];
 
     /// The stage's name in reports.
     pub fn name(self) -> &'static str {
@@ -50,6 +54,7 @@ impl Stage {
             Stage::Inference => "inference",
             Stage::Publish => "publish",
             Stage::EndToEnd => "end_to_end",
+            Stage::Ahead => "ahead",
         }
     }
 }
@@ -87,7 +92,7 @@ pub fn summarize(stage: &str, histogram: &Histogram<u64>) -> StageSummary {
 pub struct Metrics {
     started: Instant,
     model: String,
-    histograms: [Histogram<u64>; 5],
+    histograms: [Histogram<u64>; Stage::ALL.len()],
     /// What was received, answered and refused.
     pub counters: Counters,
     /// Streams with a live scene.

@@ -68,6 +68,8 @@ struct Engine {
     feature_states: Vec<(u32, State)>,
     /// Whether the predictor reads the features and fills the targets' scores itself.
     predictor_scores: bool,
+    /// Whether [`Engine::between_frames`] runs the predictor's work ahead.
+    run_ahead: bool,
 }
 
 /// The cogtraj server: subscribes to agent frames, answers each with a prediction set.
@@ -148,6 +150,7 @@ impl Server {
             features: config.features.or(predictor_needs_features.then(|| Duration::from_millis(100))),
             feature_states: Vec::with_capacity(services::MAX_TARGETS),
             predictor_scores: predictor_needs_features,
+            run_ahead: config.run_ahead,
         };
         info!(namespace = %config.namespace, model = model.as_str(), wait = ?config.wait,
               zenoh = ?config.zenoh, "server ready");
@@ -256,7 +259,12 @@ fn drain(subscriber: &Subscriber<ipc::Service, AgentFrame, ()>, engine: &mut Eng
     let mut served = 0;
     loop {
         let sample = subscriber.receive().map_err(ClientError::ipc("receive a frame", "agents"))?;
-        let Some(sample) = sample else { return Ok(served) };
+        let Some(sample) = sample else {
+            if served > 0 {
+                engine.between_frames();
+            }
+            return Ok(served);
+        };
         served += 1;
         engine.serve(sample.payload(), Instant::now());
     }
@@ -309,6 +317,21 @@ impl Engine {
             e2e_p999_us = e2e.map(|s| s.p999_us),
             "metrics"
         );
+    }
+
+    /// When no frame waits: the predictor's work for the next frames, timed as [`Stage::Ahead`]
+    /// when there was some (and `run_ahead` is on).
+    fn between_frames(&mut self) {
+        if !self.run_ahead {
+            return;
+        }
+        enter(Some(Stage::Ahead));
+        let start = Instant::now();
+        let worked = self.predictor.prepare();
+        enter(None);
+        if worked {
+            lock(&self.metrics).record(Stage::Ahead, start.elapsed());
+        }
     }
 
     /// Admits one frame, updates its stream's scene, predicts and publishes.

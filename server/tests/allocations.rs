@@ -2,8 +2,9 @@
 //! asks the loop which stage it is in ([`cogtraj_server::metrics::current_stage`]). After a
 //! warm-up, over 1,000 frames of 100 agents at 10 Hz frame time (the cognitive model on
 //! engine-int8, shared memory and zenoh):
-//! - features and inference allocate nothing, and neither do the helper threads that take half
-//!   of their work (the shortest paths, half the network's targets);
+//! - features and inference allocate nothing, and neither does the work run ahead between
+//!   frames, nor the helper threads that take half of their work (the shortest paths, half the
+//!   network's targets);
 //! - publish allocates exactly once per frame: iceoryx2 0.10 puts the state of every loaned
 //!   sample in an `Rc` (`ChunkMutInnerSharedState`), which no use of its API avoids;
 //! - receive is counted and printed (new streams and iceoryx2's own receive path).
@@ -19,8 +20,9 @@ use cogtraj_server::Server;
 use cogtraj_server::config::{RawConfig, RawZenoh};
 use cogtraj_server::metrics::{Stage, current_stage};
 
-/// Allocations per stage: receive, features, inference, publish; then on the helper threads.
-static COUNTS: [AtomicU64; 5] = [const { AtomicU64::new(0) }; 5];
+/// Allocations per stage: receive, features, inference, publish; then on the helper threads,
+/// then between frames (run ahead).
+static COUNTS: [AtomicU64; 6] = [const { AtomicU64::new(0) }; 6];
 /// Counting is on only between warm-up and the end of the measured frames.
 static COUNTING: AtomicBool = AtomicBool::new(false);
 
@@ -55,7 +57,8 @@ fn count() {
         Some(Stage::Features) => 1,
         Some(Stage::Inference) => 2,
         Some(Stage::Publish) => 3,
-        // Helpers work only for the frame loop's features and inference.
+        Some(Stage::Ahead) => 5,
+        // Helpers work only for the frame loop's features, inference and work run ahead.
         _ if on_helper_thread() => 4,
         _ => return,
     };
@@ -128,11 +131,18 @@ fn features_inference_and_helpers_allocate_nothing_and_publish_once_per_frame() 
     assert_eq!(report.counters.frames_answered, warm_up + frames);
     let counts: Vec<u64> = COUNTS.iter().map(|c| c.load(Ordering::Relaxed)).collect();
     eprintln!(
-        "allocations over {frames} frames: receive {}, features {}, inference {}, publish {}, helper threads {}",
-        counts[0], counts[1], counts[2], counts[3], counts[4]
+        "allocations over {frames} frames: receive {}, features {}, inference {}, publish {}, helper threads {}, \
+         run ahead {}",
+        counts[0], counts[1], counts[2], counts[3], counts[4], counts[5]
     );
     assert_eq!(counts[1], 0, "features allocated: {counts:?}");
     assert_eq!(counts[2], 0, "inference allocated: {counts:?}");
     assert_eq!(counts[4], 0, "a helper thread allocated: {counts:?}");
+    assert_eq!(counts[5], 0, "the work run ahead allocated: {counts:?}");
+    // The loop prepares only when no frame waits, and this test sends each frame as soon as the
+    // last answer arrives, so often the next frame is waiting already; enough preparations run
+    // that their zero allocations mean something.
+    let ahead = report.stage("ahead").expect("an ahead stage");
+    assert!(ahead.count >= 20, "{} preparations over {} frames", ahead.count, warm_up + frames);
     assert_eq!(counts[3], frames, "publish allocated other than iceoryx2's one Rc per loan: {counts:?}");
 }

@@ -13,6 +13,15 @@
 //! are dropped when it starts, their slots handed to the ones it meets anew; buffers keep their
 //! size, so a warm cache allocates nothing. A sequence costs about 9 KB (16 inputs and their
 //! projections, f32): about 5 MB per stream at 64 targets of 100 agents.
+//!
+//! The cache also holds each sequence's recurrent state run ahead: once a frame is answered,
+//! the next step's window starts with this frame's steps `1..16`, so [`super::Engine::prepare`]
+//! can run the recurrence over those fifteen steps between frames and keep its hidden and cell
+//! state (`[h, c]` per slot, tagged with the ring position it starts at). At the next step a
+//! sequence whose stored steps slid by one resumes from that state and runs its newest step
+//! only; a sequence without one runs its first fifteen steps in the frame, as before. The state
+//! is the one the frame would have computed, from the same inputs by the same kernels row by
+//! row, so the answers stay bit for bit those without the cache.
 
 use std::collections::HashMap;
 use std::collections::hash_map::Entry;
@@ -23,6 +32,9 @@ use crate::data::windows::HISTORY;
 
 /// No slot yet.
 const NONE: u32 = u32::MAX;
+
+/// No recurrent state stored for a slot.
+const NO_STATE: u8 = u8::MAX;
 
 /// The projection caches of one stream: one per encoder and per engine thread (a thread's
 /// share of the targets is stable from step to step while the targets are).
@@ -41,11 +53,17 @@ pub(crate) struct LaneCache {
 }
 
 impl LaneCache {
+    /// Whether [`super::Engine::prepare`] has work here: a frame served and not yet prepared.
+    pub(crate) fn needs_prepare(&self) -> bool {
+        [&self.priority, &self.behaviour].iter().any(|c| !c.prepared && !c.slot_of_row.is_empty())
+    }
+
     /// Records a frame in which this thread ran nothing: nothing projected, nothing reused.
     /// Its rings stay; the bit-for-bit check decides later whether they still serve.
     pub(crate) fn idle(&mut self) {
         for c in [&mut self.priority, &mut self.behaviour] {
-            (c.projected, c.reused) = (0, 0);
+            (c.projected, c.reused, c.resumed) = (0, 0, 0);
+            c.slot_of_row.clear();
         }
     }
 }
@@ -65,6 +83,12 @@ impl ProjectionCache {
     /// Sequence-steps whose projection was reused in the last frame, `(priority, behaviour)`.
     pub fn reused(&self) -> (usize, usize) {
         self.lanes.iter().fold((0, 0), |(p, b), l| (p + l.priority.reused, b + l.behaviour.reused))
+    }
+
+    /// Sequences of the last frame that resumed from a state run ahead by
+    /// [`super::Engine::prepare`] and so ran their newest step only, `(priority, behaviour)`.
+    pub fn resumed(&self) -> (usize, usize) {
+        self.lanes.iter().fold((0, 0), |(p, b), l| (p + l.priority.resumed, b + l.behaviour.resumed))
     }
 
     pub(crate) fn lanes(&mut self, n: usize) -> &mut [LaneCache] {
@@ -87,6 +111,13 @@ pub(crate) struct StepCache {
     outputs: Vec<f32>,
     /// Ring position of each slot's oldest step.
     base: Vec<u8>,
+    /// `[slots, 2h]` (`h = n / 4`): the hidden and cell state of each slot's recurrence after
+    /// the first `HISTORY - 1` steps of the window starting at ring position `state_at[slot]`.
+    state: Vec<f32>,
+    /// Where each slot's `state` starts, or [`NO_STATE`].
+    state_at: Vec<u8>,
+    /// Whether `state` was run ahead for the slots of the current frame.
+    prepared: bool,
     /// The frame that last used each slot.
     used: Vec<u64>,
     /// Slots to hand out again.
@@ -97,13 +128,17 @@ pub(crate) struct StepCache {
     /// The slot of each row of the current frame, and whether it held the row's sequence in
     /// the previous frame.
     slot_of_row: Vec<(u32, bool)>,
+    /// The slots of the frame's rows whose state must be run in the frame.
+    without_state: Vec<(u32, bool)>,
     /// `(slot, ring position)` of each step to project this frame.
     todo: Vec<(u32, u8)>,
     todo_inputs: Vec<f32>,
     todo_outputs: Vec<f32>,
-    /// Sequence-steps projected and reused in the current frame.
+    /// Sequence-steps projected and reused in the current frame, and its sequences that
+    /// resumed from a state run ahead.
     pub(crate) projected: usize,
     pub(crate) reused: usize,
+    pub(crate) resumed: usize,
 }
 
 /// The projected inputs of a frame's sequences, read through their rings.
@@ -112,14 +147,27 @@ pub struct Rings<'a> {
     base: &'a [u8],
     slot_of_row: &'a [(u32, bool)],
     n: usize,
+    /// Steps from each ring's oldest to the rows' step 0: 0 for the frame's windows, 1 for the
+    /// next step's (run ahead).
+    offset: usize,
 }
 
 impl Rings<'_> {
+    /// The rows.
+    pub fn len(&self) -> usize {
+        self.slot_of_row.len()
+    }
+
+    /// Whether there are no rows.
+    pub fn is_empty(&self) -> bool {
+        self.slot_of_row.is_empty()
+    }
+
     /// The projection of row `row` at step `t` (`0` the oldest), `[n]`.
     #[inline]
     pub fn at(&self, row: usize, t: usize) -> &[f32] {
         let slot = self.slot_of_row[row].0 as usize;
-        let position = (self.base[slot] as usize + t) % HISTORY;
+        let position = (self.base[slot] as usize + self.offset + t) % HISTORY;
         let at = (slot * HISTORY + position) * self.n;
         &self.outputs[at..at + self.n]
     }
@@ -144,7 +192,7 @@ impl StepCache {
             *self = StepCache { layer: identity, ..StepCache::default() };
         }
         self.frame += 1;
-        (self.projected, self.reused) = (0, 0);
+        (self.projected, self.reused, self.resumed, self.prepared) = (0, 0, 0, false);
         self.todo.clear();
         self.claim_slots(rows, &key);
         for row in 0..rows {
@@ -168,6 +216,9 @@ impl StepCache {
                 (0, 0)
             };
             self.base[s] = base as u8;
+            if keep == 0 {
+                self.state_at[s] = NO_STATE;
+            }
             self.reused += keep;
             for t in keep..HISTORY {
                 let position = (base + t) % HISTORY;
@@ -194,7 +245,61 @@ impl StepCache {
                 self.outputs[at..at + n].copy_from_slice(&self.todo_outputs[i * n..(i + 1) * n]);
             }
         }
-        Rings { outputs: &self.outputs, base: &self.base, slot_of_row: &self.slot_of_row, n }
+        self.rings()
+    }
+
+    /// The current frame's projections by row and step (after [`StepCache::project`]).
+    pub(crate) fn rings(&self) -> Rings<'_> {
+        let (outputs, base, n) = (&self.outputs, &self.base, self.layer.2);
+        Rings { outputs, base, slot_of_row: &self.slot_of_row, n, offset: 0 }
+    }
+
+    /// Collects the frame's rows whose first `HISTORY - 1` steps no [`StepCache::prepare`] ran
+    /// and returns their projections by row (of that collection) and step; the frame's other
+    /// rows resume from their stored state.
+    pub(crate) fn rows_without_state(&mut self) -> Rings<'_> {
+        self.without_state.clear();
+        self.without_state.reserve(self.slot_of_row.len());
+        let (state_at, base) = (&self.state_at, &self.base);
+        let missing = self.slot_of_row.iter().filter(|&&(slot, _)| state_at[slot as usize] != base[slot as usize]);
+        self.without_state.extend(missing);
+        self.resumed = self.slot_of_row.len() - self.without_state.len();
+        let (outputs, base, n) = (&self.outputs, &self.base, self.layer.2);
+        Rings { outputs, base, slot_of_row: &self.without_state, n, offset: 0 }
+    }
+
+    /// Stores the state `[hidden, cell]` (each `[rows, h]`) reached by the rows of
+    /// [`StepCache::rows_without_state`] after `HISTORY - 1` steps.
+    pub(crate) fn store_states_without(&mut self, hidden: &[f32], cell: &[f32]) {
+        store_states(&mut self.state, &mut self.state_at, &self.base, &self.without_state, 0, hidden, cell);
+    }
+
+    /// The projections of the next step's window of every row of the current frame (its steps
+    /// `1..HISTORY`), by row and step, to run ahead; `None` when there is nothing to run (no
+    /// frame, or this one already prepared).
+    pub(crate) fn prepare(&mut self) -> Option<Rings<'_>> {
+        if self.prepared || self.slot_of_row.is_empty() {
+            return None;
+        }
+        self.prepared = true;
+        let (outputs, base, n) = (&self.outputs, &self.base, self.layer.2);
+        Some(Rings { outputs, base, slot_of_row: &self.slot_of_row, n, offset: 1 })
+    }
+
+    /// Stores the state `[hidden, cell]` reached by every row of [`StepCache::prepare`].
+    pub(crate) fn store_prepared(&mut self, hidden: &[f32], cell: &[f32]) {
+        store_states(&mut self.state, &mut self.state_at, &self.base, &self.slot_of_row, 1, hidden, cell);
+    }
+
+    /// Copies each of the frame's rows' stored state into `hidden` and `cell` (`[rows, h]`).
+    pub(crate) fn load_states(&self, hidden: &mut [f32], cell: &mut [f32]) {
+        let h = self.layer.2 / 4;
+        let rows = hidden.chunks_exact_mut(h).zip(cell.chunks_exact_mut(h));
+        for (&(slot, _), (hidden, cell)) in self.slot_of_row.iter().zip(rows) {
+            let state = &self.state[slot as usize * 2 * h..(slot as usize + 1) * 2 * h];
+            hidden.copy_from_slice(&state[..h]);
+            cell.copy_from_slice(&state[h..]);
+        }
     }
 
     /// Gives each row its slot and whether that slot held the row's sequence in the previous
@@ -258,11 +363,33 @@ impl StepCache {
         }
         let slot = self.base.len();
         self.base.push(0);
+        self.state_at.push(NO_STATE);
         self.used.push(0);
         // Every slot may be free at once.
         self.free.reserve(self.base.len());
         grow(&mut self.inputs, (slot + 1) * HISTORY * self.layer.1);
         grow(&mut self.outputs, (slot + 1) * HISTORY * self.layer.2);
+        grow(&mut self.state, (slot + 1) * self.layer.2 / 2);
         slot as u32
+    }
+}
+
+/// Writes row `i`'s `hidden` and `cell` (`[rows, h]`) as the state of slot `slots[i]`, starting
+/// `offset` steps after that slot's oldest.
+fn store_states(
+    state: &mut [f32],
+    state_at: &mut [u8],
+    base: &[u8],
+    slots: &[(u32, bool)],
+    offset: usize,
+    hidden: &[f32],
+    cell: &[f32],
+) {
+    let h = hidden.len() / slots.len().max(1);
+    for (i, &(slot, _)) in slots.iter().enumerate() {
+        let s = slot as usize;
+        state[s * 2 * h..s * 2 * h + h].copy_from_slice(&hidden[i * h..(i + 1) * h]);
+        state[s * 2 * h + h..(s + 1) * 2 * h].copy_from_slice(&cell[i * h..(i + 1) * h]);
+        state_at[s] = ((base[s] as usize + offset) % HISTORY) as u8;
     }
 }

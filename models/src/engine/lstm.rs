@@ -7,6 +7,7 @@ use super::cache::{Rings, StepCache};
 use super::kernels::{Isa, dispatch, math};
 use super::linear::{Linear, Work, grow};
 use super::tensors::{EngineError, Tensors};
+use crate::data::windows::HISTORY;
 
 /// A single-layer LSTM: the input projection and the recurrence.
 #[derive(Debug, Clone)]
@@ -87,7 +88,8 @@ impl Lstm {
     /// Runs the LSTM from a zero state over the `steps` steps of `n` sequences `x` (time-major
     /// `[steps, n, d_input]`) and returns the last hidden states, `[n, h]`. The inputs are
     /// projected into `projected`, or, with a `cache`, taken from it where earlier frames
-    /// projected them (`key(i)` names sequence `i`, see [`StepCache`]).
+    /// projected them (`key(i)` names sequence `i`, see [`StepCache`]); with a cache, a
+    /// sequence whose first `steps - 1` steps [`Lstm::prepare`] ran ahead resumes from there.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn encode<'s>(
         &self,
@@ -103,16 +105,34 @@ impl Lstm {
     ) -> &'s [f32] {
         let width = 4 * self.recurrence.d_hidden;
         let x = &x[..steps * n * self.input.k];
-        let projected = match cache {
-            Some(cache) => Projected::Rings(cache.project(isa, &self.input, x, n, key, q)),
-            None => {
-                grow(projected, steps * n * width);
-                let projected = &mut projected[..steps * n * width];
-                self.input.forward(isa, x, projected, q);
-                Projected::PerStep(projected)
-            }
+        let Some(cache) = cache else {
+            grow(projected, steps * n * width);
+            let projected = &mut projected[..steps * n * width];
+            self.input.forward(isa, x, projected, q);
+            return self.recurrence.run(isa, Projected::PerStep(projected), n, steps, None, s, q);
         };
-        self.recurrence.run(isa, projected, n, steps, None, s, q)
+        debug_assert_eq!(steps, HISTORY, "a cache holds windows of HISTORY steps");
+        cache.project(isa, &self.input, x, n, key, q);
+        let missing = cache.rows_without_state();
+        let m = missing.len();
+        if m > 0 {
+            let (hidden, cell) = self.recurrence.steps(isa, Projected::Rings(missing), m, 0..steps - 1, None, s, q);
+            cache.store_states_without(hidden, cell);
+        }
+        let (hidden, cell) = s.state_before(n, self.recurrence.d_hidden, steps - 1);
+        cache.load_states(hidden, cell);
+        let rings = Projected::Rings(cache.rings());
+        self.recurrence.steps(isa, rings, n, steps - 1..steps, None, s, q).0
+    }
+
+    /// Runs ahead, for every sequence of `cache`'s last frame, the first `HISTORY - 1` steps of
+    /// the stream's next window (the frame's steps `1..HISTORY`), and stores the state they
+    /// reach (see [`super::cache`]); nothing when the frame was prepared already.
+    pub(crate) fn prepare(&self, isa: Isa, cache: &mut StepCache, s: &mut LstmScratch, q: &mut Work) {
+        let Some(rings) = cache.prepare() else { return };
+        let n = rings.len();
+        let (hidden, cell) = self.recurrence.steps(isa, Projected::Rings(rings), n, 0..HISTORY - 1, None, s, q);
+        cache.store_prepared(hidden, cell);
     }
 }
 
@@ -141,25 +161,49 @@ impl Recurrence {
         s: &'s mut LstmScratch,
         q: &mut Work,
     ) -> &'s [f32] {
+        self.steps(isa, projected, n, 0..steps, all, s, q).0
+    }
+
+    /// Runs the steps `steps` of `n` sequences: from a zero state when they start at 0, else
+    /// from the state [`LstmScratch::state_before`] holds. Every hidden state goes to
+    /// `all [steps, n, h]` (time-major, from a zero state only) when given; returns the last
+    /// hidden state and the cell state, each `[n, h]`.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn steps<'s>(
+        &self,
+        isa: Isa,
+        projected: Projected<'_>,
+        n: usize,
+        steps: std::ops::Range<usize>,
+        all: Option<&'s mut [f32]>,
+        s: &'s mut LstmScratch,
+        q: &mut Work,
+    ) -> (&'s [f32], &'s [f32]) {
         let h = self.d_hidden;
         let size = n * h;
         grow(&mut s.gates, n * 4 * h);
         grow(&mut s.cell, size);
+        let keep_all = all.is_some();
         let hidden: &'s mut [f32] = match all {
-            Some(all) => &mut all[..steps * size],
+            Some(all) => {
+                assert_eq!(steps.start, 0, "every hidden state is kept from a zero state only");
+                &mut all[..steps.end * size]
+            }
             None => {
                 grow(&mut s.hidden, 2 * size);
                 &mut s.hidden[..2 * size]
             }
         };
-        let keep_all = hidden.len() == steps * size;
         let precision = self.recurrent.precision();
         let (gates, c) = (&mut s.gates[..n * 4 * h], &mut s.cell[..size]);
-        c.fill(0.0);
-        let mut last = 0;
-        for t in 0..steps {
-            // The hidden state of step t goes to slot t (all steps kept) or t % 2 (two slots).
-            let slot = if keep_all { t } else { t % 2 };
+        if steps.start == 0 {
+            c.fill(0.0);
+        }
+        // The hidden state of step t goes to slot t (all steps kept) or t % 2 (two slots).
+        let slot_of = |t: usize| if keep_all { t } else { t % 2 };
+        let mut last = if steps.start == 0 { 0 } else { slot_of(steps.start - 1) };
+        for t in steps {
+            let slot = slot_of(t);
             if t == 0 {
                 let x: &[f32] = match &projected {
                     Projected::PerStep(x) | Projected::Constant(x) => &x[..n * 4 * h],
@@ -194,6 +238,18 @@ impl Recurrence {
             }
             last = slot;
         }
-        &hidden[last * size..(last + 1) * size]
+        (&hidden[last * size..(last + 1) * size], &s.cell[..size])
+    }
+}
+
+impl LstmScratch {
+    /// The hidden and cell state (`[n, h]` each) that [`Recurrence::steps`] resumes from when
+    /// its steps start at `start`, to be filled by the caller.
+    pub(crate) fn state_before(&mut self, n: usize, h: usize, start: usize) -> (&mut [f32], &mut [f32]) {
+        let size = n * h;
+        grow(&mut self.hidden, 2 * size);
+        grow(&mut self.cell, size);
+        let slot = (start - 1) % 2;
+        (&mut self.hidden[slot * size..(slot + 1) * size], &mut self.cell[..size])
     }
 }

@@ -208,8 +208,9 @@ impl Engine {
         self.isa
     }
 
-    /// Multiply-accumulates of the last [`Engine::forward`], counted as the layers run (matrix
-    /// products, attention scores and sums, the graph convolution's adjacency product).
+    /// Multiply-accumulates of the last [`Engine::forward`] (or [`Engine::prepare`]), counted as
+    /// the layers run (matrix products, attention scores and sums, the graph convolution's
+    /// adjacency product).
     pub fn macs(&self) -> u64 {
         self.lanes.iter().map(|l| l.work.macs).sum()
     }
@@ -240,6 +241,38 @@ impl Engine {
         out: &mut [TargetPrediction],
     ) {
         self.run(windows, ids, out, Some(cache));
+    }
+
+    /// Between one 5 Hz step of a stream and the next: runs ahead the first 15 of the 16
+    /// recurrent steps of the priority and DBP LSTMs for the next step's windows, for every
+    /// sequence of `cache`'s last frame (the next window's first 15 steps are that frame's
+    /// last 15), so that the next [`Engine::forward_cached`] runs only the newest step of each
+    /// sequence that slid by one step. The answers stay bit for bit those of
+    /// [`Engine::forward`]; what is not prepared (a sequence new to a window, a frame with no
+    /// `prepare` before it) runs in the frame as before. Returns whether there was work: a
+    /// second call finds none. Both threads share it, each for the sequences of its own targets.
+    pub fn prepare(&mut self, cache: &mut ProjectionCache) -> bool {
+        let (network, isa) = (&self.network, self.isa);
+        let caches = cache.lanes(self.lanes.len());
+        match (self.lanes.as_mut_slice(), &mut self.helper, caches) {
+            ([first, second], Some(helper), [cache_a, cache_b])
+                if cache_a.needs_prepare() && cache_b.needs_prepare() =>
+            {
+                helper.join(|| network.prepare(isa, cache_a, first), || network.prepare(isa, cache_b, second));
+                true
+            }
+            (lanes, _, caches) => {
+                let mut any = false;
+                for (lane, cache) in lanes.iter_mut().zip(caches) {
+                    lane.work.macs = 0;
+                    if cache.needs_prepare() {
+                        network.prepare(isa, cache, lane);
+                        any = true;
+                    }
+                }
+                any
+            }
+        }
     }
 
     fn run<W: Windows + ?Sized>(
@@ -283,6 +316,15 @@ impl Engine {
 }
 
 impl Cognitive {
+    /// [`Engine::prepare`] for one thread's share of the sequences.
+    fn prepare(&self, isa: Isa, cache: &mut LaneCache, s: &mut Scratch) {
+        s.work.macs = 0;
+        if let Some(behaviour) = &self.behaviour {
+            behaviour.prepare(isa, &mut cache.behaviour, &mut s.behaviour, &mut s.work);
+        }
+        self.priority.prepare(isa, &mut cache.priority, &mut s.priority, &mut s.work);
+    }
+
     /// The forward pass of one thread's share of a frame: the windows `range` of `windows`.
     #[allow(clippy::too_many_arguments)]
     fn forward<W: Windows + ?Sized>(

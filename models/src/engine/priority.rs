@@ -65,4 +65,10 @@ impl PriorityEncoder {
         relu(x);
         self.tail.forward(isa, x, |r| input.window_of_row(r), out, &mut s.tail, q);
     }
+
+    /// Runs the LSTM's next window ahead for the sequences of `cache`'s last frame (see
+    /// [`Lstm::prepare`]).
+    pub(crate) fn prepare(&self, isa: Isa, cache: &mut StepCache, s: &mut PriorityScratch, q: &mut Work) {
+        self.lstm.prepare(isa, cache, &mut s.lstm, q);
+    }
 }

@@ -56,32 +56,50 @@ impl Budget {
     }
 }
 
-/// Sequence-steps whose input projection a frame computes, per recurrent encoder.
+/// What a frame takes from a stream's cache, per recurrent encoder: the sequence-steps whose
+/// input projection it computes, and the sequences that resume from a state run ahead
+/// (`engine::Engine::prepare`) and so run only their newest recurrent step.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Projections {
     /// Priority LSTM: one sequence per window row.
     pub priority: usize,
     /// DBP LSTM: one sequence per distinct agent.
     pub behaviour: usize,
+    /// Priority sequences resumed.
+    pub priority_resumed: usize,
+    /// DBP sequences resumed.
+    pub behaviour_resumed: usize,
 }
 
 impl Projections {
     /// Without a cache: every step of every sequence.
     pub fn every_step(rows: usize, distinct_agents: usize) -> Projections {
-        Projections { priority: rows * HISTORY, behaviour: distinct_agents * HISTORY }
+        Projections {
+            priority: rows * HISTORY,
+            behaviour: distinct_agents * HISTORY,
+            priority_resumed: 0,
+            behaviour_resumed: 0,
+        }
     }
 
     /// A cache in steady state (every sequence was in the stream's previous step): the newest
     /// step of each.
     pub fn newest_step(rows: usize, distinct_agents: usize) -> Projections {
-        Projections { priority: rows, behaviour: distinct_agents }
+        Projections { priority: rows, behaviour: distinct_agents, priority_resumed: 0, behaviour_resumed: 0 }
     }
 }
 
+/// One recurrent step of `h` units.
+fn recurrent_step(h: usize) -> usize {
+    h * 4 * h
+}
+
 /// `sequences` LSTMs over `steps` steps of `d_input` inputs and `h` units, with `projected`
-/// sequence-steps projected: the input projections plus the recurrence (none at the first step).
-fn lstm(sequences: usize, projected: usize, steps: usize, d_input: usize, h: usize) -> f64 {
-    (projected * d_input * 4 * h + sequences * steps.saturating_sub(1) * h * 4 * h) as f64
+/// sequence-steps projected and `resumed` sequences resuming at their last step: the input
+/// projections plus the recurrence (none at the first step).
+fn lstm(sequences: usize, projected: usize, resumed: usize, steps: usize, d_input: usize, h: usize) -> f64 {
+    let recurrent = (sequences - resumed) * steps.saturating_sub(1) + resumed;
+    (projected * d_input * 4 * h + recurrent * recurrent_step(h)) as f64
 }
 
 impl CognitiveConfig {
@@ -103,11 +121,13 @@ impl CognitiveConfig {
             pairs += rows_f * ((HISTORY * PAIR_FEATURES * d) + d * d) as f64 + squares_f * d as f64 + tail;
         }
         if behaviour {
-            shared += lstm(distinct_agents, projected.behaviour, HISTORY, BEHAVIOUR_FEATURES, self.d_behaviour);
+            let (projected, resumed) = (projected.behaviour, projected.behaviour_resumed);
+            shared += lstm(distinct_agents, projected, resumed, HISTORY, BEHAVIOUR_FEATURES, self.d_behaviour);
             pairs += rows_f * ((self.d_behaviour + d) * d) as f64 + tail;
         }
         let hp = self.d_priority;
-        pairs += lstm(rows, projected.priority, HISTORY, PRIORITY_INPUTS, hp) + rows_f * (hp * d) as f64 + tail;
+        let (projected, resumed) = (projected.priority, projected.priority_resumed);
+        pairs += lstm(rows, projected, resumed, HISTORY, PRIORITY_INPUTS, hp) + rows_f * (hp * d) as f64 + tail;
         let streams = 1 + usize::from(sw.safety_module) + usize::from(behaviour);
         pairs += rows_f * (streams * d * d) as f64;
         let windows = window_agents.len() as f64;
@@ -117,10 +137,20 @@ impl CognitiveConfig {
             pairs += rows_f * (2 * d * d) as f64 + windows * (6 * d * d) as f64 + 2.0 * (d as f64) * rows_f;
         }
         let (m, h) = (if sw.multimodal { LATERAL * LONGITUDINAL } else { 1 }, self.d_decoder);
-        let per_mode = (FUTURE_STEPS - 1) * h * 4 * h + FUTURE_STEPS * (h * h + h * 5);
+        let per_mode = (FUTURE_STEPS - 1) * recurrent_step(h) + FUTURE_STEPS * (h * h + h * 5);
         let heads = if sw.multimodal { d * (LATERAL + LONGITUDINAL) } else { 0 };
         let decoder = windows * (d * 4 * h + heads + m * per_mode) as f64;
         Budget { shared, pairs, decoder }
+    }
+
+    /// Multiply-accumulates of an `engine::Engine::prepare` for `rows` priority sequences and
+    /// `distinct_agents` DBP sequences: each runs `HISTORY - 1` recurrent steps from a zero
+    /// state (no product at the first).
+    pub fn prepare_macs(&self, rows: usize, distinct_agents: usize) -> f64 {
+        let behaviour = self.switches.safety_module && self.switches.behaviour_profiling;
+        let steps = HISTORY - 2;
+        let shared = if behaviour { distinct_agents * steps * recurrent_step(self.d_behaviour) } else { 0 };
+        (shared + rows * steps * recurrent_step(self.d_priority)) as f64
     }
 
     /// Multiply-accumulates per target in a uniform `scene`: as the engine serves a stream in

@@ -136,6 +136,9 @@ struct LoadArgs {
     /// server's own default, the last two CPUs).
     #[arg(long, default_value = "", allow_hyphen_values = true)]
     server_cpus: String,
+    /// The server's `--run-ahead`: run the next step's recurrences between frames.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set, value_name = "BOOL")]
+    server_run_ahead: bool,
 }
 
 impl LoadArgs {
@@ -158,6 +161,7 @@ impl LoadArgs {
             late_ms: self.late_ms,
             seed: self.seed,
             cpus: self.server_cpus.clone(),
+            run_ahead: self.server_run_ahead,
         }
     }
 }

@@ -73,6 +73,13 @@ pub struct LoadConfig {
     /// The server's `--cpus` (`FRAME_LOOP,HELPERS`, or `-1`: not pinned); empty: its default.
     #[serde(default)]
     pub cpus: String,
+    /// The server's `--run-ahead` (its default: on).
+    #[serde(default = "on")]
+    pub run_ahead: bool,
+}
+
+fn on() -> bool {
+    true
 }
 
 impl Default for LoadConfig {
@@ -95,6 +102,7 @@ impl Default for LoadConfig {
             late_ms: 0.0,
             seed: 7,
             cpus: String::new(),
+            run_ahead: true,
         }
     }
 }
@@ -264,6 +272,9 @@ pub fn run(
     command.args(["--max-streams", &config.streams.max(16).to_string()]);
     if !config.cpus.is_empty() {
         command.args(["--cpus", &config.cpus]);
+    }
+    if !config.run_ahead {
+        command.args(["--run-ahead", "false"]);
     }
     if !config.weights.is_empty() {
         command.args(["--weights", &config.weights]);
