@@ -67,6 +67,9 @@ pub struct ServeArgs {
     /// cognitive engine's recurrences over past steps): `true` (default) or `false`.
     #[arg(long, value_name = "BOOL")]
     pub run_ahead: Option<bool>,
+    /// Microseconds after the last frame served before the work run ahead starts.
+    #[arg(long, value_name = "US")]
+    pub run_ahead_delay_us: Option<u64>,
     /// Compute the cognitive features and send each target's safety and behaviour scores.
     #[arg(long)]
     pub features: bool,
@@ -135,6 +138,7 @@ impl ServeArgs {
             engine_threads: self.engine_threads,
             cpus: self.cpus.clone(),
             run_ahead: self.run_ahead,
+            run_ahead_delay_us: self.run_ahead_delay_us,
             features: self.features.then_some(true),
             frame_period_ms: self.frame_period_ms,
             history_frames: self.history_frames,

@@ -45,6 +45,13 @@ pub enum ModelChoice {
     Cognitive,
 }
 
+/// Microseconds after the last frame served before the work run ahead starts, by default: the
+/// time a co-located planner takes to receive its answers (about 0.5 ms here), with margin.
+pub const DEFAULT_RUN_AHEAD_DELAY_US: u64 = 2_000;
+
+/// The longest `run_ahead_delay_us` accepted: one second.
+const MAX_RUN_AHEAD_DELAY_US: u64 = 1_000_000;
+
 /// The weights the server loads when the model is `cognitive` by default: the checkout's shipped
 /// model (a path fixed at build time, so tests and the demo find it from any directory).
 pub const SHIPPED_WEIGHTS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../models/weights/cognitive");
@@ -164,6 +171,8 @@ pub struct RawConfig {
     pub cpus: Option<Vec<i64>>,
     /// Between frames, run ahead the work of the next frames that needs nothing from them.
     pub run_ahead: Option<bool>,
+    /// How long after the last frame served, microseconds.
+    pub run_ahead_delay_us: Option<u64>,
     /// Compute the cognitive features and scores.
     pub features: Option<bool>,
     /// Nominal perception frame period, milliseconds.
@@ -250,6 +259,7 @@ impl RawConfig {
             engine_threads: over.engine_threads.or(self.engine_threads),
             cpus: over.cpus.or(self.cpus),
             run_ahead: over.run_ahead.or(self.run_ahead),
+            run_ahead_delay_us: over.run_ahead_delay_us.or(self.run_ahead_delay_us),
             features: over.features.or(self.features),
             frame_period_ms: over.frame_period_ms.or(self.frame_period_ms),
             history_frames: over.history_frames.or(self.history_frames),
@@ -356,6 +366,10 @@ impl RawConfig {
         if !(1..=2).contains(&threads) {
             return Err(invalid("engine_threads", "must be 1 or 2"));
         }
+        let delay_us = full.run_ahead_delay_us.unwrap_or(DEFAULT_RUN_AHEAD_DELAY_US);
+        if delay_us > MAX_RUN_AHEAD_DELAY_US {
+            return Err(invalid("run_ahead_delay_us", "must be at most 1000000 (one second)"));
+        }
         let cpus = pinning(&full.cpus.unwrap_or_default(), &cogtraj_models::helper::allowed_cpus())
             .map_err(|reason| invalid("cpus", &reason))?;
         let weights = full.weights.filter(|w| !w.as_os_str().is_empty()).unwrap_or_else(|| SHIPPED_WEIGHTS.into());
@@ -368,7 +382,7 @@ impl RawConfig {
             model,
             cognitive: CognitiveSpec { weights, backend, precision, threads },
             cpus,
-            run_ahead: full.run_ahead.unwrap_or(true),
+            run_ahead: full.run_ahead.unwrap_or(true).then(|| Duration::from_micros(delay_us)),
             features: features.then(|| Duration::from_millis(frame_period_ms)),
             history_frames,
             evict_after: Duration::from_millis(evict_after_ms),
@@ -431,9 +445,10 @@ pub struct ServerConfig {
     pub cognitive: CognitiveSpec,
     /// CPUs the frame loop and its helper threads are pinned to; `None`: not pinned.
     pub cpus: Option<Pinning>,
-    /// Whether the frame loop runs ahead, when no frame waits, the work of the next frames that
-    /// needs nothing from them ([`cogtraj_models::Predictor::prepare`]).
-    pub run_ahead: bool,
+    /// How long after the last frame served the frame loop runs ahead, when no frame waits, the
+    /// work of the next frames that needs nothing from them
+    /// ([`cogtraj_models::Predictor::prepare`]); `None`: it does not.
+    pub run_ahead: Option<Duration>,
     /// `Some(frame period)`: compute the cognitive features and send the targets' scores.
     pub features: Option<Duration>,
     /// Raw frames of history per agent.
@@ -490,6 +505,7 @@ mod tests {
         assert_eq!(c.model, ModelChoice::Cognitive);
         assert_eq!((c.cognitive.backend, c.cognitive.precision), (Backend::Engine, Precision::Int8));
         assert_eq!(c.cognitive.threads, 2);
+        assert_eq!(c.run_ahead, Some(Duration::from_micros(DEFAULT_RUN_AHEAD_DELAY_US)));
         assert!(c.cognitive.weights.join("model.json").is_file(), "{}", c.cognitive.weights.display());
         assert_eq!(c.features, Some(Duration::from_millis(100)), "the cognitive model turns the features on");
         assert_eq!(c.evict_after, Duration::from_secs(1));
@@ -549,6 +565,7 @@ mod tests {
             ("[zenoh]\nlisten = [\"nonsense\"]", "zenoh"),
             ("backend = \"burn\"\nprecision = \"int8\"", "precision"),
             ("engine_threads = 3", "engine_threads"),
+            ("run_ahead_delay_us = 1000001", "run_ahead_delay_us"),
             ("frame_buffer = 0", "frame_buffer"),
             ("frame_buffer = 1025", "frame_buffer"),
             ("[limits]\nperception_publishers = 0", "limits.perception_publishers"),

@@ -68,8 +68,11 @@ struct Engine {
     feature_states: Vec<(u32, State)>,
     /// Whether the predictor reads the features and fills the targets' scores itself.
     predictor_scores: bool,
-    /// Whether [`Engine::between_frames`] runs the predictor's work ahead.
-    run_ahead: bool,
+    /// How long after the last frame served [`Engine::between_frames`] runs the predictor's
+    /// work ahead; `None`: never.
+    run_ahead: Option<Duration>,
+    /// When that work is due, while there is some to run.
+    ahead_due: Option<Instant>,
 }
 
 /// The cogtraj server: subscribes to agent frames, answers each with a prediction set.
@@ -151,6 +154,7 @@ impl Server {
             feature_states: Vec::with_capacity(services::MAX_TARGETS),
             predictor_scores: predictor_needs_features,
             run_ahead: config.run_ahead,
+            ahead_due: None,
         };
         info!(namespace = %config.namespace, model = model.as_str(), wait = ?config.wait,
               zenoh = ?config.zenoh, "server ready");
@@ -204,6 +208,9 @@ impl Server {
         // Relaxed: the flag only asks the loop to stop; it orders no other memory.
         while !shutdown.load(Ordering::Relaxed) {
             let mut failure = None;
+            // Wake for the work run ahead when it falls due, if no frame comes first.
+            let timeout =
+                self.engine.ahead_due.map_or(TICK, |due| due.saturating_duration_since(Instant::now()).min(TICK));
             let result = waitset
                 .wait_and_process_once_with_timeout(
                     |id| {
@@ -216,7 +223,7 @@ impl Server {
                         }
                         CallbackProgression::Continue
                     },
-                    TICK,
+                    timeout,
                 )
                 .map_err(|e| ServerError::Wait(format!("WaitSet failed: {e:?}")))?;
             if let Some(failure) = failure {
@@ -224,6 +231,7 @@ impl Server {
             }
             // Drain also on a timeout: a frame whose notification was lost is still served.
             drain(&self.subscriber, &mut self.engine)?;
+            self.engine.between_frames();
             self.engine.housekeeping(&mut self.last_log, self.config.log_interval);
             // Only SIGINT and SIGTERM stop the server; any other signal (SIGCONT after a
             // debugger's SIGSTOP, SIGCHLD, SIGWINCH) interrupts the wait, which simply resumes.
@@ -238,6 +246,7 @@ impl Server {
         let mut last_check = Instant::now();
         loop {
             if drain(&self.subscriber, &mut self.engine)? == 0 {
+                self.engine.between_frames();
                 std::hint::spin_loop();
             }
             if last_check.elapsed() >= Duration::from_millis(1) {
@@ -261,7 +270,7 @@ fn drain(subscriber: &Subscriber<ipc::Service, AgentFrame, ()>, engine: &mut Eng
         let sample = subscriber.receive().map_err(ClientError::ipc("receive a frame", "agents"))?;
         let Some(sample) = sample else {
             if served > 0 {
-                engine.between_frames();
+                engine.ahead_due = engine.run_ahead.map(|delay| Instant::now() + delay);
             }
             return Ok(served);
         };
@@ -319,12 +328,14 @@ impl Engine {
         );
     }
 
-    /// When no frame waits: the predictor's work for the next frames, timed as [`Stage::Ahead`]
-    /// when there was some (and `run_ahead` is on).
+    /// Between frames, once the work run ahead is due (`run_ahead` after the last frame served,
+    /// so that the planner takes its answers before the server's threads get busy again): the
+    /// predictor's work for the next frames, timed as [`Stage::Ahead`] when there was some.
     fn between_frames(&mut self) {
-        if !self.run_ahead {
+        if self.ahead_due.is_none_or(|due| Instant::now() < due) {
             return;
         }
+        self.ahead_due = None;
         enter(Some(Stage::Ahead));
         let start = Instant::now();
         let worked = self.predictor.prepare();

@@ -82,6 +82,9 @@ fn features_inference_and_helpers_allocate_nothing_and_publish_once_per_frame() 
     let config = RawConfig {
         namespace: Some(namespace.clone()),
         log_interval_s: Some(0.0),
+        // This test sends each frame as soon as the last answer arrives: no wait before the
+        // work run ahead, or it would seldom run.
+        run_ahead_delay_us: Some(0),
         zenoh: Some(RawZenoh {
             enabled: Some(true),
             listen: Some(vec![format!("tcp/127.0.0.1:{port}")]),
@@ -139,9 +142,8 @@ fn features_inference_and_helpers_allocate_nothing_and_publish_once_per_frame() 
     assert_eq!(counts[2], 0, "inference allocated: {counts:?}");
     assert_eq!(counts[4], 0, "a helper thread allocated: {counts:?}");
     assert_eq!(counts[5], 0, "the work run ahead allocated: {counts:?}");
-    // The loop prepares only when no frame waits, and this test sends each frame as soon as the
-    // last answer arrives, so often the next frame is waiting already; enough preparations run
-    // that their zero allocations mean something.
+    // The loop prepares only when no frame waits, and the next frame is often waiting already;
+    // enough preparations run that their zero allocations mean something.
     let ahead = report.stage("ahead").expect("an ahead stage");
     assert!(ahead.count >= 20, "{} preparations over {} frames", ahead.count, warm_up + frames);
     assert_eq!(counts[3], frames, "publish allocated other than iceoryx2's one Rc per loan: {counts:?}");

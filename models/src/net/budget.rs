@@ -7,7 +7,10 @@
 //! projections of past steps cached across a stream's frames ([`crate::engine::cache`]), so in
 //! steady state only each sequence's newest step is projected; the decoder's
 //! constant input projected once per target (the context part) with the maneuver rows added per
-//! mode; LSTMs skip the recurrent product at their first step (the state is zero). Per window
+//! mode; LSTMs skip the recurrent product at their first step (the state is zero). A server
+//! runs the priority and DBP recurrences' first 15 steps ahead between frames
+//! ([`crate::engine::Engine::prepare`], [`CognitiveConfig::prepare_macs`]): the sequences that
+//! resume from there run one recurrent step in the frame ([`Projections`]), the same work in all. Per window
 //! of `A` agents with `d` the token size: the QSA, DBP and priority tails (`10 d^2` per agent and
 //! `2 d A` per agent for attention), the QSA graph product (`A^2 d`), the Leanformer (keys and
 //! values per agent, one query), and the decoder (per mode, 24 recurrent steps and 25 MLP
