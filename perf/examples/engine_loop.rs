@@ -8,7 +8,8 @@
 //! `cached` serves the scene's consecutive 5 Hz steps as a server does, the past steps'
 //! projections kept (`Engine::forward_cached`); `ahead` also runs the next step's recurrences
 //! ahead between passes (`Engine::prepare`, timed apart). Both cycle through 60 steps, so one
-//! pass in 60 starts over without a cache.
+//! pass in 60 starts over without a cache. The threads are pinned as the server pins them (the
+//! last two CPUs this process may use); `COGTRAJ_NO_PIN=1` leaves them to the OS.
 
 use std::time::{Duration, Instant};
 
@@ -42,6 +43,11 @@ fn main() -> anyhow::Result<()> {
         .collect();
     let dir = std::env::var_os("COGTRAJ_WEIGHTS")
         .map_or_else(|| cogtraj_proto::package_dir!().join("../models/weights/cognitive"), std::path::PathBuf::from);
+    let cpus = cogtraj_models::helper::allowed_cpus();
+    if let ([.., frame_loop, helpers], None) = (cpus.as_slice(), std::env::var_os("COGTRAJ_NO_PIN")) {
+        cogtraj_models::helper::pin_helpers_to(Some(*helpers));
+        cogtraj_models::helper::pin_current_thread(*frame_loop)?;
+    }
     let mut engine = Engine::load(&dir, precision)?.with_threads(threads);
     let mut cache = ProjectionCache::new();
     let mut out = vec![TargetPrediction::default(); targets];
