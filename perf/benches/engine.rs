@@ -4,7 +4,9 @@
 //! (for 128 and 256 targets), stepped at 5 Hz through the server's `OnlineFeatures` for 20
 //! steps; each target's window is built once, outside the timing. Timed: the network alone,
 //! from the windows to the wire form (burn: batch building, forward, conversion; engine:
-//! packing, forward), median of 25 runs after 3 of warm-up, one thread. "Cached": the engine as
+//! packing, forward), median of 25 runs after 3 of warm-up, one thread; the engine's runs on a
+//! thread pinned as the server pins its frame loop, the helper as it pins its helpers (burn's
+//! on the unpinned main thread, with its own pool). "Cached": the engine as
 //! the server runs it, each run on the next 5 Hz step of the scene with the input projections
 //! of past steps kept from the step before (`Engine::forward_cached`). "Ahead": the same, with
 //! the next step's recurrences run ahead before each timed run (`Engine::prepare`, as the
@@ -79,6 +81,8 @@ fn main() -> anyhow::Result<()> {
         .map_or_else(|| cogtraj_proto::package_dir!().join("../models/weights/cognitive"), PathBuf::from);
     let device = Device::flex();
     let (network, card) = weights::load(&dir, &device)?;
+    let cpus = cogtraj_perf::server_cpus();
+    cogtraj_models::helper::pin_helpers_to(cpus.map(|(_, helpers)| helpers));
     let mut f32_engine = Engine::load(&dir, Precision::F32)?;
     let mut int8_engine = Engine::load(&dir, Precision::Int8)?;
     let mut f32_two = Engine::load(&dir, Precision::F32)?.with_threads(2);
@@ -150,10 +154,20 @@ fn main() -> anyhow::Result<()> {
             })
             .collect()
     };
-    let (f32_1, int8_1) = (measure(&mut f32_engine), measure(&mut int8_engine));
-    let (f32_2, int8_2) = (measure(&mut f32_two), measure(&mut int8_two));
-    let (f32_c, int8_c) = (measure_cached(&mut f32_two, false), measure_cached(&mut int8_two, false));
-    let (f32_a, int8_a) = (measure_cached(&mut f32_two, true), measure_cached(&mut int8_two, true));
+    let engine_runs = std::thread::scope(|scope| {
+        let runs = scope.spawn(|| {
+            if let Some((frame_loop, _)) = cpus {
+                cogtraj_models::helper::pin_current_thread(frame_loop)?;
+            }
+            let (f32_1, int8_1) = (measure(&mut f32_engine), measure(&mut int8_engine));
+            let (f32_2, int8_2) = (measure(&mut f32_two), measure(&mut int8_two));
+            let (f32_c, int8_c) = (measure_cached(&mut f32_two, false), measure_cached(&mut int8_two, false));
+            let (f32_a, int8_a) = (measure_cached(&mut f32_two, true), measure_cached(&mut int8_two, true));
+            anyhow::Ok((f32_1, int8_1, f32_2, int8_2, f32_c, int8_c, f32_a, int8_a))
+        });
+        runs.join().map_err(|_| anyhow::anyhow!("the engine's runs panicked"))?
+    });
+    let (f32_1, int8_1, f32_2, int8_2, f32_c, int8_c, f32_a, int8_a) = engine_runs?;
     let burn: Vec<f64> = cases
         .iter()
         .map(|(targets, samples)| {

@@ -15,7 +15,7 @@ use std::time::{Duration, Instant};
 
 use cogtraj_models::engine::{Engine, Precision, ProjectionCache};
 use cogtraj_models::net::input::Sample;
-use cogtraj_perf::highway_frames;
+use cogtraj_perf::{highway_frames, server_cpus};
 use cogtraj_proto::TargetPrediction;
 
 /// Steps a served run cycles through.
@@ -43,10 +43,9 @@ fn main() -> anyhow::Result<()> {
         .collect();
     let dir = std::env::var_os("COGTRAJ_WEIGHTS")
         .map_or_else(|| cogtraj_proto::package_dir!().join("../models/weights/cognitive"), std::path::PathBuf::from);
-    let cpus = cogtraj_models::helper::allowed_cpus();
-    if let ([.., frame_loop, helpers], None) = (cpus.as_slice(), std::env::var_os("COGTRAJ_NO_PIN")) {
-        cogtraj_models::helper::pin_helpers_to(Some(*helpers));
-        cogtraj_models::helper::pin_current_thread(*frame_loop)?;
+    if let (Some((frame_loop, helpers)), None) = (server_cpus(), std::env::var_os("COGTRAJ_NO_PIN")) {
+        cogtraj_models::helper::pin_helpers_to(Some(helpers));
+        cogtraj_models::helper::pin_current_thread(frame_loop)?;
     }
     let mut engine = Engine::load(&dir, precision)?.with_threads(threads);
     let mut cache = ProjectionCache::new();

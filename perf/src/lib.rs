@@ -7,7 +7,8 @@
 //! The load-test harness, binary `cogtraj-perf`, is [`load`]: recorded or synthetic traffic at a
 //! fixed schedule into a real server, sweeps, a capacity search and a report with plots.
 //!
-//! This library also holds what several benchmarks share: [`highway_windows`], [`highway_frames`].
+//! This library also holds what several benchmarks share: [`highway_windows`], [`highway_frames`],
+//! [`server_cpus`].
 #![deny(missing_docs)]
 
 pub mod load;
@@ -16,6 +17,17 @@ use cogtraj_client::{HighwayConfig, HighwayScene};
 use cogtraj_models::data::windows::{FUTURE, State};
 use cogtraj_models::features::online::OnlineFeatures;
 use cogtraj_models::net::input::Sample;
+
+/// The CPUs a server pins its frame loop and its helpers to by default, `(frame loop,
+/// helpers)`: the last two this process may use (`None` with fewer). Benchmarks of the engine
+/// on two threads pin as the server does, or an unpinned helper woken late would measure the
+/// virtual machine's scheduler (docs/performance.md, "Idle servers").
+pub fn server_cpus() -> Option<(usize, usize)> {
+    match cogtraj_models::helper::allowed_cpus().as_slice() {
+        [.., frame_loop, helpers] => Some((*frame_loop, *helpers)),
+        _ => None,
+    }
+}
 
 /// Every vehicle's window (as the network reads it, no future) after 20 steps at 5 Hz of a
 /// synthetic 5-lane highway of `vehicles` vehicles on `road_length` metres, through the server's
