@@ -55,7 +55,7 @@ pub(crate) struct LaneCache {
 impl LaneCache {
     /// Whether [`super::Engine::prepare`] has work here: a frame served and not yet prepared.
     pub(crate) fn needs_prepare(&self) -> bool {
-        [&self.priority, &self.behaviour].iter().any(|c| !c.prepared && !c.slot_of_row.is_empty())
+        self.priority.needs_prepare() || self.behaviour.needs_prepare()
     }
 
     /// Records a frame in which this thread ran nothing: nothing projected, nothing reused.
@@ -250,8 +250,13 @@ impl StepCache {
 
     /// The current frame's projections by row and step (after [`StepCache::project`]).
     pub(crate) fn rings(&self) -> Rings<'_> {
-        let (outputs, base, n) = (&self.outputs, &self.base, self.layer.2);
-        Rings { outputs, base, slot_of_row: &self.slot_of_row, n, offset: 0 }
+        self.rings_of(&self.slot_of_row, 0)
+    }
+
+    /// The projections of the sequences in slots `rows`, their step 0 `offset` steps after
+    /// each ring's oldest.
+    fn rings_of<'a>(&'a self, rows: &'a [(u32, bool)], offset: usize) -> Rings<'a> {
+        Rings { outputs: &self.outputs, base: &self.base, slot_of_row: rows, n: self.layer.2, offset }
     }
 
     /// Collects the frame's rows whose first `HISTORY - 1` steps no [`StepCache::prepare`] ran
@@ -264,8 +269,7 @@ impl StepCache {
         let missing = self.slot_of_row.iter().filter(|&&(slot, _)| state_at[slot as usize] != base[slot as usize]);
         self.without_state.extend(missing);
         self.resumed = self.slot_of_row.len() - self.without_state.len();
-        let (outputs, base, n) = (&self.outputs, &self.base, self.layer.2);
-        Rings { outputs, base, slot_of_row: &self.without_state, n, offset: 0 }
+        self.rings_of(&self.without_state, 0)
     }
 
     /// Stores the state `[hidden, cell]` (each `[rows, h]`) reached by the rows of
@@ -278,12 +282,16 @@ impl StepCache {
     /// `1..HISTORY`), by row and step, to run ahead; `None` when there is nothing to run (no
     /// frame, or this one already prepared).
     pub(crate) fn prepare(&mut self) -> Option<Rings<'_>> {
-        if self.prepared || self.slot_of_row.is_empty() {
+        if !self.needs_prepare() {
             return None;
         }
         self.prepared = true;
-        let (outputs, base, n) = (&self.outputs, &self.base, self.layer.2);
-        Some(Rings { outputs, base, slot_of_row: &self.slot_of_row, n, offset: 1 })
+        Some(self.rings_of(&self.slot_of_row, 1))
+    }
+
+    /// Whether a frame was served and not yet prepared.
+    fn needs_prepare(&self) -> bool {
+        !self.prepared && !self.slot_of_row.is_empty()
     }
 
     /// Stores the state `[hidden, cell]` reached by every row of [`StepCache::prepare`].
