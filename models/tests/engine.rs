@@ -313,12 +313,13 @@ fn cached_projections_change_no_answer() {
                     let budget = config.frame_macs(&agents, distinct.len(), projections);
                     assert_eq!(ahead.macs() as f64, budget.total(), "{what}, resumed");
                 }
-                ahead.prepare(&mut ahead_cache);
+                assert!(!plain.prepare(&mut ahead_cache), "{what}: a cache another engine filled is not prepared");
+                assert_eq!(ahead.prepare(&mut ahead_cache), !frame.is_empty(), "{what}: whether there was work");
                 if one_thread && !frame.is_empty() {
                     assert_eq!(ahead.macs() as f64, config.prepare_macs(rows, distinct.len()), "{what}, prepare");
                 }
                 // A second prepare finds the work done.
-                ahead.prepare(&mut ahead_cache);
+                assert!(!ahead.prepare(&mut ahead_cache), "{what}, prepared twice");
                 assert_eq!(ahead.macs(), 0, "{what}, prepared twice");
             }
         }

@@ -95,7 +95,7 @@ fn main() -> anyhow::Result<()> {
     let peaks = [peak(isa, Precision::F32), peak(isa, Precision::Int8)];
     println!("kernel peak (2048 x 128 x 128): f32 {:.1} G MAC/s, int8 {:.1} G MAC/s\n", peaks[0] / 1e9, peaks[1] / 1e9);
     println!(
-        "| scene | targets | agents/window | burn-f32 ms | engine-f32 ms | engine-int8 ms | f32, 2 threads | int8, 2 threads | f32 cached, 2 threads | int8 cached, 2 threads | f32 ahead, 2 threads | int8 ahead, 2 threads | int8 prepare, 2 threads | burn / int8 (best) | M MAC/target | cached | f32 G MAC/s (of peak) | int8 G MAC/s (of peak) |"
+        "| scene | targets | agents/window | burn-f32 ms | engine-f32 ms | engine-int8 ms | f32, 2 threads | int8, 2 threads | f32 cached, 2 threads | int8 cached, 2 threads | f32 ahead, 2 threads | int8 ahead, 2 threads | int8 prepare, 2 threads | burn / int8 (best whole pass) | M MAC/target | cached | f32 G MAC/s (of peak) | int8 G MAC/s (of peak) |"
     );
     println!(
         "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
@@ -245,7 +245,9 @@ fn end_to_end() -> anyhow::Result<()> {
         let ahead = r.server.as_ref().and_then(|m| m.stage("ahead")).filter(|s| s.count > 0);
         let rows = std::iter::once(("planner (shared memory)".to_string(), &planner.latency))
             .chain(r.stages.iter().map(|s| (format!("stage {}", s.stage), s)))
-            .chain(ahead.map(|s| ("server: run ahead, between frames".to_string(), s)));
+            .chain(
+                ahead.map(|s| (format!("server: run ahead between frames, {} times (warm-up included)", s.count), s)),
+            );
         for (name, s) in rows {
             let threads = match (cpus.is_empty(), run_ahead) {
                 (true, true) => "pinned",

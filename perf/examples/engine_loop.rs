@@ -9,7 +9,7 @@
 //! projections kept (`Engine::forward_cached`); `ahead` also runs the next step's recurrences
 //! ahead between passes (`Engine::prepare`, timed apart). Both cycle through 60 steps, so one
 //! pass in 60 starts over without a cache. The threads are pinned as the server pins them (the
-//! last two CPUs this process may use); `COGTRAJ_NO_PIN=1` leaves them to the OS.
+//! last two CPUs this process may use); `COGTRAJ_NO_PIN` set (to anything) leaves them to the OS.
 
 use std::time::{Duration, Instant};
 

@@ -6,9 +6,10 @@ use serde::{Deserialize, Serialize};
 /// Latency percentiles of one stage, microseconds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StageSummary {
-    /// Stage name: `receive`, `features`, `inference`, `publish` or `end_to_end`.
+    /// Stage name: `receive`, `features`, `inference`, `publish`, `end_to_end` or `ahead` (the
+    /// work run ahead between frames).
     pub stage: String,
-    /// Frames recorded.
+    /// Frames recorded (for `ahead`: the times there was work to run ahead).
     pub count: u64,
     /// Median, microseconds.
     pub p50_us: f64,
@@ -84,7 +85,7 @@ pub struct MetricsReport {
     pub agents: usize,
     /// What was received, answered and refused.
     pub counters: Counters,
-    /// Per-stage latency, in the order receive, features, inference, publish, end_to_end.
+    /// Per-stage latency, in the order receive, features, inference, publish, end_to_end, ahead.
     pub stages: Vec<StageSummary>,
 }
 

@@ -25,12 +25,13 @@ pub enum Stage {
 }
 
 thread_local! {
-    /// The stage the frame loop on this thread is in (`None` outside `serve`).
+    /// The stage the frame loop on this thread is in (`None` outside `serve` and the work run
+    /// ahead).
     static CURRENT: std::cell::Cell<Option<Stage>> = const { std::cell::Cell::new(None) };
 }
 
-/// The stage the server's frame loop is in on the calling thread, `None` between frames or on
-/// any other thread. It lets a profiler or a test's counting allocator attribute work to stages;
+/// The stage the server's frame loop is in on the calling thread (`Ahead` for the work it runs
+/// ahead between frames), `None` otherwise between frames or on any other thread. It lets a profiler or a test's counting allocator attribute work to stages;
 /// reading it never allocates.
 pub fn current_stage() -> Option<Stage> {
     CURRENT.with(std::cell::Cell::get)

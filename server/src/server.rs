@@ -71,7 +71,8 @@ struct Engine {
     /// How long after the last frame served [`Engine::between_frames`] runs the predictor's
     /// work ahead; `None`: never.
     run_ahead: Option<Duration>,
-    /// When that work is due, while there is some to run.
+    /// When that work is due: set (and pushed back) by every frame served, cleared once the
+    /// predictor was asked.
     ahead_due: Option<Instant>,
 }
 

@@ -79,8 +79,8 @@ impl BehaviourEncoder {
     }
 
     /// Runs the LSTM's next window ahead for the vehicles of `cache`'s last frame (see
-    /// [`Lstm::prepare`]).
-    pub(crate) fn prepare(&self, isa: Isa, cache: &mut StepCache, s: &mut BehaviourScratch, q: &mut Work) {
-        self.lstm.prepare(isa, cache, &mut s.lstm, q);
+    /// [`Lstm::prepare`]); whether there was any work.
+    pub(crate) fn prepare(&self, isa: Isa, cache: &mut StepCache, s: &mut BehaviourScratch, q: &mut Work) -> bool {
+        self.lstm.prepare(isa, cache, &mut s.lstm, q)
     }
 }

@@ -58,8 +58,9 @@ impl LaneCache {
         self.priority.needs_prepare() || self.behaviour.needs_prepare()
     }
 
-    /// Records a frame in which this thread ran nothing: nothing projected, nothing reused.
-    /// Its rings stay; the bit-for-bit check decides later whether they still serve.
+    /// Records a frame in which this thread ran nothing: nothing projected, nothing reused, no
+    /// rows (so nothing to prepare). Its rings stay; the bit-for-bit check decides later whether
+    /// they still serve.
     pub(crate) fn idle(&mut self) {
         for c in [&mut self.priority, &mut self.behaviour] {
             (c.projected, c.reused, c.resumed) = (0, 0, 0);
@@ -154,13 +155,8 @@ pub struct Rings<'a> {
 
 impl Rings<'_> {
     /// The rows.
-    pub fn len(&self) -> usize {
+    pub(crate) fn len(&self) -> usize {
         self.slot_of_row.len()
-    }
-
-    /// Whether there are no rows.
-    pub fn is_empty(&self) -> bool {
-        self.slot_of_row.is_empty()
     }
 
     /// The projection of row `row` at step `t` (`0` the oldest), `[n]`.
@@ -175,8 +171,8 @@ impl Rings<'_> {
 
 impl StepCache {
     /// Projects the inputs `x` (time-major `[HISTORY, rows, k]`) of the frame's sequences
-    /// (`key(row)` naming each) through `layer`, reusing what earlier frames projected, and
-    /// returns the projections by row and step.
+    /// (`key(row)` naming each) through `layer`, reusing what earlier frames projected; then
+    /// [`StepCache::rings`] reads the projections by row and step.
     pub(crate) fn project(
         &mut self,
         isa: Isa,
@@ -185,9 +181,9 @@ impl StepCache {
         rows: usize,
         key: impl Fn(usize) -> u64,
         q: &mut Work,
-    ) -> Rings<'_> {
+    ) {
         let (k, n) = (layer.k, layer.n);
-        let identity = (layer.weight.as_ptr() as usize, k, n);
+        let identity = identity_of(layer);
         if self.layer != identity {
             *self = StepCache { layer: identity, ..StepCache::default() };
         }
@@ -245,7 +241,6 @@ impl StepCache {
                 self.outputs[at..at + n].copy_from_slice(&self.todo_outputs[i * n..(i + 1) * n]);
             }
         }
-        self.rings()
     }
 
     /// The current frame's projections by row and step (after [`StepCache::project`]).
@@ -275,14 +270,20 @@ impl StepCache {
     /// Stores the state `[hidden, cell]` (each `[rows, h]`) reached by the rows of
     /// [`StepCache::rows_without_state`] after `HISTORY - 1` steps.
     pub(crate) fn store_states_without(&mut self, hidden: &[f32], cell: &[f32]) {
-        store_states(&mut self.state, &mut self.state_at, &self.base, &self.without_state, 0, hidden, cell);
+        let h = self.hidden_size();
+        store_states(&mut self.state, &mut self.state_at, &self.base, &self.without_state, 0, h, hidden, cell);
+    }
+
+    /// The recurrence's hidden size `h`: the projections are its `4h` gates.
+    fn hidden_size(&self) -> usize {
+        self.layer.2 / 4
     }
 
     /// The projections of the next step's window of every row of the current frame (its steps
     /// `1..HISTORY`), by row and step, to run ahead; `None` when there is nothing to run (no
-    /// frame, or this one already prepared).
-    pub(crate) fn prepare(&mut self) -> Option<Rings<'_>> {
-        if !self.needs_prepare() {
+    /// frame, this one already prepared, or a cache filled through another layer than `layer`).
+    pub(crate) fn prepare(&mut self, layer: &Linear) -> Option<Rings<'_>> {
+        if !self.needs_prepare() || self.layer != identity_of(layer) {
             return None;
         }
         self.prepared = true;
@@ -296,12 +297,13 @@ impl StepCache {
 
     /// Stores the state `[hidden, cell]` reached by every row of [`StepCache::prepare`].
     pub(crate) fn store_prepared(&mut self, hidden: &[f32], cell: &[f32]) {
-        store_states(&mut self.state, &mut self.state_at, &self.base, &self.slot_of_row, 1, hidden, cell);
+        let h = self.hidden_size();
+        store_states(&mut self.state, &mut self.state_at, &self.base, &self.slot_of_row, 1, h, hidden, cell);
     }
 
     /// Copies each of the frame's rows' stored state into `hidden` and `cell` (`[rows, h]`).
     pub(crate) fn load_states(&self, hidden: &mut [f32], cell: &mut [f32]) {
-        let h = self.layer.2 / 4;
+        let h = self.hidden_size();
         let rows = hidden.chunks_exact_mut(h).zip(cell.chunks_exact_mut(h));
         for (&(slot, _), (hidden, cell)) in self.slot_of_row.iter().zip(rows) {
             let state = &self.state[slot as usize * 2 * h..(slot as usize + 1) * 2 * h];
@@ -382,18 +384,25 @@ impl StepCache {
     }
 }
 
+/// What identifies the layer a cache's projections come from: its weights' address, inputs and
+/// outputs.
+fn identity_of(layer: &Linear) -> (usize, usize, usize) {
+    (layer.weight.as_ptr() as usize, layer.k, layer.n)
+}
+
 /// Writes row `i`'s `hidden` and `cell` (`[rows, h]`) as the state of slot `slots[i]`, starting
 /// `offset` steps after that slot's oldest.
+#[allow(clippy::too_many_arguments)]
 fn store_states(
     state: &mut [f32],
     state_at: &mut [u8],
     base: &[u8],
     slots: &[(u32, bool)],
     offset: usize,
+    h: usize,
     hidden: &[f32],
     cell: &[f32],
 ) {
-    let h = hidden.len() / slots.len().max(1);
     for (i, &(slot, _)) in slots.iter().enumerate() {
         let s = slot as usize;
         state[s * 2 * h..s * 2 * h + h].copy_from_slice(&hidden[i * h..(i + 1) * h]);

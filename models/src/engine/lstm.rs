@@ -111,7 +111,7 @@ impl Lstm {
             self.input.forward(isa, x, projected, q);
             return self.recurrence.run(isa, Projected::PerStep(projected), n, steps, None, s, q);
         };
-        debug_assert_eq!(steps, HISTORY, "a cache holds windows of HISTORY steps");
+        assert_eq!(steps, HISTORY, "a cache holds windows of HISTORY steps");
         cache.project(isa, &self.input, x, n, key, q);
         let missing = cache.rows_without_state();
         let m = missing.len();
@@ -127,12 +127,14 @@ impl Lstm {
 
     /// Runs ahead, for every sequence of `cache`'s last frame, the first `HISTORY - 1` steps of
     /// the stream's next window (the frame's steps `1..HISTORY`), and stores the state they
-    /// reach (see [`super::cache`]); nothing when the frame was prepared already.
-    pub(crate) fn prepare(&self, isa: Isa, cache: &mut StepCache, s: &mut LstmScratch, q: &mut Work) {
-        let Some(rings) = cache.prepare() else { return };
+    /// reach (see [`super::cache`]); returns whether there was any (none when the frame was
+    /// prepared already, or the cache was filled by another LSTM).
+    pub(crate) fn prepare(&self, isa: Isa, cache: &mut StepCache, s: &mut LstmScratch, q: &mut Work) -> bool {
+        let Some(rings) = cache.prepare(&self.input) else { return false };
         let n = rings.len();
         let (hidden, cell) = self.recurrence.steps(isa, Projected::Rings(rings), n, 0..HISTORY - 1, None, s, q);
         cache.store_prepared(hidden, cell);
+        true
     }
 }
 

@@ -250,7 +250,9 @@ impl Engine {
     /// sequence that slid by one step. The answers stay bit for bit those of
     /// [`Engine::forward`]; what is not prepared (a sequence new to a window, a frame with no
     /// `prepare` before it) runs in the frame as before. Returns whether there was work: a
-    /// second call finds none. Both threads share it, each for the sequences of its own targets.
+    /// second call finds none, nor does a cache last served by another engine. Both threads
+    /// share it, each for the sequences of its own targets. It is not interrupted: a frame that
+    /// arrives meanwhile waits for it (0.8 ms at 64 targets here).
     pub fn prepare(&mut self, cache: &mut ProjectionCache) -> bool {
         let (network, isa) = (&self.network, self.isa);
         let caches = cache.lanes(self.lanes.len());
@@ -258,16 +260,16 @@ impl Engine {
             ([first, second], Some(helper), [cache_a, cache_b])
                 if cache_a.needs_prepare() && cache_b.needs_prepare() =>
             {
-                helper.join(|| network.prepare(isa, cache_a, first), || network.prepare(isa, cache_b, second));
-                true
+                let (mut a, mut b) = (false, false);
+                helper.join(|| a = network.prepare(isa, cache_a, first), || b = network.prepare(isa, cache_b, second));
+                a || b
             }
             (lanes, _, caches) => {
                 let mut any = false;
                 for (lane, cache) in lanes.iter_mut().zip(caches) {
                     lane.work.macs = 0;
                     if cache.needs_prepare() {
-                        network.prepare(isa, cache, lane);
-                        any = true;
+                        any |= network.prepare(isa, cache, lane);
                     }
                 }
                 any
@@ -316,13 +318,14 @@ impl Engine {
 }
 
 impl Cognitive {
-    /// [`Engine::prepare`] for one thread's share of the sequences.
-    fn prepare(&self, isa: Isa, cache: &mut LaneCache, s: &mut Scratch) {
+    /// [`Engine::prepare`] for one thread's share of the sequences; whether there was work.
+    fn prepare(&self, isa: Isa, cache: &mut LaneCache, s: &mut Scratch) -> bool {
         s.work.macs = 0;
-        if let Some(behaviour) = &self.behaviour {
-            behaviour.prepare(isa, &mut cache.behaviour, &mut s.behaviour, &mut s.work);
-        }
-        self.priority.prepare(isa, &mut cache.priority, &mut s.priority, &mut s.work);
+        let behaviour = self
+            .behaviour
+            .as_ref()
+            .is_some_and(|behaviour| behaviour.prepare(isa, &mut cache.behaviour, &mut s.behaviour, &mut s.work));
+        self.priority.prepare(isa, &mut cache.priority, &mut s.priority, &mut s.work) || behaviour
     }
 
     /// The forward pass of one thread's share of a frame: the windows `range` of `windows`.

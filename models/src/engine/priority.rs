@@ -67,8 +67,8 @@ impl PriorityEncoder {
     }
 
     /// Runs the LSTM's next window ahead for the sequences of `cache`'s last frame (see
-    /// [`Lstm::prepare`]).
-    pub(crate) fn prepare(&self, isa: Isa, cache: &mut StepCache, s: &mut PriorityScratch, q: &mut Work) {
-        self.lstm.prepare(isa, cache, &mut s.lstm, q);
+    /// [`Lstm::prepare`]); whether there was any work.
+    pub(crate) fn prepare(&self, isa: Isa, cache: &mut StepCache, s: &mut PriorityScratch, q: &mut Work) -> bool {
+        self.lstm.prepare(isa, cache, &mut s.lstm, q)
     }
 }
