@@ -287,15 +287,11 @@ impl Predictor for CognitivePredictor {
         Ok(())
     }
 
-    /// On the engine: each stream's next step's recurrences, run ahead (see
-    /// [`Engine::prepare`]); a stream prepared already costs nothing.
+    /// On the engine: the next step's recurrences of one stream not yet prepared, run ahead
+    /// (see [`Engine::prepare`]).
     fn prepare(&mut self) -> bool {
         let Runner::Engine(engine) = &mut self.runner else { return false };
-        let mut worked = false;
-        for cache in self.projections.values_mut() {
-            worked |= engine.prepare(cache);
-        }
-        worked
+        self.projections.values_mut().any(|cache| engine.prepare(cache))
     }
 
     /// Targets answered by constant velocity so far (no network answer, or one too old).
@@ -392,7 +388,7 @@ mod tests {
 
     /// A predictor that runs each next step's recurrences ahead between frames (as the server
     /// does) answers every frame as one that does not, bit for bit, at step frames and between
-    /// them, and says when it had work to run ahead.
+    /// them, and says when it had work to run ahead, one stream per call.
     #[test]
     fn running_ahead_between_frames_changes_no_answer() {
         let load = || CognitivePredictor::load(&shipped(), Backend::Engine, Precision::Int8).unwrap();
@@ -422,5 +418,13 @@ mod tests {
         }
         assert!(compared > 40, "{compared} frames answered by the network");
         assert!(prepared >= 20, "{prepared} preparations");
+        // Two streams at one step: a call prepares one of them, the next the other, then none.
+        let mut out = [TargetPrediction::default(); 6];
+        for stream_id in [0, 1] {
+            let frame = Frame { stream_id, scene: &scene, targets: &targets, features: Some(&online), new_steps: 1 };
+            ahead.update_features(&frame).unwrap();
+            ahead.predict(&frame, &mut out).unwrap();
+        }
+        assert_eq!([ahead.prepare(), ahead.prepare(), ahead.prepare()], [true, true, false]);
     }
 }

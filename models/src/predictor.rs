@@ -87,8 +87,9 @@ pub trait Predictor: Send {
 
     /// Work for frames still to come that needs nothing from them: the cognitive model on the
     /// engine runs its next 5 Hz step's recurrences ahead ([`crate::engine::Engine::prepare`]).
-    /// The server calls it when no frame waits (a frame that arrives meanwhile waits for it),
-    /// outside every frame's stages; returns whether there was any work (the default: none).
+    /// Each call does one stream's share and returns whether there was any (the default: none);
+    /// the server calls it again while it returns `true` and no frame waits, outside every
+    /// frame's stages (a frame that arrives during one call waits for that call).
     fn prepare(&mut self) -> bool {
         false
     }

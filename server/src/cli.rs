@@ -67,7 +67,8 @@ pub struct ServeArgs {
     /// cognitive engine's recurrences over past steps): `true` (default) or `false`.
     #[arg(long, value_name = "BOOL")]
     pub run_ahead: Option<bool>,
-    /// Microseconds after the last frame served before the work run ahead starts.
+    /// Microseconds after a frame served (the first since the work last ran) before the work
+    /// run ahead starts.
     #[arg(long, value_name = "US")]
     pub run_ahead_delay_us: Option<u64>,
     /// Compute the cognitive features and send each target's safety and behaviour scores.

@@ -45,7 +45,7 @@ pub enum ModelChoice {
     Cognitive,
 }
 
-/// Microseconds after the last frame served before the work run ahead starts, by default: the
+/// Microseconds after a frame served before the work run ahead starts, by default: the
 /// time a co-located planner takes to receive its answers (about 0.5 ms here), with margin.
 pub const DEFAULT_RUN_AHEAD_DELAY_US: u64 = 2_000;
 
@@ -171,7 +171,7 @@ pub struct RawConfig {
     pub cpus: Option<Vec<i64>>,
     /// Between frames, run ahead the work of the next frames that needs nothing from them.
     pub run_ahead: Option<bool>,
-    /// How long after the last frame served, microseconds.
+    /// How long after a frame served (the first since the work last ran), microseconds.
     pub run_ahead_delay_us: Option<u64>,
     /// Compute the cognitive features and scores.
     pub features: Option<bool>,
@@ -445,8 +445,8 @@ pub struct ServerConfig {
     pub cognitive: CognitiveSpec,
     /// CPUs the frame loop and its helper threads are pinned to; `None`: not pinned.
     pub cpus: Option<Pinning>,
-    /// How long after the last frame served the frame loop runs ahead, when no frame waits, the
-    /// work of the next frames that needs nothing from them
+    /// How long after a frame served (the first since it last did) the frame loop runs ahead,
+    /// while no frame waits, the work of the next frames that needs nothing from them
     /// ([`cogtraj_models::Predictor::prepare`]); `None`: it does not.
     pub run_ahead: Option<Duration>,
     /// `Some(frame period)`: compute the cognitive features and send the targets' scores.

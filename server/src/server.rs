@@ -68,11 +68,12 @@ struct Engine {
     feature_states: Vec<(u32, State)>,
     /// Whether the predictor reads the features and fills the targets' scores itself.
     predictor_scores: bool,
-    /// How long after the last frame served [`Engine::between_frames`] runs the predictor's
-    /// work ahead; `None`: never.
+    /// How long after a frame served [`Engine::between_frames`] runs the predictor's work
+    /// ahead; `None`: never.
     run_ahead: Option<Duration>,
-    /// When that work is due: set (and pushed back) by every frame served, cleared once the
-    /// predictor was asked.
+    /// When that work is due: set by the first frame served since the predictor was last asked
+    /// (later frames do not push it back, so a busy server still gets to it), cleared once the
+    /// predictor had nothing more to do or frames came in.
     ahead_due: Option<Instant>,
 }
 
@@ -232,7 +233,7 @@ impl Server {
             }
             // Drain also on a timeout: a frame whose notification was lost is still served.
             drain(&self.subscriber, &mut self.engine)?;
-            self.engine.between_frames();
+            self.engine.between_frames(&|| frames_waiting(&self.subscriber));
             self.engine.housekeeping(&mut self.last_log, self.config.log_interval);
             // Only SIGINT and SIGTERM stop the server; any other signal (SIGCONT after a
             // debugger's SIGSTOP, SIGCHLD, SIGWINCH) interrupts the wait, which simply resumes.
@@ -247,7 +248,7 @@ impl Server {
         let mut last_check = Instant::now();
         loop {
             if drain(&self.subscriber, &mut self.engine)? == 0 {
-                self.engine.between_frames();
+                self.engine.between_frames(&|| frames_waiting(&self.subscriber));
                 std::hint::spin_loop();
             }
             if last_check.elapsed() >= Duration::from_millis(1) {
@@ -264,14 +265,20 @@ impl Server {
     }
 }
 
+/// Whether a frame waits in the subscriber (a failed check counts as one: the next drain reports
+/// the failure).
+fn frames_waiting(subscriber: &Subscriber<ipc::Service, AgentFrame, ()>) -> bool {
+    subscriber.has_samples().unwrap_or(true)
+}
+
 /// Serves every frame waiting in the subscriber; returns how many there were.
 fn drain(subscriber: &Subscriber<ipc::Service, AgentFrame, ()>, engine: &mut Engine) -> Result<usize, ServerError> {
     let mut served = 0;
     loop {
         let sample = subscriber.receive().map_err(ClientError::ipc("receive a frame", "agents"))?;
         let Some(sample) = sample else {
-            if served > 0 {
-                engine.ahead_due = engine.run_ahead.map(|delay| Instant::now() + delay);
+            if let (true, Some(delay), None) = (served > 0, engine.run_ahead, engine.ahead_due) {
+                engine.ahead_due = Some(Instant::now() + delay);
             }
             return Ok(served);
         };
@@ -329,17 +336,30 @@ impl Engine {
         );
     }
 
-    /// Between frames, once the work run ahead is due (`run_ahead` after the last frame served,
-    /// so that the planner takes its answers before the server's threads get busy again): the
-    /// predictor's work for the next frames, timed as [`Stage::Ahead`] when there was some.
-    fn between_frames(&mut self) {
+    /// Between frames, once the work run ahead is due (`run_ahead` after a frame served, so
+    /// that the planner takes its answers before the server's threads get busy again): the
+    /// predictor's work for the next frames, a stream at a time until none is left or a frame
+    /// waits (then it waits for that frame to be served), timed as [`Stage::Ahead`] when there
+    /// was some.
+    fn between_frames(&mut self, frames_waiting: &dyn Fn() -> bool) {
         if self.ahead_due.is_none_or(|due| Instant::now() < due) {
             return;
         }
-        self.ahead_due = None;
         enter(Some(Stage::Ahead));
         let start = Instant::now();
-        let worked = self.predictor.prepare();
+        let mut worked = false;
+        loop {
+            if frames_waiting() {
+                // Served first; the frames served set the next due time.
+                self.ahead_due = None;
+                break;
+            }
+            if !self.predictor.prepare() {
+                self.ahead_due = None;
+                break;
+            }
+            worked = true;
+        }
         enter(None);
         if worked {
             lock(&self.metrics).record(Stage::Ahead, start.elapsed());
