@@ -348,18 +348,11 @@ impl Engine {
         enter(Some(Stage::Ahead));
         let start = Instant::now();
         let mut worked = false;
-        loop {
-            if frames_waiting() {
-                // Served first; the frames served set the next due time.
-                self.ahead_due = None;
-                break;
-            }
-            if !self.predictor.prepare() {
-                self.ahead_due = None;
-                break;
-            }
+        // Waiting frames go first; the frames served then set the next due time.
+        while !frames_waiting() && self.predictor.prepare() {
             worked = true;
         }
+        self.ahead_due = None;
         enter(None);
         if worked {
             lock(&self.metrics).record(Stage::Ahead, start.elapsed());

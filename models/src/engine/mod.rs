@@ -264,15 +264,9 @@ impl Engine {
                 helper.join(|| a = network.prepare(isa, cache_a, first), || b = network.prepare(isa, cache_b, second));
                 a || b
             }
+            // Not short-circuiting: every lane prepares (or counts no work).
             (lanes, _, caches) => {
-                let mut any = false;
-                for (lane, cache) in lanes.iter_mut().zip(caches) {
-                    lane.work.macs = 0;
-                    if cache.needs_prepare() {
-                        any |= network.prepare(isa, cache, lane);
-                    }
-                }
-                any
+                lanes.iter_mut().zip(caches).fold(false, |any, (lane, cache)| network.prepare(isa, cache, lane) | any)
             }
         }
     }
@@ -318,7 +312,8 @@ impl Engine {
 }
 
 impl Cognitive {
-    /// [`Engine::prepare`] for one thread's share of the sequences; whether there was work.
+    /// [`Engine::prepare`] for one thread's share of the sequences; whether there was work (none
+    /// when the lane's cache needs no preparing).
     fn prepare(&self, isa: Isa, cache: &mut LaneCache, s: &mut Scratch) -> bool {
         s.work.macs = 0;
         let behaviour = self
