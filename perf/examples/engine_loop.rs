@@ -3,17 +3,20 @@
 //! [PAUSE_MS] [THREADS] [plain|cached|ahead]` (defaults: int8, 64 targets of a 100-vehicle
 //! highway, 10 s, no pause between passes, one thread, plain; the shipped weights, or the
 //! directory in `COGTRAJ_WEIGHTS`). A pause shows what a server idle between frames pays: each
-//! pass is timed alone and the median and 90th percentile printed.
+//! pass is timed alone and the median, 90th percentile and fastest printed (the fastest is
+//! what a noisy host disturbs least).
 //!
 //! `cached` serves the scene's consecutive 5 Hz steps as a server does, the past steps'
 //! projections kept (`Engine::forward_cached`); `ahead` also runs the next step's recurrences
 //! ahead between passes (`Engine::prepare`, timed apart). Both cycle through 60 steps, so one
 //! pass in 60 starts over without a cache. The threads are pinned as the server pins them (the
 //! last two CPUs this process may use); `COGTRAJ_NO_PIN` set (to anything) leaves them to the OS.
+//! `COGTRAJ_ISA` (`avx512-vnni`, `avx2` or `portable`) runs the kernels of that instruction set
+//! instead of the best one detected, to compare them on one machine.
 
 use std::time::{Duration, Instant};
 
-use cogtraj_models::engine::{Engine, Precision, ProjectionCache};
+use cogtraj_models::engine::{Engine, Isa, Precision, ProjectionCache};
 use cogtraj_models::net::input::Sample;
 use cogtraj_perf::{highway_frames, server_cpus};
 use cogtraj_proto::TargetPrediction;
@@ -47,7 +50,14 @@ fn main() -> anyhow::Result<()> {
         cogtraj_models::helper::pin_helpers_to(Some(helpers));
         cogtraj_models::helper::pin_current_thread(frame_loop)?;
     }
-    let mut engine = Engine::load(&dir, precision)?.with_threads(threads);
+    let isa = match std::env::var("COGTRAJ_ISA") {
+        Ok(name) => Isa::available()
+            .into_iter()
+            .find(|isa| isa.name() == name)
+            .ok_or_else(|| anyhow::anyhow!("COGTRAJ_ISA {name}: not one of this CPU's {:?}", Isa::available()))?,
+        Err(_) => Isa::detect(),
+    };
+    let mut engine = Engine::load_with(&dir, precision, isa)?.with_threads(threads);
     let mut cache = ProjectionCache::new();
     let mut out = vec![TargetPrediction::default(); targets];
     let start = Instant::now();
@@ -73,13 +83,16 @@ fn main() -> anyhow::Result<()> {
     let summary = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         let at = |q: f64| v[((v.len() - 1) as f64 * q) as usize];
-        (v.len(), at(0.5), at(0.9))
+        (v.len(), at(0.0), at(0.5), at(0.9))
     };
-    let (n, median, p90) = summary(times);
-    println!("{n} forward passes ({mode}): median {median:.3} ms, p90 {p90:.3} ms");
+    let (n, fastest, median, p90) = summary(times);
+    println!(
+        "{n} forward passes ({mode}, {}): median {median:.3} ms, p90 {p90:.3} ms, fastest {fastest:.3} ms",
+        isa.name()
+    );
     if ahead {
-        let (_, median, p90) = summary(prepares);
-        println!("prepare between passes: median {median:.3} ms, p90 {p90:.3} ms");
+        let (_, fastest, median, p90) = summary(prepares);
+        println!("prepare between passes: median {median:.3} ms, p90 {p90:.3} ms, fastest {fastest:.3} ms");
     }
     Ok(())
 }

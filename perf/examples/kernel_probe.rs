@@ -65,10 +65,17 @@ fn main() {
     let (mut q, mut scales) = (vec![0i8; step_rows * h], vec![0f32; step_rows]);
     let quantize = fastest(300, || int8::quantize_rows(isa, &source, h, &mut q, &mut scales));
     println!("int8 row quantisation, {step_rows} x {h}: {quantize:.1} us");
-    let weights = int8::QuantWeights::new(&values(h * 4 * h), None, h, 4 * h);
-    let (mut out, mut acc) = (vec![0f32; sequences * 4 * h], vec![0i32; sequences * int8::padded_columns(4 * h)]);
-    let product = fastest(3000, || {
-        int8::matmul(isa, &q[..sequences * h], &scales[..sequences], &weights, &mut out, &mut acc);
-    });
-    println!("int8 recurrent product, {sequences} x {h} x {}: {product:.2} us", 4 * h);
+    // The engine's products at 64 targets (rows, k, n): the recurrences' step, the decoder's
+    // MLP over one step's hidden states and its output layer over all steps, the LSTMs' input
+    // projection.
+    for (rows, k, n) in [(sequences, h, 4 * h), (sequences, h, h), (step_rows, h, 5), (step_rows / 2, 12, 4 * h)] {
+        let weights = int8::QuantWeights::new(&values(k * n), None, k, n);
+        let x = values(rows * k);
+        let (mut q, mut scales) = (vec![0i8; rows * k.div_ceil(4) * 4], vec![0f32; rows]);
+        int8::quantize_rows(isa, &x, k, &mut q, &mut scales);
+        let (mut out, mut acc) = (vec![0f32; rows * n], vec![0i32; rows * int8::padded_columns(n)]);
+        let product = fastest(1000, || int8::matmul(isa, &q, &scales, &weights, &mut out, &mut acc));
+        let rate = (rows * k * n) as f64 / product / 1e3;
+        println!("int8 product, {rows} x {k} x {n}: {product:.2} us ({rate:.1} G MAC/s)");
+    }
 }

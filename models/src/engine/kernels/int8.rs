@@ -73,7 +73,7 @@ fn scales_of(max: f32, levels: f32) -> (f32, f32) {
     if max > 0.0 && max.is_finite() { (max / levels, levels / max) } else { (1.0, 1.0) }
 }
 
-/// Rows the AVX2 quantisation takes per batch (see `x86::quantize_rows_avx2`).
+/// Rows the x86 quantisations take per batch (see `x86::quantize_rows_avx2`).
 #[cfg(target_arch = "x86_64")]
 const BATCH: usize = 64;
 
@@ -214,38 +214,77 @@ mod x86 {
     use super::{BATCH, QuantWeights};
     use crate::engine::kernels::math::x86::{load8, store8};
 
-    /// [`super::quantize_rows`] on AVX-512: each row in 16-lane pieces (masked at its end), the
-    /// maximum reduced in registers, rounding to nearest even by the conversion itself and a
-    /// saturating pack to bytes. The same numbers as the portable path.
+    /// [`super::quantize_rows`] on AVX-512: in batches of rows, three passes as on AVX2 (the
+    /// maxima, then the scales of 16 rows at a time in two vector divisions, then the rows), so
+    /// that no row waits behind the previous row's chain of maximum, division and conversion.
+    /// Each row goes in 16-lane pieces, rounding to nearest even by the conversion itself and a
+    /// saturating pack to bytes; only a row's last, partial piece is masked (a masked store is
+    /// several times slower than a plain one on AMD's cores). The same numbers as the portable
+    /// path.
     #[target_feature(enable = "avx512f,avx512bw,avx512vl")]
     pub(super) fn quantize_rows_avx512(x: &[f32], k: usize, q: &mut [i8], scales: &mut [f32]) {
         const LEVELS: f32 = super::activation_levels(super::Isa::Avx512Vnni) as f32;
         let padded = k.div_ceil(4) * 4;
-        let pieces = k.div_ceil(16);
-        let mask_of = |p: usize| -> __mmask16 { if (p + 1) * 16 <= k { 0xffff } else { (1u16 << (k - p * 16)) - 1 } };
-        for ((row, qr), s) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(scales.iter_mut()) {
-            let mut max = _mm512_setzero_ps();
-            for p in 0..pieces {
-                // SAFETY: the mask reads only the row's own `k` values.
-                let v = unsafe { _mm512_maskz_loadu_ps(mask_of(p), row.as_ptr().add(p * 16)) };
-                max = _mm512_max_ps(max, _mm512_abs_ps(v));
+        let (whole, rest) = (k / 16, k % 16);
+        let tail: __mmask16 = (1u16 << rest).wrapping_sub(1);
+        let rows = x.len() / k;
+        let (low, high) = (_mm512_set1_ps(-LEVELS), _mm512_set1_ps(LEVELS));
+        let mut inverses = [0f32; BATCH];
+        for ((x, q), scales) in x[..rows * k]
+            .chunks(BATCH * k)
+            .zip(q[..rows * padded].chunks_mut(BATCH * padded))
+            .zip(scales[..rows].chunks_mut(BATCH))
+        {
+            for (row, s) in x.chunks_exact(k).zip(scales.iter_mut()) {
+                let mut max = _mm512_setzero_ps();
+                for p in 0..whole {
+                    // SAFETY: 16 of the row's readable f32.
+                    let v = unsafe { _mm512_loadu_ps(row.as_ptr().add(16 * p)) };
+                    max = _mm512_max_ps(max, _mm512_abs_ps(v));
+                }
+                if rest > 0 {
+                    // SAFETY: the mask reads only the row's last `rest` values.
+                    let v = unsafe { _mm512_maskz_loadu_ps(tail, row.as_ptr().add(16 * whole)) };
+                    max = _mm512_max_ps(max, _mm512_abs_ps(v));
+                }
+                *s = _mm512_reduce_max_ps(max);
             }
-            let max = _mm512_reduce_max_ps(max);
-            let (scale, inverse) = super::scales_of(max, LEVELS);
-            let inverse = _mm512_set1_ps(inverse);
-            let (low, high) = (_mm512_set1_ps(-LEVELS), _mm512_set1_ps(LEVELS));
-            for p in 0..pieces {
-                let mask = mask_of(p);
-                // SAFETY: as above; the store writes the same lanes of the row's `k` bytes.
+            // `scales_of` on 16 rows at a time: `(max / L, L / max)`, or `(1, 1)` for a zero or
+            // non-finite maximum (which fails both comparisons when it is NaN).
+            let levels = _mm512_set1_ps(LEVELS);
+            for (s, inverse) in scales.chunks_mut(16).zip(inverses.chunks_mut(16)) {
+                let lanes: __mmask16 = (1u32 << s.len()).wrapping_sub(1) as u16;
+                // SAFETY: the mask covers the `s.len()` readable and writable lanes of both.
                 unsafe {
-                    let v = _mm512_maskz_loadu_ps(mask, row.as_ptr().add(p * 16));
-                    let v = _mm512_min_ps(_mm512_max_ps(_mm512_mul_ps(v, inverse), low), high);
-                    let bytes = _mm512_cvtsepi32_epi8(_mm512_cvtps_epi32(v));
-                    _mm_mask_storeu_epi8(qr.as_mut_ptr().add(p * 16), mask, bytes);
+                    let max = _mm512_maskz_loadu_ps(lanes, s.as_ptr());
+                    let usable = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(max, _mm512_setzero_ps())
+                        & _mm512_cmp_ps_mask::<_CMP_LT_OQ>(max, _mm512_set1_ps(f32::INFINITY));
+                    let one = _mm512_set1_ps(1.0);
+                    _mm512_mask_storeu_ps(s.as_mut_ptr(), lanes, _mm512_mask_div_ps(one, usable, max, levels));
+                    _mm512_mask_storeu_ps(inverse.as_mut_ptr(), lanes, _mm512_mask_div_ps(one, usable, levels, max));
                 }
             }
-            qr[k..].fill(0);
-            *s = scale;
+            for ((row, qr), &inverse) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(&inverses) {
+                let inverse = _mm512_set1_ps(inverse);
+                let bytes_of = |v: __m512| _mm512_cvtsepi32_epi8(_mm512_cvtps_epi32(_mm512_min_ps(_mm512_max_ps(_mm512_mul_ps(v, inverse), low), high)));
+                for p in 0..whole {
+                    // SAFETY: 16 of the row's readable f32, and 16 of its writable bytes.
+                    unsafe {
+                        let bytes = bytes_of(_mm512_loadu_ps(row.as_ptr().add(16 * p)));
+                        _mm_storeu_si128(qr.as_mut_ptr().add(16 * p).cast(), bytes);
+                    }
+                }
+                if rest > 0 {
+                    // SAFETY: the mask reads the row's last `rest` values and writes as many bytes.
+                    unsafe {
+                        let bytes = bytes_of(_mm512_maskz_loadu_ps(tail, row.as_ptr().add(16 * whole)));
+                        _mm_mask_storeu_epi8(qr.as_mut_ptr().add(16 * whole), tail, bytes);
+                    }
+                }
+                if padded > k {
+                    qr[k..].fill(0);
+                }
+            }
         }
     }
 
@@ -318,46 +357,74 @@ mod x86 {
         }
     }
 
-    /// The whole product on AVX-512 VNNI: two rows at a time against up to 128 columns (16
-    /// accumulators), each weight vector loaded once for both rows, and the sums scaled, biased
-    /// and stored (masked at the edge) straight from the registers.
+    /// The whole product on AVX-512 VNNI: a few rows at a time against up to 128 columns (up to
+    /// 16 accumulators), each weight vector loaded once for all the rows, and the sums scaled,
+    /// biased and stored straight from the registers (masked only at the last, partial block).
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
     pub(super) fn matmul_vnni(q: &[i8], row_scales: &[f32], w: &QuantWeights, out: &mut [f32]) {
         let rows = out.len() / w.n;
+        // What `tile` reads and writes within, by pointer.
+        assert!(
+            out.len() == rows * w.n && q.len() >= rows * w.k4 * 4 && row_scales.len() >= rows,
+            "int8 matmul shapes"
+        );
+        assert!(
+            w.packed.len() == w.k4 * w.n16 * 4
+                && [w.scales.len(), w.column_sums.len(), w.bias.len()] == [w.n16; 3],
+            "int8 packed weights"
+        );
+        let blocks = w.n16 / 16;
+        // Rows per tile: four where the columns are one or two blocks, else two (against up to
+        // 8 blocks), so that each weight vector loaded serves several rows.
+        let rows_per_tile = if blocks <= 2 { 4 } else { 2 };
         let mut r = 0;
         while r < rows {
-            let pair = (rows - r).min(2);
+            let take = (rows - r).min(rows_per_tile);
             let mut b = 0;
-            while b < w.n16 / 16 {
+            while b < blocks {
                 // 8, 4, 2 or 1 blocks at a time: the largest that fits in what is left.
-                let step = match w.n16 / 16 - b {
+                let step = match blocks - b {
                     8.. => 8,
                     4..=7 => 4,
                     2..=3 => 2,
                     _ => 1,
                 };
-                match (pair, step) {
-                    (2, 8) => tile::<2, 8>(q, row_scales, w, out, r, b),
-                    (2, 4) => tile::<2, 4>(q, row_scales, w, out, r, b),
-                    (2, 2) => tile::<2, 2>(q, row_scales, w, out, r, b),
-                    (2, _) => tile::<2, 1>(q, row_scales, w, out, r, b),
-                    (_, 8) => tile::<1, 8>(q, row_scales, w, out, r, b),
-                    (_, 4) => tile::<1, 4>(q, row_scales, w, out, r, b),
-                    (_, 2) => tile::<1, 2>(q, row_scales, w, out, r, b),
-                    _ => tile::<1, 1>(q, row_scales, w, out, r, b),
+                // SAFETY (each): rows `r .. r + R` and blocks `b .. b + NB` are in bounds.
+                unsafe {
+                    match (take, step) {
+                        (4, 2) => tile::<4, 2>(q, row_scales, w, out, r, b),
+                        (4, 1) => tile::<4, 1>(q, row_scales, w, out, r, b),
+                        (3, 2) => tile::<3, 2>(q, row_scales, w, out, r, b),
+                        (3, 1) => tile::<3, 1>(q, row_scales, w, out, r, b),
+                        (2, 8) => tile::<2, 8>(q, row_scales, w, out, r, b),
+                        (2, 4) => tile::<2, 4>(q, row_scales, w, out, r, b),
+                        (2, 2) => tile::<2, 2>(q, row_scales, w, out, r, b),
+                        (2, 1) => tile::<2, 1>(q, row_scales, w, out, r, b),
+                        (1, 8) => tile::<1, 8>(q, row_scales, w, out, r, b),
+                        (1, 4) => tile::<1, 4>(q, row_scales, w, out, r, b),
+                        (1, 2) => tile::<1, 2>(q, row_scales, w, out, r, b),
+                        (1, 1) => tile::<1, 1>(q, row_scales, w, out, r, b),
+                        _ => unreachable!("no {take} x {step} tile: more than 2 rows only against 1 or 2 blocks"),
+                    }
                 }
                 b += step;
             }
-            r += pair;
+            r += take;
         }
     }
 
-    /// Rows `r0 .. r0 + R`, 16-column blocks `b0 .. b0 + NB`.
+    /// Rows `r0 .. r0 + R`, 16-column blocks `b0 .. b0 + NB`. Plain loops and pointers: a
+    /// closure (`array::from_fn`) here was not inlined into this function, whose target
+    /// features differ, and the calls and bounds checks cost more than the products.
+    ///
+    /// # Safety
+    /// The CPU has AVX-512 VNNI; rows `r0 + R <= out.len() / w.n` (which `q` and `row_scales`
+    /// hold, as [`matmul_vnni`] checks) and blocks `b0 + NB <= w.n16 / 16`.
     // The block index addresses the weights, the sums and the outputs alike.
     #[allow(clippy::needless_range_loop)]
     #[inline]
     #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512vnni")]
-    fn tile<const R: usize, const NB: usize>(
+    unsafe fn tile<const R: usize, const NB: usize>(
         q: &[i8],
         row_scales: &[f32],
         w: &QuantWeights,
@@ -367,46 +434,46 @@ mod x86 {
     ) {
         let (row_len, n16, n) = (w.k4 * 4, w.n16, w.n);
         const SHIFT: i32 = super::shift_of(super::activation_levels(super::Isa::Avx512Vnni));
+        const { assert!(SHIFT.count_ones() == 1, "the shift is a power of two") };
         // `q_x + 128` is `q_x` with its top bit flipped.
         let flip = _mm512_set1_epi8(SHIFT as u8 as i8);
         let mut sum = [[_mm512_setzero_si512(); NB]; R];
-        let rows: [&[i8]; R] = std::array::from_fn(|i| &q[(r0 + i) * row_len..(r0 + i + 1) * row_len]);
-        for g in 0..w.k4 {
-            let x: [__m512i; R] = std::array::from_fn(|i| {
-                let x = &rows[i][g * 4..g * 4 + 4];
-                let x = i32::from_le_bytes([x[0] as u8, x[1] as u8, x[2] as u8, x[3] as u8]);
-                _mm512_xor_si512(_mm512_set1_epi32(x), flip)
-            });
-            for bb in 0..NB {
-                let at = (g * n16 + (b0 + bb) * 16) * 4;
-                let wv: &[i8; 64] = w.packed[at..at + 64].try_into().expect("64 bytes");
-                // SAFETY: `wv` is 64 readable bytes; unaligned loads are allowed.
-                let wv = unsafe { _mm512_loadu_si512(wv.as_ptr().cast()) };
+        let mut x = [_mm512_setzero_si512(); R];
+        // SAFETY: within the bounds the caller guarantees.
+        unsafe {
+            let (rows, packed) = (q.as_ptr().add(r0 * row_len), w.packed.as_ptr().add(b0 * 64));
+            for g in 0..w.k4 {
                 for i in 0..R {
-                    sum[i][bb] = _mm512_dpbusd_epi32(sum[i][bb], x[i], wv);
+                    let word = rows.add(i * row_len + g * 4).cast::<i32>().read_unaligned();
+                    x[i] = _mm512_xor_si512(_mm512_set1_epi32(word), flip);
+                }
+                for bb in 0..NB {
+                    let wv = _mm512_loadu_si512(packed.add((g * n16 + bb * 16) * 4).cast());
+                    for i in 0..R {
+                        sum[i][bb] = _mm512_dpbusd_epi32(sum[i][bb], x[i], wv);
+                    }
                 }
             }
-        }
-        for bb in 0..NB {
-            let col = (b0 + bb) * 16;
-            let lanes = |v: &[f32]| -> __m512 {
-                let v: &[f32; 16] = v[col..col + 16].try_into().expect("16 lanes");
-                // SAFETY: 16 readable f32.
-                unsafe { _mm512_loadu_ps(v.as_ptr()) }
-            };
-            let sums: &[i32; 16] = w.column_sums[col..col + 16].try_into().expect("16 lanes");
-            // SAFETY: 16 readable i32.
-            let sums = unsafe { _mm512_loadu_si512(sums.as_ptr().cast()) };
-            // What the rows' shift added: `128 sum_k q_n[k]`.
-            let shift = _mm512_mullo_epi32(sums, _mm512_set1_epi32(SHIFT));
-            let (scale, bias) = (lanes(&w.scales), lanes(&w.bias));
-            let mask: __mmask16 = if col + 16 <= n { 0xffff } else { (1u16 << (n - col)) - 1 };
-            for i in 0..R {
-                let total = _mm512_cvtepi32_ps(_mm512_sub_epi32(sum[i][bb], shift));
-                let y = _mm512_fmadd_ps(total, _mm512_mul_ps(_mm512_set1_ps(row_scales[r0 + i]), scale), bias);
-                let o = &mut out[(r0 + i) * n + col..(r0 + i) * n + (col + 16).min(n)];
-                // SAFETY: the mask covers exactly the `o.len()` writable lanes.
-                unsafe { _mm512_mask_storeu_ps(o.as_mut_ptr(), mask, y) };
+            let out = out.as_mut_ptr().add(r0 * n);
+            for bb in 0..NB {
+                let col = (b0 + bb) * 16;
+                let scale = _mm512_loadu_ps(w.scales.as_ptr().add(col));
+                let bias = _mm512_loadu_ps(w.bias.as_ptr().add(col));
+                // What the rows' shift added: `128 sum_k q_n[k]`.
+                let sums = _mm512_loadu_si512(w.column_sums.as_ptr().add(col).cast());
+                let shift = _mm512_slli_epi32::<{ SHIFT.trailing_zeros() }>(sums);
+                for i in 0..R {
+                    let total = _mm512_cvtepi32_ps(_mm512_sub_epi32(sum[i][bb], shift));
+                    let y = _mm512_fmadd_ps(total, _mm512_mul_ps(_mm512_set1_ps(row_scales[r0 + i]), scale), bias);
+                    let o = out.add(i * n + col);
+                    // A masked store only at the edge: on AMD's cores it is several times
+                    // slower than a plain one.
+                    if col + 16 <= n {
+                        _mm512_storeu_ps(o, y);
+                    } else {
+                        _mm512_mask_storeu_ps(o, (1u16 << (n - col)) - 1, y);
+                    }
+                }
             }
         }
     }
