@@ -61,6 +61,18 @@ fn main() {
             unsafe { lstm_cell_avx2::<true>(&gates, Some(&input), &mut c, &mut hidden, h) }
         });
         println!("LSTM cell (AVX2), {sequences} x {h}: {cell:.2} us, relaxed (int8) {relaxed:.2} us");
+        if isa == Isa::Avx512Vnni {
+            use cogtraj_models::engine::kernels::math::x86::lstm_cell;
+            let cell = fastest(3000, || {
+                // SAFETY: `Isa::detect` chose AVX-512 only where the CPU has it.
+                unsafe { lstm_cell::<false>(&gates, Some(&input), &mut c, &mut hidden, h) }
+            });
+            let relaxed = fastest(3000, || {
+                // SAFETY: as above.
+                unsafe { lstm_cell::<true>(&gates, Some(&input), &mut c, &mut hidden, h) }
+            });
+            println!("LSTM cell (AVX-512), {sequences} x {h}: {cell:.2} us, relaxed (int8) {relaxed:.2} us");
+        }
     }
     let (mut q, mut scales) = (vec![0i8; step_rows * h], vec![0f32; step_rows]);
     let quantize = fastest(300, || int8::quantize_rows(isa, &source, h, &mut q, &mut scales));

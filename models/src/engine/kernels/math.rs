@@ -172,8 +172,7 @@ pub mod x86 {
         _mm512_fmsub_ps(_mm512_set1_ps(2.0), s, _mm512_set1_ps(1.0))
     }
 
-    /// [`super::lstm_cell`] for hidden sizes that are a multiple of 16 (16 and 32 unrolled, so
-    /// the units of a row are computed side by side).
+    /// [`super::lstm_cell`] for hidden sizes that are a multiple of 16, 16 units to a vector.
     ///
     /// # Panics
     /// If `h` is not a multiple of 16 or the lengths do not fit.
@@ -188,14 +187,42 @@ pub mod x86 {
         out: &mut [f32],
         h: usize,
     ) {
-        assert!(h.is_multiple_of(16) && recurrent.len() >= c.len() * 4 && out.len() >= c.len(), "cell shapes");
-        match h {
-            16 => rows::<1, RELAXED>(recurrent, input, c, out),
-            32 => rows::<2, RELAXED>(recurrent, input, c, out),
-            _ => {
-                for j in (0..h).step_by(16) {
-                    // Column block j of every row, as rows of one 16-lane vector.
-                    rows_strided::<RELAXED>(recurrent, input, c, out, h, j);
+        assert!(
+            h.is_multiple_of(16)
+                && recurrent.len() >= c.len() * 4
+                && input.is_none_or(|x| x.len() >= c.len() * 4)
+                && out.len() >= c.len(),
+            "cell shapes"
+        );
+        // Every row's units, 16 at a time, by pointer within the lengths checked above: as a
+        // function of its own per 16 units, with bounds checks, this was not inlined, and its
+        // calls and checks cost a fifth of an int8 pass.
+        let (recurrent, input) = (recurrent.as_ptr(), input.map(<[f32]>::as_ptr));
+        for r in 0..c.len() / h {
+            for j in (0..h).step_by(16) {
+                // SAFETY: row `r`'s gate `k` of units `j .. j + 16` starts at `4 h r + k h + j`,
+                // within the `4 c.len()` values of `recurrent` and `input`; its cell values and
+                // outputs at `h r + j`, within the `c.len()` of `c` and `out`.
+                unsafe {
+                    let gate = |k: usize| {
+                        let at = r * 4 * h + k * h + j;
+                        let g = _mm512_loadu_ps(recurrent.add(at));
+                        match input {
+                            Some(x) => _mm512_add_ps(g, _mm512_loadu_ps(x.add(at))),
+                            None => g,
+                        }
+                    };
+                    let (i, f, g, o) = (
+                        sigmoid::<RELAXED>(gate(0)),
+                        sigmoid::<RELAXED>(gate(1)),
+                        tanh::<RELAXED>(gate(2)),
+                        sigmoid::<RELAXED>(gate(3)),
+                    );
+                    let at = r * h + j;
+                    let cell = _mm512_fmadd_ps(f, _mm512_loadu_ps(c.as_ptr().add(at)), _mm512_mul_ps(i, g));
+                    _mm512_storeu_ps(c.as_mut_ptr().add(at), cell);
+                    // The output gate waits in `out` for the second pass.
+                    _mm512_storeu_ps(out.as_mut_ptr().add(at), o);
                 }
             }
         }
@@ -209,81 +236,6 @@ pub mod x86 {
                 _mm512_storeu_ps(out.as_mut_ptr(), hidden);
             }
         }
-    }
-
-    /// Every row, hidden size `16 V`.
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn rows<const V: usize, const RELAXED: bool>(
-        recurrent: &[f32],
-        input: Option<&[f32]>,
-        c: &mut [f32],
-        out: &mut [f32],
-    ) {
-        let h = 16 * V;
-        for r in 0..c.len() / h {
-            for v in 0..V {
-                unit::<RELAXED>(recurrent, input, c, out, h, r, 16 * v);
-            }
-        }
-    }
-
-    /// Column block `j` of every row, for other multiples of 16.
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn rows_strided<const RELAXED: bool>(
-        recurrent: &[f32],
-        input: Option<&[f32]>,
-        c: &mut [f32],
-        out: &mut [f32],
-        h: usize,
-        j: usize,
-    ) {
-        for r in 0..c.len() / h {
-            unit::<RELAXED>(recurrent, input, c, out, h, r, j);
-        }
-    }
-
-    /// Units `j .. j + 16` of row `r`: their new cell values, and their output gates left in `out`.
-    #[inline]
-    #[target_feature(enable = "avx512f")]
-    fn unit<const RELAXED: bool>(
-        recurrent: &[f32],
-        input: Option<&[f32]>,
-        c: &mut [f32],
-        out: &mut [f32],
-        h: usize,
-        r: usize,
-        j: usize,
-    ) {
-        let load = |v: &[f32], at: usize| -> __m512 {
-            let v: &[f32; 16] = v[at..at + 16].try_into().expect("16 lanes");
-            // SAFETY: 16 readable f32.
-            unsafe { _mm512_loadu_ps(v.as_ptr()) }
-        };
-        let gate = |k: usize| {
-            let at = r * 4 * h + k * h + j;
-            let g = load(recurrent, at);
-            match input {
-                Some(x) => _mm512_add_ps(g, load(x, at)),
-                None => g,
-            }
-        };
-        let (i, f, g, o) = (
-            sigmoid::<RELAXED>(gate(0)),
-            sigmoid::<RELAXED>(gate(1)),
-            tanh::<RELAXED>(gate(2)),
-            sigmoid::<RELAXED>(gate(3)),
-        );
-        let at = r * h + j;
-        let cell = _mm512_fmadd_ps(f, load(c, at), _mm512_mul_ps(i, g));
-        let c_out: &mut [f32; 16] = (&mut c[at..at + 16]).try_into().expect("16 lanes");
-        // SAFETY: 16 writable f32.
-        unsafe { _mm512_storeu_ps(c_out.as_mut_ptr(), cell) };
-        // The output gate waits in `out` for [`lstm_cell`]'s second pass.
-        let o_out: &mut [f32; 16] = (&mut out[at..at + 16]).try_into().expect("16 lanes");
-        // SAFETY: 16 writable f32.
-        unsafe { _mm512_storeu_ps(o_out.as_mut_ptr(), o) };
     }
 
     /// The sums of the eight lanes of each of `v`, `[sum v0, sum v1, sum v2, sum v3]`: one tree of
@@ -427,7 +379,7 @@ mod tests {
             eprintln!("skipped: neither AVX2 nor AVX-512 here");
             return;
         }
-        for (h, with_input) in [(16, true), (32, true), (32, false)] {
+        for (h, with_input) in [(16, true), (32, true), (32, false), (48, true)] {
             let rows = 3;
             let gates: Vec<f32> = (0..rows * 4 * h).map(|i| ((i * 37 % 101) as f32 - 50.0) / 6.0).collect();
             let input: Vec<f32> = (0..rows * 4 * h).map(|i| ((i * 53 % 97) as f32 - 48.0) / 9.0).collect();
