@@ -266,7 +266,12 @@ mod x86 {
             }
             for ((row, qr), &inverse) in x.chunks_exact(k).zip(q.chunks_exact_mut(padded)).zip(&inverses) {
                 let inverse = _mm512_set1_ps(inverse);
-                let bytes_of = |v: __m512| _mm512_cvtsepi32_epi8(_mm512_cvtps_epi32(_mm512_min_ps(_mm512_max_ps(_mm512_mul_ps(v, inverse), low), high)));
+                let bytes_of = |v: __m512| {
+                    _mm512_cvtsepi32_epi8(_mm512_cvtps_epi32(_mm512_min_ps(
+                        _mm512_max_ps(_mm512_mul_ps(v, inverse), low),
+                        high,
+                    )))
+                };
                 for p in 0..whole {
                     // SAFETY: 16 of the row's readable f32, and 16 of its writable bytes.
                     unsafe {
@@ -369,8 +374,7 @@ mod x86 {
             "int8 matmul shapes"
         );
         assert!(
-            w.packed.len() == w.k4 * w.n16 * 4
-                && [w.scales.len(), w.column_sums.len(), w.bias.len()] == [w.n16; 3],
+            w.packed.len() == w.k4 * w.n16 * 4 && [w.scales.len(), w.column_sums.len(), w.bias.len()] == [w.n16; 3],
             "int8 packed weights"
         );
         let blocks = w.n16 / 16;
