@@ -214,6 +214,22 @@ mod x86 {
     use super::{BATCH, QuantWeights};
     use crate::engine::kernels::math::x86::{load8, store8};
 
+    /// The rows of `x [rows, k]` with their quantised rows (`padded` bytes each) and scales, in
+    /// batches of [`BATCH`] rows: what the x86 quantisations take at a time.
+    fn batches<'a>(
+        x: &'a [f32],
+        k: usize,
+        q: &'a mut [i8],
+        padded: usize,
+        scales: &'a mut [f32],
+    ) -> impl Iterator<Item = ((&'a [f32], &'a mut [i8]), &'a mut [f32])> {
+        let rows = x.len() / k;
+        x[..rows * k]
+            .chunks(BATCH * k)
+            .zip(q[..rows * padded].chunks_mut(BATCH * padded))
+            .zip(scales[..rows].chunks_mut(BATCH))
+    }
+
     /// [`super::quantize_rows`] on AVX-512: in batches of rows, three passes as on AVX2 (the
     /// maxima, then the scales of 16 rows at a time in two vector divisions, then the rows), so
     /// that no row waits behind the previous row's chain of maximum, division and conversion.
@@ -227,14 +243,9 @@ mod x86 {
         let padded = k.div_ceil(4) * 4;
         let (whole, rest) = (k / 16, k % 16);
         let tail: __mmask16 = (1u16 << rest).wrapping_sub(1);
-        let rows = x.len() / k;
         let (low, high) = (_mm512_set1_ps(-LEVELS), _mm512_set1_ps(LEVELS));
         let mut inverses = [0f32; BATCH];
-        for ((x, q), scales) in x[..rows * k]
-            .chunks(BATCH * k)
-            .zip(q[..rows * padded].chunks_mut(BATCH * padded))
-            .zip(scales[..rows].chunks_mut(BATCH))
-        {
+        for ((x, q), scales) in batches(x, k, q, padded, scales) {
             for (row, s) in x.chunks_exact(k).zip(scales.iter_mut()) {
                 let mut max = _mm512_setzero_ps();
                 for p in 0..whole {
@@ -302,7 +313,6 @@ mod x86 {
         const LEVELS: f32 = super::activation_levels(super::Isa::Avx2) as f32;
         let padded = k.div_ceil(4) * 4;
         let whole = k / 8 * 8;
-        let rows = x.len() / k;
         let magnitude = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fff_ffff));
         let (low, high) = (_mm256_set1_ps(-LEVELS), _mm256_set1_ps(LEVELS));
         // 32 at a time: two rounds of packs, then the 4-byte groups back in order.
@@ -312,11 +322,7 @@ mod x86 {
         // side by side), the rows. One pass per row made each row one long chain of dependent
         // steps (maximum, division, conversion) that the next row waited behind.
         let mut inverses = [0f32; BATCH];
-        for ((x, q), scales) in x[..rows * k]
-            .chunks(BATCH * k)
-            .zip(q[..rows * padded].chunks_mut(BATCH * padded))
-            .zip(scales[..rows].chunks_mut(BATCH))
-        {
+        for ((x, q), scales) in batches(x, k, q, padded, scales) {
             for (row, s) in x.chunks_exact(k).zip(scales.iter_mut()) {
                 let mut max = _mm256_setzero_ps();
                 for piece in row[..whole].chunks_exact(8) {
