@@ -194,9 +194,9 @@ pub mod x86 {
                 && out.len() >= c.len(),
             "cell shapes"
         );
-        // Every row's units, 16 at a time, by pointer within the lengths checked above: as a
-        // function of its own per 16 units, with bounds checks, this was not inlined, and its
-        // calls and checks cost a fifth of an int8 pass.
+        // Every row's units, 16 at a time, by pointer within the lengths checked above. As a
+        // function of its own per 16 units, with bounds checks, this was not inlined; one loop
+        // without the calls and checks is a few per cent faster.
         let (recurrent, input) = (recurrent.as_ptr(), input.map(<[f32]>::as_ptr));
         for r in 0..c.len() / h {
             for j in (0..h).step_by(16) {
