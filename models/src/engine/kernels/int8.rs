@@ -73,7 +73,7 @@ fn scales_of(max: f32, levels: f32) -> (f32, f32) {
     if max > 0.0 && max.is_finite() { (max / levels, levels / max) } else { (1.0, 1.0) }
 }
 
-/// Rows the x86 quantisations take per batch (see `x86::quantize_rows_avx2`).
+/// Rows the x86 quantisations take per batch (see `x86::batches`).
 #[cfg(target_arch = "x86_64")]
 const BATCH: usize = 64;
 
@@ -297,9 +297,7 @@ mod x86 {
                         _mm_mask_storeu_epi8(qr.as_mut_ptr().add(16 * whole), tail, bytes);
                     }
                 }
-                if padded > k {
-                    qr[k..].fill(0);
-                }
+                qr[k..].fill(0);
             }
         }
     }
