@@ -12,7 +12,9 @@
 //! the next step's recurrences run ahead before each timed run (`Engine::prepare`, as the
 //! server does between frames; the prepare is timed apart, its own column). Also: the
 //! multiply-accumulates the engine counted, the rate it achieved, and the peak of the same
-//! kernels on a large well-shaped product (`2048 x 128 x 128`), for each precision.
+//! kernels on a large well-shaped product (`2048 x 128 x 128`), for each precision, and the
+//! share of the CPUs' time the host took away during the engine's and burn's runs (hypervisor
+//! steal, `/proc/stat`: on a shared guest, how much of a figure is the neighbours').
 //! Weights: `models/weights/cognitive` or the directory in `COGTRAJ_WEIGHTS`.
 //!
 //! Then the server end to end with the shipped model (engine-int8, the server's default) at 100
@@ -35,6 +37,7 @@ use cogtraj_models::weights;
 use cogtraj_perf::highway_frames;
 use cogtraj_perf::load::run::{LoadConfig, ServerCommand, run};
 use cogtraj_perf::load::traffic::TrafficSource;
+use cogtraj_perf::load::{steal_percent, with_steal};
 use cogtraj_proto::TargetPrediction;
 
 const RUNS: usize = 25;
@@ -154,32 +157,36 @@ fn main() -> anyhow::Result<()> {
             })
             .collect()
     };
-    let engine_runs = std::thread::scope(|scope| {
-        let runs = scope.spawn(|| {
-            if let Some((frame_loop, _)) = cpus {
-                cogtraj_models::helper::pin_current_thread(frame_loop)?;
-            }
-            let (f32_1, int8_1) = (measure(&mut f32_engine), measure(&mut int8_engine));
-            let (f32_2, int8_2) = (measure(&mut f32_two), measure(&mut int8_two));
-            let (f32_c, int8_c) = (measure_cached(&mut f32_two, false), measure_cached(&mut int8_two, false));
-            let (f32_a, int8_a) = (measure_cached(&mut f32_two, true), measure_cached(&mut int8_two, true));
-            anyhow::Ok((f32_1, int8_1, f32_2, int8_2, f32_c, int8_c, f32_a, int8_a))
-        });
-        runs.join().map_err(|_| anyhow::anyhow!("the engine's runs panicked"))?
+    let (engine_runs, engine_steal) = with_steal(|| {
+        std::thread::scope(|scope| {
+            let runs = scope.spawn(|| {
+                if let Some((frame_loop, _)) = cpus {
+                    cogtraj_models::helper::pin_current_thread(frame_loop)?;
+                }
+                let (f32_1, int8_1) = (measure(&mut f32_engine), measure(&mut int8_engine));
+                let (f32_2, int8_2) = (measure(&mut f32_two), measure(&mut int8_two));
+                let (f32_c, int8_c) = (measure_cached(&mut f32_two, false), measure_cached(&mut int8_two, false));
+                let (f32_a, int8_a) = (measure_cached(&mut f32_two, true), measure_cached(&mut int8_two, true));
+                anyhow::Ok((f32_1, int8_1, f32_2, int8_2, f32_c, int8_c, f32_a, int8_a))
+            });
+            runs.join().map_err(|_| anyhow::anyhow!("the engine's runs panicked"))?
+        })
     });
     let (f32_1, int8_1, f32_2, int8_2, f32_c, int8_c, f32_a, int8_a) = engine_runs?;
-    let burn: Vec<f64> = cases
-        .iter()
-        .map(|(targets, samples)| {
-            let chunk: Vec<&Sample> = samples[..*targets].iter().collect();
-            let ids: Vec<u32> = chunk.iter().map(|s| s.vehicles[0]).collect();
-            let zeros = vec![[0f32; 2]; *targets];
-            time(|| {
-                let output = network.forward(&Batch::new(&chunk, &card.scale, &device));
-                std::hint::black_box(to_predictions(&output, &zeros, &ids));
+    let (burn, burn_steal) = with_steal(|| {
+        cases
+            .iter()
+            .map(|(targets, samples)| {
+                let chunk: Vec<&Sample> = samples[..*targets].iter().collect();
+                let ids: Vec<u32> = chunk.iter().map(|s| s.vehicles[0]).collect();
+                let zeros = vec![[0f32; 2]; *targets];
+                time(|| {
+                    let output = network.forward(&Batch::new(&chunk, &card.scale, &device));
+                    std::hint::black_box(to_predictions(&output, &zeros, &ids));
+                })
             })
-        })
-        .collect();
+            .collect::<Vec<f64>>()
+    });
     for (k, (targets, samples)) in cases.iter().enumerate() {
         let agents = samples[..*targets].iter().map(|s| s.agents).sum::<usize>() as f64 / *targets as f64;
         let macs = f32_1[k].1;
@@ -207,6 +214,11 @@ fn main() -> anyhow::Result<()> {
             100.0 * rate(int8_1[k].0) / peaks[1],
         );
     }
+    println!(
+        "\nthe host stole {} of the CPUs' time during the engine's runs, {} during burn's (hypervisor steal)",
+        steal_percent(engine_steal),
+        steal_percent(burn_steal)
+    );
     if std::env::var_os("COGTRAJ_BENCH_NO_SERVER").is_none() {
         end_to_end()?;
     }
@@ -218,8 +230,8 @@ fn end_to_end() -> anyhow::Result<()> {
     let server = ServerCommand { program: env!("CARGO_BIN_EXE_cogtraj-perf").into(), prefix: Vec::new() };
     let recordings = TrafficSource::Synthetic.load()?;
     println!("\nserver end to end, cognitive/engine-int8, 100 agents, 64 targets, WaitSet, microseconds:\n");
-    println!("| frames/s | server | measured | lost | path or stage | p50 | p90 | p99 | p99.9 |");
-    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
+    println!("| frames/s | server | measured | lost | host steal | path or stage | p50 | p90 | p99 | p99.9 |");
+    println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     // The server's default (its threads pinned to the last two CPUs, running ahead), without
     // running ahead, and not pinned.
     let runs = [
@@ -255,8 +267,14 @@ fn end_to_end() -> anyhow::Result<()> {
                 (false, _) => "not pinned",
             };
             println!(
-                "| {rate_hz} | {threads} | {} | {} | {name} | {:.0} | {:.0} | {:.0} | {:.0} |",
-                r.sent, planner.lost, s.p50_us, s.p90_us, s.p99_us, s.p999_us
+                "| {rate_hz} | {threads} | {} | {} | {} | {name} | {:.0} | {:.0} | {:.0} | {:.0} |",
+                r.sent,
+                planner.lost,
+                steal_percent(r.host_steal),
+                s.p50_us,
+                s.p90_us,
+                s.p99_us,
+                s.p999_us
             );
         }
         if !r.valid {

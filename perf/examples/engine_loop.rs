@@ -12,12 +12,14 @@
 //! pass in 60 starts over without a cache. The threads are pinned as the server pins them (the
 //! last two CPUs this process may use); `COGTRAJ_NO_PIN` set (to anything) leaves them to the OS.
 //! `COGTRAJ_ISA` (`avx512-vnni`, `avx2` or `portable`) runs the kernels of that instruction set
-//! instead of the best one detected, to compare them on one machine.
+//! instead of the best one detected, to compare them on one machine. The share of the CPUs'
+//! time the host stole meanwhile (hypervisor steal) is printed with the times.
 
 use std::time::{Duration, Instant};
 
 use cogtraj_models::engine::{Engine, Isa, Precision, ProjectionCache};
 use cogtraj_models::net::input::Sample;
+use cogtraj_perf::load::{HostTicks, steal_percent};
 use cogtraj_perf::{highway_frames, server_cpus};
 use cogtraj_proto::TargetPrediction;
 
@@ -61,6 +63,7 @@ fn main() -> anyhow::Result<()> {
     let mut cache = ProjectionCache::new();
     let mut out = vec![TargetPrediction::default(); targets];
     let start = Instant::now();
+    let host_before = HostTicks::now();
     let (mut times, mut prepares) = (Vec::new(), Vec::new());
     for (refs, ids) in frames.iter().cycle() {
         if start.elapsed() >= Duration::from_secs_f64(seconds) {
@@ -80,6 +83,7 @@ fn main() -> anyhow::Result<()> {
         }
         std::thread::sleep(pause);
     }
+    let steal = HostTicks::steal_since(host_before);
     let summary = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         let at = |q: f64| v[((v.len() - 1) as f64 * q) as usize];
@@ -87,8 +91,10 @@ fn main() -> anyhow::Result<()> {
     };
     let (n, fastest, median, p90) = summary(times);
     println!(
-        "{n} forward passes ({mode}, {}): median {median:.3} ms, p90 {p90:.3} ms, fastest {fastest:.3} ms",
-        isa.name()
+        "{n} forward passes ({mode}, {}): median {median:.3} ms, p90 {p90:.3} ms, fastest {fastest:.3} ms; \
+         host steal {}",
+        isa.name(),
+        steal_percent(steal)
     );
     if ahead {
         let (_, fastest, median, p90) = summary(prepares);

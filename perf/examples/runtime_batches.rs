@@ -12,7 +12,8 @@
 //! [B, 9, 25]`, `log_p [B, 9]`). Then times, as medians of 25 passes after 3 of warm-up,
 //! burn-f32 (batch building and forward, its own thread pool) and engine-f32 and engine-int8
 //! (packing and forward) on one and two threads, pinned as the server pins them, and writes the
-//! medians to `DIR/cogtraj.json` (milliseconds). Weights: `models/weights/cognitive` or
+//! medians to `DIR/cogtraj.json` (milliseconds), and prints the share of the CPUs' time the host
+//! stole meanwhile. Weights: `models/weights/cognitive` or
 //! `--weights`.
 
 use std::collections::BTreeMap;
@@ -25,6 +26,7 @@ use clap::Parser;
 use cogtraj_models::engine::{Engine, Precision};
 use cogtraj_models::net::input::{Batch, Sample};
 use cogtraj_models::weights;
+use cogtraj_perf::load::{HostTicks, steal_percent};
 use cogtraj_perf::{highway_frames, server_cpus};
 use cogtraj_proto::TargetPrediction;
 use safetensors::tensor::{Dtype, TensorView};
@@ -83,6 +85,7 @@ fn main() -> anyhow::Result<()> {
         .collect::<anyhow::Result<_>>()?;
     let (small, large) = (highway_frames(100, 320.0, 1)?, highway_frames(256, 820.0, 1)?);
     let mut timings: BTreeMap<String, BTreeMap<String, f64>> = BTreeMap::new();
+    let host_before = HostTicks::now();
     for (targets, scene) in [(64usize, &small[0]), (128, &large[0])] {
         let chunk: Vec<&Sample> = scene[..targets].iter().collect();
         let ids: Vec<u32> = chunk.iter().map(|s| s.vehicles[0]).collect();
@@ -140,6 +143,8 @@ fn main() -> anyhow::Result<()> {
         }
         timings.insert(targets.to_string(), times);
     }
+    let steal = HostTicks::steal_since(host_before);
+    println!("the host stole {} of the CPUs' time meanwhile (hypervisor steal)", steal_percent(steal));
     let path = args.out.join("cogtraj.json");
     std::fs::write(&path, serde_json::to_string_pretty(&timings)?)
         .with_context(|| format!("writing {}", path.display()))?;

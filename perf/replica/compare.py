@@ -57,6 +57,16 @@ def ort_session(path, threads):
     return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
 
 
+def host_ticks():
+    """`(total, steal)` clock ticks of every CPU so far, from `/proc/stat` (as the Rust side's
+    `HostTicks`); `None` where the kernel does not tell."""
+    try:
+        fields = [int(v) for v in Path("/proc/stat").read_text().splitlines()[0].split()[1:9]]
+    except (OSError, ValueError, IndexError):
+        return None
+    return (sum(fields), fields[7]) if len(fields) == 8 else None
+
+
 def cogtraj_times(binary, batches, weights):
     """Runs `runtime_batches` (writing the batches again, the same each time) and reads its
     medians: `{targets: {runtime: ms}}`."""
@@ -91,6 +101,7 @@ def main():
         print(f"{targets} targets, replica against burn, max |difference|: "
               + ", ".join(f"{k} {v:.2e}" for k, v in errors.items()))
         times = {}
+        start = host_ticks()
         with torch.inference_mode():
             times["PyTorch eager"] = median_ms(lambda: model(*inputs), args.runs)
             compiled = torch.compile(model)
@@ -108,6 +119,10 @@ def main():
                 error = max(float(np.abs(o - tensors[k].numpy()).max()) for k, o in zip(OUTPUTS, out))
                 print(f"  {name}: max |difference| from burn {error:.2e}")
                 times[name] = median_ms(lambda: session.run(OUTPUTS, feed), args.runs)
+        end = host_ticks()
+        if start and end and end[0] > start[0]:
+            print(f"  the host stole {100 * (end[1] - start[1]) / (end[0] - start[0]):.1f} % of the CPUs' time"
+                  " while these ran (hypervisor steal)")
         rows.append((targets, times))
     after = cogtraj_times(args.cogtraj, args.batches, args.weights)
     for targets, times in rows:

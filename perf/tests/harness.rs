@@ -35,6 +35,11 @@ fn a_short_run_writes_a_balanced_report_with_plots() {
     }
     let md = std::fs::read_to_string(dir.path().join("report.md")).unwrap();
     assert!(md.contains("shared memory") && md.contains("zenoh 1"), "{md}");
+    // What the host took away is reported with every run (Linux tells it; other kernels not).
+    assert!(md.contains("hypervisor steal") || md.contains("does not report what the host stole"), "{md}");
+    if let Some(steal) = run["host_steal"].as_f64() {
+        assert!((0.0..=1.0).contains(&steal), "{steal}");
+    }
     for png in ["trace.png", "stages.png", "distribution.png"] {
         let bytes = std::fs::read(dir.path().join(png)).unwrap_or_default();
         assert!(bytes.starts_with(b"\x89PNG"), "{png} is a PNG");

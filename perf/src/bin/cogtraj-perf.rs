@@ -10,6 +10,7 @@ use clap::{Args, Parser, Subcommand};
 use cogtraj_perf::load::report::{Comparison, Report, describe, machine};
 use cogtraj_perf::load::run::{LoadConfig, RunResult, ServerCommand, run};
 use cogtraj_perf::load::search::{CapacityGoal, Dimension, Sweep, capacity};
+use cogtraj_perf::load::steal_percent;
 use cogtraj_perf::load::traffic::{Recordings, TrafficSource};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -227,13 +228,14 @@ impl Runner {
         let result = result?;
         let p = result.planner();
         eprintln!(
-            "{}: {} | shm p50 {:.0} p99 {:.0} us, lost {} of {}",
+            "{}: {} | shm p50 {:.0} p99 {:.0} us, lost {} of {} | host steal {}",
             if result.valid { "ok" } else { "INVALID" },
             describe(&result),
             p.latency.p50_us,
             p.latency.p99_us,
             p.lost,
-            result.sent
+            result.sent,
+            steal_percent(result.host_steal)
         );
         Ok(result)
     }

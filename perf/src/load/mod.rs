@@ -58,9 +58,74 @@ pub fn process_cpu_seconds(pid: u32) -> Option<f64> {
     Some((utime + stime) / ticks)
 }
 
+/// The whole guest's CPU time so far, from the first line of `/proc/stat`: what a shared
+/// virtual machine's host took away is in it ([`HostTicks::steal_share`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct HostTicks {
+    /// Every CPU's user, nice, system, idle, iowait, irq, softirq and steal time, clock ticks.
+    pub total: u64,
+    /// Steal: time this guest's CPUs wanted to run while the hypervisor ran something else.
+    pub steal: u64,
+}
+
+impl HostTicks {
+    /// The current reading (`None` where `/proc/stat` is missing or not as Linux writes it).
+    pub fn now() -> Option<HostTicks> {
+        HostTicks::parse(&std::fs::read_to_string("/proc/stat").ok()?)
+    }
+
+    /// The reading in the text of `/proc/stat` (its `cpu` line, the sum over the CPUs).
+    pub fn parse(stat: &str) -> Option<HostTicks> {
+        let fields = stat.lines().next()?.strip_prefix("cpu ")?;
+        let ticks: Vec<u64> = fields.split_whitespace().take(8).map(str::parse).collect::<Result<_, _>>().ok()?;
+        let [.., steal] = ticks[..] else { return None };
+        (ticks.len() == 8).then(|| HostTicks { total: ticks.iter().sum(), steal })
+    }
+
+    /// The share of all CPUs' time the host stole between `before` and this reading, 0 to 1
+    /// (`None` when no time passed). A benchmark on a shared guest that lost a tenth of its time
+    /// this way measured the neighbours as much as itself.
+    pub fn steal_share(&self, before: &HostTicks) -> Option<f64> {
+        let total = self.total.checked_sub(before.total).filter(|&t| t > 0)?;
+        Some(self.steal.saturating_sub(before.steal) as f64 / total as f64)
+    }
+
+    /// The share stolen since `before`, a reading taken earlier (`None` if either is missing).
+    pub fn steal_since(before: Option<HostTicks>) -> Option<f64> {
+        before.zip(HostTicks::now()).and_then(|(b, a)| a.steal_share(&b))
+    }
+}
+
+/// The host's steal over `f` (see [`HostTicks::steal_share`]), with `f`'s result.
+pub fn with_steal<T>(f: impl FnOnce() -> T) -> (T, Option<f64>) {
+    let before = HostTicks::now();
+    let out = f();
+    (out, HostTicks::steal_since(before))
+}
+
+/// A steal share as a report prints it: `12.3 %`, or `unknown`.
+pub fn steal_percent(share: Option<f64>) -> String {
+    share.map_or("unknown".into(), |s| format!("{:.1} %", s * 100.0))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two readings of a 2-CPU guest 10 s apart: 2,000 ticks, 560 of them stolen.
+    #[test]
+    fn the_steal_share_comes_from_the_cpu_line() {
+        let before = HostTicks::parse("cpu  828993 0 127071 557870 4566 0 1339 19878 0 0\ncpu0 1 2 3\n").unwrap();
+        let after = HostTicks::parse("cpu  830000 0 127100 558274 4566 0 1339 20438 0 0\n").unwrap();
+        assert_eq!(before.steal, 19878);
+        let share = after.steal_share(&before).unwrap();
+        assert!((share - 0.28).abs() < 1e-9, "{share}");
+        assert_eq!(after.steal_share(&after), None, "no time passed");
+        assert_eq!(steal_percent(Some(share)), "28.0 %");
+        // Old kernels without the steal column, and foreign text, give no reading.
+        assert_eq!(HostTicks::parse("cpu  1 2 3 4\n"), None);
+        assert_eq!(HostTicks::parse("intr 1 2 3 4 5 6 7 8\n"), None);
+    }
 
     #[test]
     fn percentiles_of_a_known_series() {

@@ -9,9 +9,9 @@ use anyhow::Context;
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
 
-use super::StageSummary;
 use super::run::RunResult;
 use super::search::{Capacity, Sweep};
+use super::{StageSummary, steal_percent};
 
 /// Two runs that differ in one setting, measured one after the other.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -145,10 +145,10 @@ impl Report {
             let _ = writeln!(
                 m,
                 "| {} | valid | sent | lost (shm / worst zenoh) | shm p50 | shm p99 | shm p99.9 | zenoh p99 | \
-                 features p99 | inference p99 | server cores | harness cores |",
+                 features p99 | inference p99 | server cores | harness cores | host steal |",
                 s.dimension.label()
             );
-            let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|---|---|---|");
+            let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
             for (v, r) in s.values.iter().zip(&s.runs) {
                 let _ = writeln!(m, "| {v} | {} |", sweep_cells(r));
             }
@@ -169,9 +169,9 @@ impl Report {
             );
             let _ = writeln!(
                 m,
-                "| frames/s | met | valid | sent | lost (shm / worst zenoh) | shm p50 | shm p99 | shm p99.9 | zenoh p99 | features p99 | inference p99 | server cores | harness cores |"
+                "| frames/s | met | valid | sent | lost (shm / worst zenoh) | shm p50 | shm p99 | shm p99.9 | zenoh p99 | features p99 | inference p99 | server cores | harness cores | host steal |"
             );
-            let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+            let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
             for (hz, r) in &c.probes {
                 let _ = writeln!(m, "| {hz} | {} | {} |", if c.goal.met_by(r) { "yes" } else { "no" }, sweep_cells(r));
             }
@@ -181,9 +181,9 @@ impl Report {
             let _ = writeln!(m, "## Comparisons (each pair measured one after the other)\n");
             let _ = writeln!(
                 m,
-                "| comparison | setting | valid | sent | lost (shm / worst zenoh) | shm p50 | shm p99 | shm p99.9 | zenoh p99 | features p99 | inference p99 | server cores | harness cores |"
+                "| comparison | setting | valid | sent | lost (shm / worst zenoh) | shm p50 | shm p99 | shm p99.9 | zenoh p99 | features p99 | inference p99 | server cores | harness cores | host steal |"
             );
-            let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+            let _ = writeln!(m, "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
             for c in &self.comparisons {
                 for (label, r) in [&c.a, &c.b] {
                     let _ = writeln!(m, "| {} | {label} | {} |", c.name, sweep_cells(r));
@@ -225,6 +225,14 @@ pub fn describe(r: &RunResult) -> String {
     )
 }
 
+/// The host's steal as the report's run section says it.
+fn steal(share: Option<f64>) -> String {
+    match share {
+        Some(_) => format!("the host stole {} of the CPUs' time (hypervisor steal)", steal_percent(share)),
+        None => "the kernel does not report what the host stole".into(),
+    }
+}
+
 fn us(v: f64) -> String {
     format!("{v:.0}")
 }
@@ -236,7 +244,7 @@ fn sweep_cells(r: &RunResult) -> String {
     let stage = |name: &str| r.stages.iter().find(|s| s.stage == name).map_or(f64::NAN, |s| s.p99_us);
     let latency = |v: f64| if r.valid { us(v) } else { "-".into() };
     format!(
-        "{} | {} | {} / {} | {} | {} | {} | {} | {} | {} | {:.2} | {:.2}",
+        "{} | {} | {} / {} | {} | {} | {} | {} | {} | {} | {:.2} | {:.2} | {}",
         if r.valid { "yes" } else { "**no**" },
         r.sent,
         shm.lost,
@@ -249,6 +257,7 @@ fn sweep_cells(r: &RunResult) -> String {
         latency(stage("inference")),
         r.server_cores,
         r.harness_cores,
+        steal_percent(r.host_steal),
     )
 }
 
@@ -260,13 +269,14 @@ fn run_section(m: &mut String, label: &str, r: &RunResult) {
     let _ = writeln!(
         m,
         "Sent {} measured frames ({} could not be handed to shared memory); the harness sent them {} us late at p99 \
-         ({:.2} % beyond the threshold) and used {:.2} of a core, the server {:.2}.\n",
+         ({:.2} % beyond the threshold) and used {:.2} of a core, the server {:.2}; {}.\n",
         r.sent,
         r.send_failures,
         us(r.send_lateness.p99_us),
         r.late_send_share * 100.0,
         r.harness_cores,
-        r.server_cores
+        r.server_cores,
+        steal(r.host_steal)
     );
     let _ =
         writeln!(m, "| path | answered | lost | late | out of order | duplicates | p50 | p90 | p99 | p99.9 | max |");

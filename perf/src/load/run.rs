@@ -24,7 +24,7 @@ use hdrhistogram::Histogram;
 use serde::{Deserialize, Serialize};
 
 use super::traffic::{Recordings, Traffic, TrafficSource};
-use super::{StageSummary, cpu_seconds, process_cpu_seconds, summary_ns};
+use super::{HostTicks, StageSummary, cpu_seconds, process_cpu_seconds, summary_ns};
 
 /// Share of frames that may leave late before a run is refused.
 pub const LATE_SEND_SHARE: f64 = 0.01;
@@ -200,6 +200,11 @@ pub struct RunResult {
     pub harness_cores: f64,
     /// CPU the server used, as a fraction of one core over the run.
     pub server_cores: f64,
+    /// Share of the guest's CPU time its host stole during the run (hypervisor steal, 0 to 1;
+    /// `None` where the kernel does not tell): the noise of a shared virtual machine, not the
+    /// server's doing.
+    #[serde(default)]
+    pub host_steal: Option<f64>,
     /// Per measured frame at the planner: (seconds into the measurement, latency in µs).
     pub trace: Vec<(f32, f32)>,
     /// The planner's latency histogram, serialised as (percentile, µs) points.
@@ -313,6 +318,7 @@ pub fn run(
     thread::sleep(Duration::from_millis(300));
 
     let cpu_before = (cpu_seconds(), server_pid.and_then(process_cpu_seconds));
+    let host_before = HostTicks::now();
     let wall = Instant::now();
     let send = send(config, recordings, &namespace, progress)?;
     // Drain: every set of a frame sent is in flight for at most a few periods unless lost.
@@ -334,6 +340,7 @@ pub fn run(
         (Some(a), Some(b)) => (b - a) / elapsed,
         _ => f64::NAN,
     };
+    let host_steal = HostTicks::steal_since(host_before);
     let server_report = RemoteSubscriber::new(&namespace, &ZenohEndpoints::connect_to(&endpoint))
         .ok()
         .and_then(|m| m.wait_for_server(Duration::from_secs(5)).ok());
@@ -394,6 +401,7 @@ pub fn run(
         server: server_report,
         harness_cores,
         server_cores,
+        host_steal,
         trace,
         distribution,
     })

@@ -183,6 +183,7 @@ mod tests {
             server: None,
             harness_cores: 0.0,
             server_cores: 0.0,
+            host_steal: None,
             trace: Vec::new(),
             distribution: Vec::new(),
         }
