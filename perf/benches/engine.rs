@@ -13,8 +13,9 @@
 //! server does between frames; the prepare is timed apart, its own column). Also: the
 //! multiply-accumulates the engine counted, the rate it achieved, and the peak of the same
 //! kernels on a large well-shaped product (`2048 x 128 x 128`), for each precision, and the
-//! share of the CPUs' time the host took away during the engine's and burn's runs (hypervisor
-//! steal, `/proc/stat`: on a shared guest, how much of a figure is the neighbours').
+//! share of the time the CPUs wanted that the host took away during the engine's and burn's
+//! runs (hypervisor steal, `/proc/stat`: on a shared guest, how much of a figure is the
+//! neighbours').
 //! Weights: `models/weights/cognitive` or the directory in `COGTRAJ_WEIGHTS`.
 //!
 //! Then the server end to end with the shipped model (engine-int8, the server's default) at 100
@@ -215,7 +216,7 @@ fn main() -> anyhow::Result<()> {
         );
     }
     println!(
-        "\nthe host stole {} of the CPUs' time during the engine's runs, {} during burn's (hypervisor steal)",
+        "\nthe host stole {} of the time the CPUs wanted during the engine's runs, {} during burn's (hypervisor steal)",
         steal_percent(engine_steal),
         steal_percent(burn_steal)
     );

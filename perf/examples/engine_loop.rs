@@ -12,8 +12,8 @@
 //! pass in 60 starts over without a cache. The threads are pinned as the server pins them (the
 //! last two CPUs this process may use); `COGTRAJ_NO_PIN` set (to anything) leaves them to the OS.
 //! `COGTRAJ_ISA` (`avx512-vnni`, `avx2` or `portable`) runs the kernels of that instruction set
-//! instead of the best one detected, to compare them on one machine. The share of the CPUs'
-//! time the host stole meanwhile (hypervisor steal) is printed with the times.
+//! instead of the best one detected, to compare them on one machine. The share of the time the
+//! CPUs wanted that the host stole meanwhile (hypervisor steal) is printed with the times.
 
 use std::time::{Duration, Instant};
 

@@ -12,9 +12,8 @@
 //! [B, 9, 25]`, `log_p [B, 9]`). Then times, as medians of 25 passes after 3 of warm-up,
 //! burn-f32 (batch building and forward, its own thread pool) and engine-f32 and engine-int8
 //! (packing and forward) on one and two threads, pinned as the server pins them, and writes the
-//! medians to `DIR/cogtraj.json` (milliseconds), and prints the share of the CPUs' time the host
-//! stole meanwhile. Weights: `models/weights/cognitive` or
-//! `--weights`.
+//! medians to `DIR/cogtraj.json` (milliseconds), and prints the share of the time the CPUs
+//! wanted that the host stole meanwhile. Weights: `models/weights/cognitive` or `--weights`.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -144,7 +143,7 @@ fn main() -> anyhow::Result<()> {
         timings.insert(targets.to_string(), times);
     }
     let steal = HostTicks::steal_since(host_before);
-    println!("the host stole {} of the CPUs' time meanwhile (hypervisor steal)", steal_percent(steal));
+    println!("the host stole {} of the time the CPUs wanted meanwhile (hypervisor steal)", steal_percent(steal));
     let path = args.out.join("cogtraj.json");
     std::fs::write(&path, serde_json::to_string_pretty(&timings)?)
         .with_context(|| format!("writing {}", path.display()))?;

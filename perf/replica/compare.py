@@ -58,13 +58,13 @@ def ort_session(path, threads):
 
 
 def host_ticks():
-    """`(total, steal)` clock ticks of every CPU so far, from `/proc/stat` (as the Rust side's
-    `HostTicks`); `None` where the kernel does not tell."""
+    """`(wanted, steal)` clock ticks of every CPU so far, from `/proc/stat`, idle and iowait left
+    out (as the Rust side's `HostTicks`); `None` where the kernel does not tell."""
     try:
         fields = [int(v) for v in Path("/proc/stat").read_text().splitlines()[0].split()[1:9]]
     except (OSError, ValueError, IndexError):
         return None
-    return (sum(fields), fields[7]) if len(fields) == 8 else None
+    return (sum(fields) - fields[3] - fields[4], fields[7]) if len(fields) == 8 else None
 
 
 def cogtraj_times(binary, batches, weights):
@@ -121,8 +121,8 @@ def main():
                 times[name] = median_ms(lambda: session.run(OUTPUTS, feed), args.runs)
         end = host_ticks()
         if start and end and end[0] > start[0]:
-            print(f"  the host stole {100 * (end[1] - start[1]) / (end[0] - start[0]):.1f} % of the CPUs' time"
-                  " while these ran (hypervisor steal)")
+            print(f"  the host stole {100 * (end[1] - start[1]) / (end[0] - start[0]):.1f} % of the time the CPUs"
+                  " wanted while these ran (hypervisor steal)")
         rows.append((targets, times))
     after = cogtraj_times(args.cogtraj, args.batches, args.weights)
     for targets, times in rows:

@@ -62,8 +62,9 @@ pub fn process_cpu_seconds(pid: u32) -> Option<f64> {
 /// virtual machine's host took away is in it ([`HostTicks::steal_share`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct HostTicks {
-    /// Every CPU's user, nice, system, idle, iowait, irq, softirq and steal time, clock ticks.
-    pub total: u64,
+    /// Time every CPU ran or wanted to run (user, nice, system, irq, softirq and steal; not
+    /// idle or iowait), clock ticks.
+    pub wanted: u64,
     /// Steal: time this guest's CPUs wanted to run while the hypervisor ran something else.
     pub steal: u64,
 }
@@ -78,16 +79,17 @@ impl HostTicks {
     pub fn parse(stat: &str) -> Option<HostTicks> {
         let fields = stat.lines().next()?.strip_prefix("cpu ")?;
         let ticks: Vec<u64> = fields.split_whitespace().take(8).map(str::parse).collect::<Result<_, _>>().ok()?;
-        let [.., steal] = ticks[..] else { return None };
-        (ticks.len() == 8).then(|| HostTicks { total: ticks.iter().sum(), steal })
+        let [user, nice, system, _idle, _iowait, irq, softirq, steal] = ticks[..] else { return None };
+        Some(HostTicks { wanted: user + nice + system + irq + softirq + steal, steal })
     }
 
-    /// The share of all CPUs' time the host stole between `before` and this reading, 0 to 1
-    /// (`None` when no time passed). A benchmark on a shared guest that lost a tenth of its time
-    /// this way measured the neighbours as much as itself.
+    /// The share of the time the CPUs wanted to run that the host stole, between `before` and
+    /// this reading, 0 to 1 (`None` when they wanted none). Idle time is left out, so a server
+    /// idle between frames is not diluted: a benchmark that lost a tenth of its time this way
+    /// measured the neighbours as much as itself.
     pub fn steal_share(&self, before: &HostTicks) -> Option<f64> {
-        let total = self.total.checked_sub(before.total).filter(|&t| t > 0)?;
-        Some(self.steal.saturating_sub(before.steal) as f64 / total as f64)
+        let wanted = self.wanted.checked_sub(before.wanted).filter(|&t| t > 0)?;
+        Some(self.steal.saturating_sub(before.steal) as f64 / wanted as f64)
     }
 
     /// The share stolen since `before`, a reading taken earlier (`None` if either is missing).
@@ -112,16 +114,17 @@ pub fn steal_percent(share: Option<f64>) -> String {
 mod tests {
     use super::*;
 
-    /// Two readings of a 2-CPU guest 10 s apart: 2,000 ticks, 560 of them stolen.
+    /// Two readings: 1,000 ticks wanted in between (user 600, system 100, steal 300), idle
+    /// left out.
     #[test]
     fn the_steal_share_comes_from_the_cpu_line() {
-        let before = HostTicks::parse("cpu  828993 0 127071 557870 4566 0 1339 19878 0 0\ncpu0 1 2 3\n").unwrap();
-        let after = HostTicks::parse("cpu  830000 0 127100 558274 4566 0 1339 20438 0 0\n").unwrap();
-        assert_eq!(before.steal, 19878);
+        let before = HostTicks::parse("cpu  1000 0 100 5000 10 0 0 100 0 0\ncpu0 1 2 3\n").unwrap();
+        let after = HostTicks::parse("cpu  1600 0 200 6000 20 0 0 400 0 0\n").unwrap();
+        assert_eq!(before, HostTicks { wanted: 1200, steal: 100 });
         let share = after.steal_share(&before).unwrap();
-        assert!((share - 0.28).abs() < 1e-9, "{share}");
+        assert!((share - 0.3).abs() < 1e-9, "{share}");
         assert_eq!(after.steal_share(&after), None, "no time passed");
-        assert_eq!(steal_percent(Some(share)), "28.0 %");
+        assert_eq!(steal_percent(Some(share)), "30.0 %");
         // Old kernels without the steal column, and foreign text, give no reading.
         assert_eq!(HostTicks::parse("cpu  1 2 3 4\n"), None);
         assert_eq!(HostTicks::parse("intr 1 2 3 4 5 6 7 8\n"), None);

@@ -228,7 +228,7 @@ pub fn describe(r: &RunResult) -> String {
 /// The host's steal as the report's run section says it.
 fn steal(share: Option<f64>) -> String {
     match share {
-        Some(_) => format!("the host stole {} of the CPUs' time (hypervisor steal)", steal_percent(share)),
+        Some(_) => format!("the host stole {} of the time the CPUs wanted (hypervisor steal)", steal_percent(share)),
         None => "the kernel does not report what the host stole".into(),
     }
 }
