@@ -1,5 +1,6 @@
 //! Encoding and decoding a prediction set of 40 targets with 9 modes (the remote form sent over
-//! zenoh, about 183 KB), median of 2000 runs each.
+//! zenoh, about 183 KB), median of 2000 runs each; and the plain copy of its targets that the
+//! server's frame loop makes for the zenoh thread instead of encoding them itself.
 
 use std::time::Instant;
 
@@ -39,10 +40,21 @@ fn main() {
     let decode = median_us(|| {
         std::hint::black_box(codec::decode_prediction_set(std::hint::black_box(&bytes)).expect("valid"));
     });
+    let mut copy: Vec<TargetPrediction> = Vec::with_capacity(set.targets.len());
+    let copied = median_us(|| {
+        copy.clear();
+        copy.extend_from_slice(std::hint::black_box(&set.targets));
+        std::hint::black_box(&copy);
+    });
     println!("prediction set of 40 targets x 9 modes, {} bytes (median of 2000):", bytes.len());
     println!(
         "  encode {encode:.1} us ({:.2} GB/s), decode {decode:.1} us ({:.2} GB/s)",
         bytes.len() as f64 / encode / 1e3,
         bytes.len() as f64 / decode / 1e3
+    );
+    let size = std::mem::size_of_val(set.targets.as_slice());
+    println!(
+        "  copy of the targets ({size} bytes, what the frame loop does for zenoh) {copied:.1} us ({:.2} GB/s)",
+        size as f64 / copied / 1e3
     );
 }

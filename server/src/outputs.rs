@@ -21,36 +21,48 @@ pub enum PublishError {
     /// The zenoh thread is more than a few sets behind: this set is dropped for zenoh.
     #[error("zenoh publication on {key:?} is behind; the set was dropped for remote subscribers")]
     ZenohBehind {
-        /// The key.
-        key: String,
+        /// The key (shared, so that reporting a set dropped on the frame loop allocates nothing).
+        key: std::sync::Arc<str>,
     },
     /// The zenoh thread has stopped.
     #[error("the zenoh publishing thread for {key:?} has stopped")]
     ZenohStopped {
         /// The key.
-        key: String,
+        key: std::sync::Arc<str>,
     },
 }
 
-/// Sets encoded on the frame loop wait here for the zenoh thread; when it lags this far behind,
+/// Sets copied on the frame loop wait here for the zenoh thread; when it lags this far behind,
 /// new sets are dropped (as zenoh's own congestion control would) rather than stalling the loop.
 const ZENOH_QUEUE: usize = 4;
 
-/// The zenoh side: the frame loop encodes each set and hands it to a thread that puts it, so a
-/// put (about 180 us for a 40-target set on loopback, most of it in zenoh's transmission path)
-/// never delays the next frame. The encoding buffers go back to the frame loop once put, so after
-/// the first few sets the frame loop allocates nothing for zenoh (zenoh's copy is made on the
-/// publishing thread).
+/// A set on its way to zenoh: copied out of the loaned sample (which the shared-memory send
+/// gives away) so that the zenoh thread encodes it after the local planner has it.
+struct PendingSet {
+    header: PredictionHeader,
+    targets: Vec<TargetPrediction>,
+}
+
+/// The zenoh side: the frame loop copies each set (a memory copy, a fraction of the time
+/// encoding takes: `cargo bench -p cogtraj-perf --bench codec`) and hands it to a thread that
+/// encodes and puts it, so neither the encoding nor a put (about 180 us for a 40-target set on
+/// loopback, most of it in zenoh's transmission path) delays the shared-memory set or the next
+/// frame. The copies go back to the frame loop once put, so after the first few sets the frame
+/// loop allocates nothing for zenoh (zenoh's own copy is made on the publishing thread).
+///
+/// Every set is handed over, whether or not a remote subscriber matches the key: a publisher in
+/// zenoh client mode learns of the subscribers behind its router later than they can query the
+/// server, and skipping sets until then lost the first ones (`tests/tests/routed.rs`).
 struct ZenohOutput {
-    key: String,
-    queue: Option<std::sync::mpsc::SyncSender<Vec<u8>>>,
-    free: std::sync::mpsc::Receiver<Vec<u8>>,
-    /// Returns a buffer the queue refused to the pool.
-    give_back: std::sync::mpsc::SyncSender<Vec<u8>>,
+    key: std::sync::Arc<str>,
+    queue: Option<std::sync::mpsc::SyncSender<PendingSet>>,
+    free: std::sync::mpsc::Receiver<PendingSet>,
+    /// Returns a set the queue refused to the pool.
+    give_back: std::sync::mpsc::SyncSender<PendingSet>,
     worker: Option<std::thread::JoinHandle<()>>,
 }
 
-/// Encoding buffers: one per queue slot, one being put, one being filled.
+/// Copies of sets: one per queue slot, one being put, one being filled.
 const ZENOH_BUFFERS: usize = ZENOH_QUEUE + 2;
 
 /// The optional ROS 2 output: each set again as a `cogtraj_msgs/msg/PredictionSet` in CDR, on
@@ -115,35 +127,48 @@ impl ZenohOutput {
         publisher: zenoh::pubsub::Publisher<'static>,
         mut ros2: Option<Ros2Output>,
     ) -> Result<Self, ServerError> {
-        let (queue, sets) = std::sync::mpsc::sync_channel::<Vec<u8>>(ZENOH_QUEUE);
-        let (give_back, free) = std::sync::mpsc::sync_channel::<Vec<u8>>(ZENOH_BUFFERS);
+        let (queue, sets) = std::sync::mpsc::sync_channel::<PendingSet>(ZENOH_QUEUE);
+        let (give_back, free) = std::sync::mpsc::sync_channel::<PendingSet>(ZENOH_BUFFERS);
         for _ in 0..ZENOH_BUFFERS {
-            // Sized for the largest set, so encoding never grows them.
-            let _ = give_back.try_send(Vec::with_capacity(codec::prediction_set_capacity(services::MAX_TARGETS)));
+            // Sized for the largest set, so copying never grows them.
+            let targets = Vec::with_capacity(services::MAX_TARGETS);
+            let _ = give_back.try_send(PendingSet { header: PredictionHeader::default(), targets });
         }
         let worker_give_back = give_back.clone();
         let worker_key = key.clone();
         let worker = std::thread::Builder::new()
             .name("zenoh-publish".into())
             .spawn(move || {
-                for bytes in sets {
+                // Sized for the largest set, so encoding never grows it.
+                let mut bytes = Vec::with_capacity(codec::prediction_set_capacity(services::MAX_TARGETS));
+                for set in sets {
+                    let view = PredictionSetView { header: &set.header, targets: &set.targets };
+                    codec::encode_prediction_set_into(view, &mut bytes);
                     if let Err(error) = publisher.put(bytes.as_slice()).wait() {
                         tracing::warn!(key = %worker_key, %error, "zenoh put failed");
                     }
                     if let Some(ros2) = ros2.as_mut() {
                         ros2.put(&bytes);
                     }
-                    // A full pool (or a stopped frame loop) just drops the buffer.
-                    let _ = worker_give_back.try_send(bytes);
+                    // A full pool (or a stopped frame loop) just drops the copy.
+                    let _ = worker_give_back.try_send(set);
                 }
             })
             .map_err(|e| ServerError::Wait(format!("cannot start the zenoh publishing thread: {e}")))?;
-        Ok(Self { key, queue: Some(queue), free, give_back, worker: Some(worker) })
+        Ok(Self { key: key.into(), queue: Some(queue), free, give_back, worker: Some(worker) })
     }
 
-    /// A buffer to encode the next set into: a returned one, or a new one while the pool fills.
-    fn buffer(&self) -> Vec<u8> {
-        self.free.try_recv().unwrap_or_default()
+    /// A copy of the set for the zenoh thread, in a returned buffer or a new one while the pool
+    /// fills.
+    fn copy(&self, header: &PredictionHeader, targets: &[TargetPrediction]) -> PendingSet {
+        let mut set = self.free.try_recv().unwrap_or_else(|_| PendingSet {
+            header: PredictionHeader::default(),
+            targets: Vec::with_capacity(services::MAX_TARGETS),
+        });
+        set.header = *header;
+        set.targets.clear();
+        set.targets.extend_from_slice(targets);
+        set
     }
 }
 
@@ -218,22 +243,23 @@ impl Outputs {
         Ok(PredictionLoan(sample))
     }
 
-    /// Publishes a loaned set, written in place: its header set, encoded for zenoh, sent over
-    /// shared memory and announced, then handed to the zenoh thread.
+    /// Publishes a loaned set, written in place: its header set, copied for zenoh, sent over
+    /// shared memory and announced, then handed to the zenoh thread (which encodes it: the local
+    /// planner does not wait for that).
     ///
     /// # Errors
     /// The first [`PublishError`]; shared memory failing does not keep zenoh from sending.
     pub fn send(&self, mut loan: PredictionLoan, header: &PredictionHeader) -> Result<(), PublishError> {
         *loan.0.user_header_mut() = *header;
-        // Encoded before sending, since the send gives the sample away.
-        let bytes = self.encoded(header, loan.0.payload());
+        // Copied before sending, since the send gives the sample away.
+        let remote = self.zenoh.as_ref().map(|z| z.copy(header, loan.0.payload()));
         let shm =
             loan.0.send().map_err(ClientError::ipc("send a prediction set", &self.service)).map_err(PublishError::from);
         let shm = shm.and_then(|_| {
             self.notifier.notify().map_err(ClientError::ipc("notify a prediction set", &self.service))?;
             Ok(())
         });
-        shm.and(bytes.map_or(Ok(()), |bytes| self.to_zenoh(bytes)))
+        shm.and(remote.map_or(Ok(()), |set| self.to_zenoh(set)))
     }
 
     /// Sends one prediction set from the server's own buffer to zenoh alone: what goes out
@@ -242,23 +268,15 @@ impl Outputs {
     /// # Errors
     /// [`PublishError::ZenohBehind`] or [`PublishError::ZenohStopped`].
     pub fn publish_remote(&self, header: &PredictionHeader, targets: &[TargetPrediction]) -> Result<(), PublishError> {
-        self.encoded(header, targets).map_or(Ok(()), |bytes| self.to_zenoh(bytes))
+        self.zenoh.as_ref().map(|z| z.copy(header, targets)).map_or(Ok(()), |set| self.to_zenoh(set))
     }
 
-    /// The set encoded for zenoh into a pooled buffer; `None` with zenoh off.
-    fn encoded(&self, header: &PredictionHeader, targets: &[TargetPrediction]) -> Option<Vec<u8>> {
-        let z = self.zenoh.as_ref()?;
-        let mut bytes = z.buffer();
-        codec::encode_prediction_set_into(PredictionSetView { header, targets }, &mut bytes);
-        Some(bytes)
-    }
-
-    fn to_zenoh(&self, bytes: Vec<u8>) -> Result<(), PublishError> {
+    fn to_zenoh(&self, set: PendingSet) -> Result<(), PublishError> {
         match &self.zenoh {
-            Some(z) => match z.queue.as_ref().map(|q| q.try_send(bytes)) {
+            Some(z) => match z.queue.as_ref().map(|q| q.try_send(set)) {
                 Some(Ok(())) => Ok(()),
-                Some(Err(std::sync::mpsc::TrySendError::Full(bytes))) => {
-                    let _ = z.give_back.try_send(bytes);
+                Some(Err(std::sync::mpsc::TrySendError::Full(set))) => {
+                    let _ = z.give_back.try_send(set);
                     Err(PublishError::ZenohBehind { key: z.key.clone() })
                 }
                 _ => Err(PublishError::ZenohStopped { key: z.key.clone() }),
