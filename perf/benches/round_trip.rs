@@ -1,6 +1,8 @@
 //! Round-trip latency through the server: perception sends a frame of 40 agents, the bench waits
 //! for its prediction set on shared memory and then on zenoh before sending the next (ping-pong,
 //! one frame in flight). Latency is measured from the frame's timestamp to the set's arrival.
+//! A zenoh set that does not come within a second (zenoh drops sets under congestion rather than
+//! stall the server) is counted as lost, with the sets the server itself dropped for zenoh.
 //!
 //! The server runs in-process on its own thread, exactly as `serve` runs it; the machine has two
 //! cores, so server and bench each get one (not pinned). Bounded: at most `FRAMES` frames or
@@ -25,7 +27,10 @@ const BUDGET: Duration = Duration::from_secs(30);
 
 fn main() -> anyhow::Result<()> {
     println!("round trip perception -> server -> subscriber, 40 agents per frame, microseconds");
-    println!("{:<10} {:<14} {:>7} {:>9} {:>9} {:>9} {:>9}", "wait", "path", "count", "p50", "p99", "p99.9", "max");
+    println!(
+        "{:<10} {:<14} {:>7} {:>5} {:>9} {:>9} {:>9} {:>9}",
+        "wait", "path", "count", "lost", "p50", "p99", "p99.9", "max"
+    );
     for wait in [WaitMode::Waitset, WaitMode::BusyPoll] {
         bench(wait, false)?;
         bench(wait, true)?;
@@ -78,6 +83,7 @@ fn bench(wait: WaitMode, with_zenoh: bool) -> anyhow::Result<()> {
 
     let (mut shm, mut zenoh) = (latency_histogram(), latency_histogram());
     let start = Instant::now();
+    let mut zenoh_lost = 0u64;
     for k in 0..WARMUP + FRAMES {
         if start.elapsed() > BUDGET {
             break;
@@ -96,27 +102,40 @@ fn bench(wait: WaitMode, with_zenoh: bool) -> anyhow::Result<()> {
             record_ns(&mut shm, shm_ns);
         }
         if let Some(remote) = &remote {
-            let set = remote.recv_timeout(Duration::from_secs(1))?.context("no answer on zenoh")?;
-            let zenoh_ns = now_ns().saturating_sub(set.header.frame_timestamp_ns);
-            anyhow::ensure!(set.header.sequence == sequence, "zenoh answered another frame");
-            if k >= WARMUP {
-                record_ns(&mut zenoh, zenoh_ns);
+            // This frame's set, within a second: zenoh's congestion control drops a set rather
+            // than block the server (CongestionControl::Drop), which a busy host can cause; such
+            // a set is counted as lost, and a late set of an earlier frame is passed over.
+            let deadline = Instant::now() + Duration::from_secs(1);
+            let mut answered = false;
+            while let Some(set) = remote.recv_timeout(deadline.saturating_duration_since(Instant::now()))? {
+                if set.header.sequence == sequence {
+                    if k >= WARMUP {
+                        record_ns(&mut zenoh, now_ns().saturating_sub(set.header.frame_timestamp_ns));
+                    }
+                    answered = true;
+                    break;
+                }
             }
+            zenoh_lost += u64::from(!answered && k >= WARMUP);
         }
     }
     // Relaxed: the flag only asks the server loop to return.
     stop.store(true, Ordering::Relaxed);
     let report = server.join().map_err(|_| anyhow::anyhow!("server thread panicked"))??;
 
-    let paths: &[(&str, &_)] =
-        if with_zenoh { &[("shared memory", &shm), ("zenoh", &zenoh)] } else { &[("shm only", &shm)] };
-    for (path, histogram) in paths {
+    let paths: &[(&str, &_, u64)] = if with_zenoh {
+        &[("shared memory", &shm, 0), ("zenoh", &zenoh, zenoh_lost)]
+    } else {
+        &[("shm only", &shm, 0)]
+    };
+    for (path, histogram, lost) in paths {
         let s = summarize(path, histogram);
         println!(
-            "{:<10} {:<14} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+            "{:<10} {:<14} {:>7} {:>5} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
             format!("{wait:?}").to_lowercase(),
             s.stage,
             s.count,
+            lost,
             s.p50_us,
             s.p99_us,
             s.p999_us,
@@ -124,6 +143,11 @@ fn bench(wait: WaitMode, with_zenoh: bool) -> anyhow::Result<()> {
         );
     }
     let stage_p50s: Vec<String> = report.stages.iter().map(|s| format!("{} {:.1}", s.stage, s.p50_us)).collect();
-    println!("{:<10} server stage p50s: {}", "", stage_p50s.join(", "));
+    println!(
+        "{:<10} server stage p50s: {}; sets dropped for zenoh by the server (behind): {}",
+        "",
+        stage_p50s.join(", "),
+        report.counters.publish_failures
+    );
     Ok(())
 }
