@@ -43,6 +43,13 @@ struct PendingSet {
     targets: Vec<TargetPrediction>,
 }
 
+impl PendingSet {
+    /// An empty copy with room for the largest set, so that copying never grows it.
+    fn with_room() -> Self {
+        PendingSet { header: PredictionHeader::default(), targets: Vec::with_capacity(services::MAX_TARGETS) }
+    }
+}
+
 /// The zenoh side: the frame loop copies each set (a memory copy, a fraction of the time
 /// encoding takes: `cargo bench -p cogtraj-perf --bench codec`) and hands it to a thread that
 /// encodes and puts it, so neither the encoding nor a put (about 180 us for a 40-target set on
@@ -130,9 +137,7 @@ impl ZenohOutput {
         let (queue, sets) = std::sync::mpsc::sync_channel::<PendingSet>(ZENOH_QUEUE);
         let (give_back, free) = std::sync::mpsc::sync_channel::<PendingSet>(ZENOH_BUFFERS);
         for _ in 0..ZENOH_BUFFERS {
-            // Sized for the largest set, so copying never grows them.
-            let targets = Vec::with_capacity(services::MAX_TARGETS);
-            let _ = give_back.try_send(PendingSet { header: PredictionHeader::default(), targets });
+            let _ = give_back.try_send(PendingSet::with_room());
         }
         let worker_give_back = give_back.clone();
         let worker_key = key.clone();
@@ -161,10 +166,7 @@ impl ZenohOutput {
     /// A copy of the set for the zenoh thread, in a returned buffer or a new one while the pool
     /// fills.
     fn copy(&self, header: &PredictionHeader, targets: &[TargetPrediction]) -> PendingSet {
-        let mut set = self.free.try_recv().unwrap_or_else(|_| PendingSet {
-            header: PredictionHeader::default(),
-            targets: Vec::with_capacity(services::MAX_TARGETS),
-        });
+        let mut set = self.free.try_recv().unwrap_or_else(|_| PendingSet::with_room());
         set.header = *header;
         set.targets.clear();
         set.targets.extend_from_slice(targets);
