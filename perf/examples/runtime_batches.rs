@@ -135,9 +135,7 @@ fn main() -> anyhow::Result<()> {
         times.extend(engine_times);
         let agents = chunk.iter().map(|s| s.agents).sum::<usize>() as f64 / targets as f64;
         println!("{targets} targets ({agents:.1} agents per window) -> {}", path.display());
-        let mut names: Vec<_> = times.iter().collect();
-        names.sort_by(|a, b| a.0.cmp(b.0));
-        for (name, ms) in names {
+        for (name, ms) in &times {
             println!("  {name}: {ms:.3} ms");
         }
         timings.insert(targets.to_string(), times);

@@ -200,9 +200,9 @@ pub struct RunResult {
     pub harness_cores: f64,
     /// CPU the server used, as a fraction of one core over the run.
     pub server_cores: f64,
-    /// Share of the guest's CPU time its host stole during the run (hypervisor steal, 0 to 1;
-    /// `None` where the kernel does not tell): the noise of a shared virtual machine, not the
-    /// server's doing.
+    /// Share of the time the guest's CPUs wanted to run that its host stole during the run
+    /// (hypervisor steal, 0 to 1, [`super::HostTicks::steal_share`]; `None` where the kernel does
+    /// not tell): the noise of a shared virtual machine, not the server's doing.
     #[serde(default)]
     pub host_steal: Option<f64>,
     /// Per measured frame at the planner: (seconds into the measurement, latency in µs).
