@@ -12,7 +12,7 @@ use burn::tensor::Device;
 use cogtraj_models::data::State;
 use cogtraj_models::data::sumo::{self, SumoSpec};
 use cogtraj_models::data::windows::{Dataset, DatasetSpec, FUTURE};
-use cogtraj_models::engine::{Engine, EngineError, Isa, Precision, ProjectionCache};
+use cogtraj_models::engine::{BLOCK_TARGETS, Engine, EngineError, Isa, Precision, ProjectionCache};
 use cogtraj_models::eval::{Accumulator, Report};
 use cogtraj_models::features::online::OnlineFeatures;
 use cogtraj_models::net::budget::Projections;
@@ -233,6 +233,29 @@ fn the_budget_is_the_work_the_engine_performs() {
     }
 }
 
+/// Two threads taking a frame's blocks of targets in turn answer as one thread does, bit for
+/// bit, in both precisions, pass after pass (which thread takes which block varies).
+#[test]
+fn two_threads_answer_as_one() {
+    let dataset = Dataset::build(&[support::synthetic()], DatasetSpec { window_stride: 1, ..DatasetSpec::default() });
+    let middle = dataset.windows[dataset.windows.len() / 2].step;
+    let frame = frames_at(&dataset, &[middle]).remove(0);
+    assert!(frame.len() > 2 * BLOCK_TARGETS, "{} windows: more than two blocks", frame.len());
+    let ids: Vec<u32> = frame.iter().map(|s| s.vehicles[0]).collect();
+    for precision in [Precision::F32, Precision::Int8] {
+        let mut one = Engine::load(&shipped(), precision).unwrap();
+        let mut two = Engine::load(&shipped(), precision).unwrap().with_threads(2);
+        assert_eq!(two.threads(), 2, "the helper started");
+        let mut want = vec![TargetPrediction::default(); frame.len()];
+        one.forward(&frame, &ids, &mut want);
+        for pass in 0..20 {
+            let mut got = vec![TargetPrediction::default(); frame.len()];
+            two.forward(&frame, &ids, &mut got);
+            assert!(want == got, "{precision:?}, pass {pass}: two threads answer otherwise");
+        }
+    }
+}
+
 /// The windows of recording 0 at each of the steps `steps`, one frame per step.
 fn frames_at(dataset: &Dataset, steps: &[i64]) -> Vec<Vec<Sample>> {
     steps
@@ -251,7 +274,7 @@ fn frames_at(dataset: &Dataset, steps: &[i64]) -> Vec<Vec<Sample>> {
 /// that enter a window need all 16 steps) and resumes at least 80 % of the sequences from the
 /// state run ahead, the same step reuses every projection, and the budget counts exactly the
 /// work the engine did in each frame and each `prepare` (on one thread; two share the DBP LSTM
-/// within each thread's windows only).
+/// within each block of targets only).
 #[test]
 fn cached_projections_change_no_answer() {
     let dataset = Dataset::build(&[support::synthetic()], DatasetSpec { window_stride: 1, ..DatasetSpec::default() });
@@ -299,7 +322,7 @@ fn cached_projections_change_no_answer() {
                 let distinct = frame.iter().flat_map(|s| s.vehicles.iter()).collect::<std::collections::BTreeSet<_>>();
                 let one_thread = threads == 1;
                 if one_thread {
-                    // Two threads share the DBP LSTM among each thread's own windows only.
+                    // Two threads share the DBP LSTM within each block of targets only.
                     let (priority_resumed, behaviour_resumed_here) = cache.resumed();
                     let projections = Projections {
                         priority: projected,

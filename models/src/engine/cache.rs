@@ -36,23 +36,24 @@ const NONE: u32 = u32::MAX;
 /// No recurrent state stored for a slot.
 const NO_STATE: u8 = u8::MAX;
 
-/// The projection caches of one stream: one per encoder and per engine thread (a thread's
-/// share of the targets is stable from step to step while the targets are).
+/// The projection caches of one stream: one per encoder and per block of targets (the targets
+/// of a block are stable from step to step while the frame's targets are, whichever thread
+/// runs it).
 #[derive(Debug, Default)]
 pub struct ProjectionCache {
-    pub(crate) lanes: Vec<LaneCache>,
+    pub(crate) blocks: Vec<BlockCache>,
 }
 
-/// The caches one engine thread uses.
+/// The caches of one block of targets.
 #[derive(Debug, Default)]
-pub(crate) struct LaneCache {
+pub(crate) struct BlockCache {
     /// Priority LSTM, keyed by target and agent vehicle ids.
     pub(crate) priority: StepCache,
     /// DBP LSTM, keyed by vehicle id.
     pub(crate) behaviour: StepCache,
 }
 
-impl LaneCache {
+impl BlockCache {
     /// Whether [`super::Engine::prepare`] has work here: a frame served and not yet prepared.
     pub(crate) fn needs_prepare(&self) -> bool {
         self.priority.needs_prepare() || self.behaviour.needs_prepare()
@@ -78,25 +79,34 @@ impl ProjectionCache {
     /// Sequence-steps projected in the last frame, per encoder: `(priority, behaviour)`, summed
     /// over the threads (what [`crate::net::CognitiveConfig::frame_macs`] counts).
     pub fn projected(&self) -> (usize, usize) {
-        self.lanes.iter().fold((0, 0), |(p, b), l| (p + l.priority.projected, b + l.behaviour.projected))
+        self.blocks.iter().fold((0, 0), |(p, b), l| (p + l.priority.projected, b + l.behaviour.projected))
     }
 
     /// Sequence-steps whose projection was reused in the last frame, `(priority, behaviour)`.
     pub fn reused(&self) -> (usize, usize) {
-        self.lanes.iter().fold((0, 0), |(p, b), l| (p + l.priority.reused, b + l.behaviour.reused))
+        self.blocks.iter().fold((0, 0), |(p, b), l| (p + l.priority.reused, b + l.behaviour.reused))
     }
 
     /// Sequences of the last frame that resumed from a state run ahead by
     /// [`super::Engine::prepare`] and so ran their newest step only, `(priority, behaviour)`.
     pub fn resumed(&self) -> (usize, usize) {
-        self.lanes.iter().fold((0, 0), |(p, b), l| (p + l.priority.resumed, b + l.behaviour.resumed))
+        self.blocks.iter().fold((0, 0), |(p, b), l| (p + l.priority.resumed, b + l.behaviour.resumed))
     }
 
-    pub(crate) fn lanes(&mut self, n: usize) -> &mut [LaneCache] {
-        if self.lanes.len() < n {
-            self.lanes.resize_with(n, LaneCache::default);
+    /// The caches of a frame's `n` blocks of targets ([`super::BLOCK_TARGETS`] each, or one
+    /// block for a frame on one thread), made on first use; those of the blocks a larger frame
+    /// had beyond them are marked idle.
+    pub(crate) fn blocks_for(&mut self, n: usize) -> &mut [BlockCache] {
+        if self.blocks.len() < n {
+            self.blocks.resize_with(n, BlockCache::default);
         }
-        &mut self.lanes[..n]
+        self.blocks[n..].iter_mut().for_each(BlockCache::idle);
+        &mut self.blocks[..n]
+    }
+
+    /// The caches of every block the stream has had.
+    pub(crate) fn blocks(&mut self) -> &mut [BlockCache] {
+        &mut self.blocks
     }
 }
 

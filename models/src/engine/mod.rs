@@ -45,6 +45,8 @@ pub mod safety;
 pub mod tensors;
 
 use std::path::Path;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use cogtraj_proto::TargetPrediction;
 
@@ -54,7 +56,7 @@ use crate::net::input::InputScale;
 use crate::net::window::Windows;
 use crate::weights::{self, SAFETENSORS_FILE};
 use behaviour::{BehaviourEncoder, BehaviourScratch};
-use cache::LaneCache;
+use cache::BlockCache;
 pub use cache::ProjectionCache;
 use decoder::{Decoder, DecoderScratch};
 use input::Packed;
@@ -83,9 +85,13 @@ pub struct Cognitive {
     pub decoder: Decoder,
 }
 
-/// Frames with fewer targets run on one thread: below this, waking a second one costs more
-/// than it saves.
-pub const MIN_TARGETS_PER_THREAD: usize = 8;
+/// Targets a thread takes at a time when a frame runs on two threads; frames of fewer than two
+/// blocks run on one thread, where waking a second one costs more than it saves. The threads
+/// take the frame's blocks in turn until none is left, so a thread that the host stalls (a
+/// stolen vCPU) or wakes late holds the frame up by one block at most, where an even split
+/// waited for its whole half. The work is linear in the targets down to this size (packing by
+/// real agents loses little sharing), so the pieces cost nothing measurable.
+pub const BLOCK_TARGETS: usize = 8;
 
 /// The cognitive network, ready to serve.
 #[derive(Debug)]
@@ -98,7 +104,7 @@ pub struct Engine {
     pub name: String,
     precision: Precision,
     isa: Isa,
-    /// One set of buffers per thread; the frame's targets are split evenly between them.
+    /// One set of buffers per thread; each runs the blocks of targets its thread takes.
     lanes: Vec<Scratch>,
     /// The second thread, when there are two lanes.
     helper: Option<Helper>,
@@ -171,9 +177,9 @@ impl Engine {
         })
     }
 
-    /// Splits each frame's targets over two threads (`threads` 2: the caller's and a
-    /// [`Helper`] of the engine's own) when there are at least
-    /// [`MIN_TARGETS_PER_THREAD`] per thread; 1 keeps every frame on the caller's thread. By
+    /// Shares each frame's targets between two threads (`threads` 2: the caller's and a
+    /// [`Helper`] of the engine's own), in blocks of [`BLOCK_TARGETS`] taken in turn, when
+    /// there are at least two blocks; 1 keeps every frame on the caller's thread. By
     /// default, one. If the helper thread cannot be started the engine stays on one thread and
     /// says so in the log.
     pub fn with_threads(mut self, threads: usize) -> Self {
@@ -251,23 +257,27 @@ impl Engine {
     /// [`Engine::forward`]; what is not prepared (a sequence new to a window, a frame with no
     /// `prepare` before it) runs in the frame as before. Returns whether there was work: a
     /// second call finds none, nor does a cache last served by another engine. Both threads
-    /// share it, each for the sequences of its own targets. It is not interrupted: a frame that
+    /// share it, taking the blocks of targets in turn. It is not interrupted: a frame that
     /// arrives meanwhile waits for it (0.8 ms at 64 targets here).
     pub fn prepare(&mut self, cache: &mut ProjectionCache) -> bool {
         let (network, isa) = (&self.network, self.isa);
-        let caches = cache.lanes(self.lanes.len());
-        match (self.lanes.as_mut_slice(), &mut self.helper, caches) {
-            ([first, second], Some(helper), [cache_a, cache_b])
-                if cache_a.needs_prepare() && cache_b.needs_prepare() =>
-            {
-                let (mut a, mut b) = (false, false);
-                helper.join(|| a = network.prepare(isa, cache_a, first), || b = network.prepare(isa, cache_b, second));
-                a || b
+        self.lanes.iter_mut().for_each(|lane| lane.work.macs = 0);
+        let caches = cache.blocks();
+        match (self.lanes.as_mut_slice(), &mut self.helper) {
+            ([first, second], Some(helper)) if caches.iter().filter(|c| c.needs_prepare()).nth(1).is_some() => {
+                let (queue, a, b) = (Mutex::new(caches.iter_mut()), AtomicBool::new(false), AtomicBool::new(false));
+                let drain = |s: &mut Scratch, any: &AtomicBool| {
+                    // The lock is released before the block runs.
+                    while let Some(cache) = next(&queue) {
+                        // Relaxed: the join orders the flags with the caller's read.
+                        any.fetch_or(network.prepare(isa, cache, s), Ordering::Relaxed);
+                    }
+                };
+                helper.join(|| drain(first, &a), || drain(second, &b));
+                a.into_inner() || b.into_inner()
             }
-            // Not short-circuiting: every lane prepares (or counts no work).
-            (lanes, _, caches) => {
-                lanes.iter_mut().zip(caches).fold(false, |any, (lane, cache)| network.prepare(isa, cache, lane) | any)
-            }
+            // Not short-circuiting: every block prepares (or counts no work).
+            (lanes, _) => caches.iter_mut().fold(false, |any, cache| network.prepare(isa, cache, &mut lanes[0]) | any),
         }
     }
 
@@ -281,41 +291,44 @@ impl Engine {
         assert!(ids.len() >= windows.len() && out.len() >= windows.len(), "one id and one slot per window");
         let (network, scale, isa) = (&self.network, &self.scale, self.isa);
         let n = windows.len();
-        let caches = cache.map(|c| c.lanes(self.lanes.len()));
+        self.lanes.iter_mut().for_each(|lane| lane.work.macs = 0);
         match (self.lanes.as_mut_slice(), &mut self.helper) {
-            ([first, second], Some(helper)) if n >= 2 * MIN_TARGETS_PER_THREAD => {
-                let half = n.div_ceil(2);
-                let (out_a, out_b) = out[..n].split_at_mut(half);
-                let (ids_a, ids_b) = (&ids[..half], &ids[half..n]);
-                let (cache_a, mut cache_b) = match caches {
-                    Some([a, b]) => (Some(a), Some(b)),
-                    _ => (None, None),
-                };
-                helper.join(
-                    || network.forward(isa, scale, windows, 0..half, ids_a, out_a, cache_a, first),
-                    || network.forward(isa, scale, windows, half..n, ids_b, out_b, cache_b.as_deref_mut(), second),
+            ([first, second], Some(helper)) if n >= 2 * BLOCK_TARGETS => {
+                let blocks = n.div_ceil(BLOCK_TARGETS);
+                let mut caches = cache.map(|c| c.blocks_for(blocks).iter_mut());
+                // The blocks in order: (first target, its predictions, its cache).
+                let queue = Mutex::new(
+                    out[..n]
+                        .chunks_mut(BLOCK_TARGETS)
+                        .enumerate()
+                        .map(move |(k, out)| (k * BLOCK_TARGETS, out, caches.as_mut().and_then(Iterator::next))),
                 );
+                let drain = |s: &mut Scratch| {
+                    while let Some((at, out, cache)) = next(&queue) {
+                        let range = at..at + out.len();
+                        network.forward(isa, scale, windows, range.clone(), &ids[range], out, cache, s);
+                    }
+                };
+                helper.join(|| drain(first), || drain(second));
             }
             (lanes, _) => {
-                let (cache, rest) = match caches {
-                    Some([first, rest @ ..]) => (Some(first), rest),
-                    _ => (None, &mut [][..]),
-                };
+                let cache = cache.map(|c| &mut c.blocks_for(1)[0]);
                 network.forward(isa, scale, windows, 0..n, ids, out, cache, &mut lanes[0]);
-                for lane in &mut lanes[1..] {
-                    lane.work.macs = 0;
-                }
-                rest.iter_mut().for_each(LaneCache::idle);
             }
         }
     }
 }
 
+/// The next block of a frame's queue, the lock released on return; a poisoned lock (a panic on
+/// the other thread, which the join reports) still hands out what is left.
+fn next<I: Iterator>(queue: &Mutex<I>) -> Option<I::Item> {
+    queue.lock().unwrap_or_else(std::sync::PoisonError::into_inner).next()
+}
+
 impl Cognitive {
-    /// [`Engine::prepare`] for one thread's share of the sequences; whether there was work (none
-    /// when the lane's cache needs no preparing).
-    fn prepare(&self, isa: Isa, cache: &mut LaneCache, s: &mut Scratch) -> bool {
-        s.work.macs = 0;
+    /// [`Engine::prepare`] for one block's sequences; whether there was work (none when the
+    /// block's cache needs no preparing).
+    fn prepare(&self, isa: Isa, cache: &mut BlockCache, s: &mut Scratch) -> bool {
         let behaviour = self
             .behaviour
             .as_ref()
@@ -323,7 +336,8 @@ impl Cognitive {
         self.priority.prepare(isa, &mut cache.priority, &mut s.priority, &mut s.work) || behaviour
     }
 
-    /// The forward pass of one thread's share of a frame: the windows `range` of `windows`.
+    /// The forward pass of one block of a frame (or all of it): the windows `range` of `windows`,
+    /// its multiply-accumulates added to those `s` counted so far in the frame.
     #[allow(clippy::too_many_arguments)]
     fn forward<W: Windows + ?Sized>(
         &self,
@@ -333,10 +347,9 @@ impl Cognitive {
         range: std::ops::Range<usize>,
         ids: &[u32],
         out: &mut [TargetPrediction],
-        mut cache: Option<&mut LaneCache>,
+        mut cache: Option<&mut BlockCache>,
         s: &mut Scratch,
     ) {
-        s.work.macs = 0;
         if range.is_empty() {
             if let Some(cache) = cache {
                 cache.idle();
