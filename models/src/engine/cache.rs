@@ -3,8 +3,8 @@
 //! slides a window by one step, fifteen of its sixteen projections `x_t W_x + b` are the ones
 //! the previous step computed, and only the newest step is projected.
 //!
-//! Each cached sequence (a target-agent pair of the priority encoder, a distinct agent of the
-//! DBP encoder) keeps a ring of its last [`HISTORY`] inputs and their projections under a key.
+//! Each cached sequence (a target-agent pair of the priority encoder, a distinct agent of a
+//! block of targets for the DBP encoder) keeps a ring of its last [`HISTORY`] inputs and their projections under a key.
 //! A projection is reused only when its input is bit for bit the one it was computed from: the
 //! new window's steps `0..15` must equal the stored steps `1..16` (a one-step slide) or all of
 //! them (the same step again); anything else (a gap, a reset stream, an agent seen anew) projects
