@@ -12,7 +12,10 @@
 //! the tests check, and no bookkeeping of time is needed. The sequences a frame does not meet
 //! are dropped when it starts, their slots handed to the ones it meets anew; buffers keep their
 //! size, so a warm cache allocates nothing. A sequence costs about 9 KB (16 inputs and their
-//! projections, f32): about 5 MB per stream at 64 targets of 100 agents.
+//! projections, f32): about 5 MB per stream at 64 targets of 100 agents. Each block of targets
+//! reserves room at once for the most sequences its targets can have (8 targets of up to 13
+//! agents: about 1.4 MB of address space, of which only what sequences use is touched), so that
+//! its buffers do not grow each time a frame brings it more agents than before.
 //!
 //! The cache also holds each sequence's recurrent state run ahead: once a frame is answered,
 //! the next step's window starts with this frame's steps `1..16`, so [`super::Engine::prepare`]
@@ -54,6 +57,15 @@ pub(crate) struct BlockCache {
 }
 
 impl BlockCache {
+    /// Makes room for frames of up to `rows` sequences per encoder (a block's targets times the
+    /// agents a window may hold), so that a warm cache allocates nothing whatever its frames
+    /// hold; the buffers are sized at the next frame.
+    pub(crate) fn make_room(&mut self, rows: usize) {
+        for c in [&mut self.priority, &mut self.behaviour] {
+            c.room = c.room.max(rows);
+        }
+    }
+
     /// Whether [`super::Engine::prepare`] has work here: a frame served and not yet prepared.
     pub(crate) fn needs_prepare(&self) -> bool {
         self.priority.needs_prepare() || self.behaviour.needs_prepare()
@@ -150,6 +162,10 @@ pub(crate) struct StepCache {
     pub(crate) projected: usize,
     pub(crate) reused: usize,
     pub(crate) resumed: usize,
+    /// The most rows a frame of this cache may have ([`BlockCache::make_room`]): the buffers
+    /// are sized for them at once, rather than growing each time a frame has more rows than
+    /// any before.
+    room: usize,
 }
 
 /// The projected inputs of a frame's sequences, read through their rings.
@@ -195,7 +211,7 @@ impl StepCache {
         let (k, n) = (layer.k, layer.n);
         let identity = identity_of(layer);
         if self.layer != identity {
-            *self = StepCache { layer: identity, ..StepCache::default() };
+            *self = StepCache { layer: identity, room: self.room, ..StepCache::default() };
         }
         self.frame += 1;
         (self.projected, self.reused, self.resumed, self.prepared) = (0, 0, 0, false);
@@ -237,8 +253,8 @@ impl StepCache {
         // grow only with the largest frame, however many sequences are new).
         self.projected = self.todo.len();
         let chunk = rows.max(1);
-        grow(&mut self.todo_inputs, chunk * k);
-        grow(&mut self.todo_outputs, chunk * n);
+        grow(&mut self.todo_inputs, chunk.max(self.room) * k);
+        grow(&mut self.todo_outputs, chunk.max(self.room) * n);
         for todo in self.todo.chunks(chunk) {
             let m = todo.len();
             for (i, &(slot, position)) in todo.iter().enumerate() {
@@ -333,13 +349,27 @@ impl StepCache {
             self.used[slot as usize] = 0;
             self.free.push(slot);
         }
-        // Room for the frame's keys (and for deletions to be rehashed in place), its steps and
-        // its repeated keys: these grow only with the largest frame.
-        if self.slots.capacity() < 2 * rows {
-            self.slots.reserve(2 * rows - self.slots.len());
+        // Room for the frame's keys (and for deletions to be rehashed in place), its steps, its
+        // repeated keys and its slots (never more than its rows): these grow only with the
+        // largest frame, or not at all within the room made.
+        let room = rows.max(self.room);
+        if self.slots.capacity() < 2 * room {
+            self.slots.reserve(2 * room - self.slots.len());
         }
-        self.todo.reserve(rows * HISTORY);
-        self.unnamed.reserve(rows);
+        let (k, n) = (self.layer.1, self.layer.2);
+        for (buffer, per_slot) in
+            [(&mut self.inputs, HISTORY * k), (&mut self.outputs, HISTORY * n), (&mut self.state, n / 2)]
+        {
+            capacity(buffer, room * per_slot);
+        }
+        capacity(&mut self.base, room);
+        capacity(&mut self.state_at, room);
+        capacity(&mut self.used, room);
+        capacity(&mut self.free, room);
+        capacity(&mut self.unnamed, room);
+        capacity(&mut self.slot_of_row, room);
+        capacity(&mut self.without_state, room);
+        capacity(&mut self.todo, room * HISTORY);
         self.slot_of_row.clear();
         for row in 0..rows {
             let found = self.slots.get(&key(row)).copied().filter(|&s| self.used[s as usize] != frame);
@@ -392,6 +422,11 @@ impl StepCache {
         grow(&mut self.state, (slot + 1) * self.layer.2 / 2);
         slot as u32
     }
+}
+
+/// Makes `v`'s capacity at least `len` (where `Vec::reserve` counts from its length).
+fn capacity<T>(v: &mut Vec<T>, len: usize) {
+    v.reserve(len.saturating_sub(v.len()));
 }
 
 /// What identifies the layer a cache's projections come from: its weights' address, inputs and

@@ -52,7 +52,7 @@ use cogtraj_proto::TargetPrediction;
 
 use crate::helper::Helper;
 use crate::net::NetworkConfig;
-use crate::net::input::InputScale;
+use crate::net::input::{InputScale, MAX_AGENTS};
 use crate::net::window::Windows;
 use crate::weights::{self, SAFETENSORS_FILE};
 use behaviour::{BehaviourEncoder, BehaviourScratch};
@@ -295,7 +295,11 @@ impl Engine {
         match (self.lanes.as_mut_slice(), &mut self.helper) {
             ([first, second], Some(helper)) if n >= 2 * BLOCK_TARGETS => {
                 let blocks = n.div_ceil(BLOCK_TARGETS);
-                let mut caches = cache.map(|c| c.blocks_for(blocks).iter_mut());
+                let mut caches = cache.map(|c| {
+                    let caches = c.blocks_for(blocks);
+                    caches.iter_mut().for_each(|c| c.make_room(BLOCK_TARGETS * MAX_AGENTS));
+                    caches.iter_mut()
+                });
                 // The blocks in order: (first target, its predictions, its cache).
                 let queue = Mutex::new(
                     out[..n]
@@ -312,7 +316,11 @@ impl Engine {
                 helper.join(|| drain(first), || drain(second));
             }
             (lanes, _) => {
-                let cache = cache.map(|c| &mut c.blocks_for(1)[0]);
+                let cache = cache.map(|c| {
+                    let cache = &mut c.blocks_for(1)[0];
+                    cache.make_room(n * MAX_AGENTS);
+                    cache
+                });
                 network.forward(isa, scale, windows, 0..n, ids, out, cache, &mut lanes[0]);
             }
         }
