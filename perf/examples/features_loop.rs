@@ -1,7 +1,8 @@
 //! Runs the server's features stage on a highway again and again, for profilers (`perf record`):
 //! `cargo run --release -p cogtraj-perf --example features_loop -- [AGENTS] [TARGETS] [STEPS]
-//! [PAUSE_MS] [THREADS]` (defaults: 100 agents on 600 m of the demo's highway, 64 targets, 2,000
-//! steps of 5 Hz, one 10 Hz frame in between each, no pause between frames, two threads). A
+//! [PAUSE_MS] [THREADS] [ROAD_M]` (defaults: 100 agents on 600 m of the demo's highway, 64
+//! targets, 2,000 steps of 5 Hz, one 10 Hz frame in between each, no pause between frames, two
+//! threads, 6 m of road per agent; 256 agents on 600 m is the benches' jam). A
 //! pause shows what a server idle between frames pays (its helper asleep, its caches cooled);
 //! one thread (the shared helper held here) measures the work itself, which this noisy host
 //! repeats to within a few per cent where two threads vary by tens. The threads are pinned as
@@ -25,6 +26,8 @@ fn main() -> anyhow::Result<()> {
     let steps: usize = args.get(2).map_or(Ok(2000), |a| a.parse())?;
     let pause = std::time::Duration::from_millis(args.get(3).map_or(Ok(0), |a| a.parse())?);
     let threads: usize = args.get(4).map_or(Ok(2), |a| a.parse())?;
+    // The demo's density: 6 m of road per vehicle.
+    let road_length: f32 = args.get(5).map_or(Ok(6.0 * agents as f32), |a| a.parse())?;
     // Holding the shared helper makes the stage run both halves of its work on this thread.
     let _one_thread = if threads == 1 { cogtraj_models::helper::shared() } else { None };
     if let Some(cpus) = cogtraj_server::config::ServerConfig::default().cpus {
@@ -33,8 +36,7 @@ fn main() -> anyhow::Result<()> {
     }
     let weights = cogtraj_proto::package_dir!().join("../models/weights/cognitive");
     let mut predictor = CognitivePredictor::load(&weights, Backend::Engine, Precision::Int8)?;
-    // The demo's density: 6 m of road per vehicle.
-    let config = HighwayConfig { vehicles: agents, road_length: 6.0 * agents as f32, ..HighwayConfig::default() };
+    let config = HighwayConfig { vehicles: agents, road_length, ..HighwayConfig::default() };
     let mut highway = HighwayScene::new(config);
     let mut scene = Scene::new(agents as usize);
     let frame_ns = STEP_NS / 2;

@@ -813,6 +813,93 @@ mod tests {
         }
     }
 
+    /// On random scenes (agents on a 5-lane road, linked within 30 m, some at equal spacing so
+    /// that shortest paths tie), closeness and betweenness equal a reference built without
+    /// Dijkstra: all-pairs distances by Floyd-Warshall, then, for each pair within the cutoff,
+    /// its shortest paths counted through each node (`sigma(s, v) sigma(v, t)` where `v` lies
+    /// on one). A node settled out of order would give it a wrong distance or path count.
+    #[test]
+    fn brandes_equals_counting_paths_from_all_pairs_distances() {
+        let (radius, cutoff) = (30.0, 60.0);
+        let mut random = crate::random::SplitMix64::new(7);
+        for scene in 0..20 {
+            let n = 10 + random.index(40);
+            let position: Vec<(f64, f64)> = (0..n)
+                .map(|k| match scene % 2 {
+                    // Half the scenes: a lane of cars 10 m apart, where paths through them tie.
+                    0 if k < n / 2 => (10.0 * k as f64, 0.0),
+                    _ => (random.between(0.0, 200.0), 3.5 * random.index(5) as f64),
+                })
+                .collect();
+            let distance = |a: usize, b: usize| {
+                let ((xa, ya), (xb, yb)) = (position[a], position[b]);
+                (xa - xb).hypot(ya - yb)
+            };
+            let edges: Vec<(usize, usize, f64)> = (0..n)
+                .flat_map(|a| (a + 1..n).map(move |b| (a, b)))
+                .filter(|&(a, b)| distance(a, b) < radius)
+                .map(|(a, b)| (a, b, distance(a, b)))
+                .collect();
+            let (closeness, betweenness) = Analysis::new(&graph(n, &edges)).closeness_betweenness(cutoff);
+
+            let mut d = vec![vec![f64::INFINITY; n]; n];
+            for v in 0..n {
+                d[v][v] = 0.0;
+            }
+            for &(a, b, len) in &edges {
+                (d[a][b], d[b][a]) = (len, len);
+            }
+            for k in 0..n {
+                for i in 0..n {
+                    for j in 0..n {
+                        d[i][j] = d[i][j].min(d[i][k] + d[k][j]);
+                    }
+                }
+            }
+            let tie = |x: f64, y: f64| (x - y).abs() <= TIE_M;
+            // Shortest paths from s to t: over the last edge (u, t) of any shortest path.
+            let mut sigma = vec![vec![0.0f64; n]; n];
+            for s in 0..n {
+                let mut by_distance: Vec<usize> = (0..n).filter(|&t| d[s][t] <= cutoff).collect();
+                by_distance.sort_by(|&a, &b| d[s][a].total_cmp(&d[s][b]));
+                sigma[s][s] = 1.0;
+                for &t in by_distance.iter().filter(|&&t| t != s) {
+                    sigma[s][t] = edges
+                        .iter()
+                        .filter_map(|&(a, b, len)| match (a == t, b == t) {
+                            (true, _) => Some((b, len)),
+                            (_, true) => Some((a, len)),
+                            _ => None,
+                        })
+                        .filter(|&(u, len)| u != t && tie(d[s][u] + len, d[s][t]))
+                        .map(|(u, _)| sigma[s][u])
+                        .sum();
+                }
+            }
+            for v in 0..n {
+                let reached: Vec<usize> = (0..n).filter(|&t| t != v && d[v][t] <= cutoff).collect();
+                let r = reached.len() as f64;
+                let total: f64 = reached.iter().map(|&t| d[v][t]).sum();
+                let want_closeness = if r > 0.0 { r / total.max(0.1 * r) } else { 0.0 };
+                let mut through = 0.0;
+                for (i, &s) in reached.iter().enumerate() {
+                    for &t in &reached[i + 1..] {
+                        if d[s][t] <= cutoff && tie(d[s][v] + d[v][t], d[s][t]) {
+                            through += sigma[s][v] * sigma[v][t] / sigma[s][t];
+                        }
+                    }
+                }
+                let want_betweenness = if r >= 2.0 { through / (r * (r - 1.0) / 2.0) } else { 0.0 };
+                assert!(close(closeness[v], want_closeness), "scene {scene}, node {v}: closeness {closeness:?}");
+                assert!(
+                    close(betweenness[v], want_betweenness),
+                    "scene {scene}, node {v}: betweenness {} against {want_betweenness}",
+                    betweenness[v]
+                );
+            }
+        }
+    }
+
     /// A petgraph graph whose edges were added in any order and any direction is laid out as
     /// its sorted edge list: the same measures, bit for bit.
     #[test]
