@@ -842,10 +842,8 @@ mod tests {
                 .collect();
             let (closeness, betweenness) = Analysis::new(&graph(n, &edges)).closeness_betweenness(cutoff);
 
-            let mut d = vec![vec![f64::INFINITY; n]; n];
-            for v in 0..n {
-                d[v][v] = 0.0;
-            }
+            let mut d: Vec<Vec<f64>> =
+                (0..n).map(|v| (0..n).map(|t| if t == v { 0.0 } else { f64::INFINITY }).collect()).collect();
             for &(a, b, len) in &edges {
                 (d[a][b], d[b][a]) = (len, len);
             }
