@@ -11,7 +11,7 @@ use cogtraj_proto::{FUTURE_STEPS, GaussianStep, STEP_SECONDS, TargetPrediction};
 
 use super::Precision;
 use super::attention::relu;
-use super::kernels::{Isa, math};
+use super::kernels::{Isa, dispatch, math};
 use super::linear::{Linear, Work, grow};
 use super::lstm::{LstmScratch, Projected, Recurrence};
 use super::norm::GroupNorm;
@@ -54,6 +54,47 @@ pub struct DecoderScratch {
     mlp: Vec<f32>,
     r: Vec<f32>,
     logits: Vec<f32>,
+}
+
+/// What [`finish_steps`] does to each of a step's outputs: keep it, `exp(clamp(r, -6, 4))` (the
+/// sigmas) or `0.95 tanh(r)` (the correlation), for 16 steps in a row (80 values, whole vectors
+/// on every instruction set).
+const FINISH: [u8; 16 * STEP_OUTPUTS] = {
+    let mut kinds = [0; 16 * STEP_OUTPUTS];
+    let mut i = 0;
+    while i < kinds.len() {
+        kinds[i] = match i % STEP_OUTPUTS {
+            2 | 3 => 1,
+            4 => 2,
+            _ => 0,
+        };
+        i += 1;
+    }
+    kinds
+};
+
+/// Maps the MLP's outputs `r` (`[steps, 5]`: mu_s, mu_d and the raw sigmas and correlation) in
+/// place to `[r0, r1, exp(clamp(r2, -6, 4)), exp(clamp(r3, -6, 4)), 0.95 tanh(r4)]`, every
+/// value through one lane-wise formula (one `exp` each) so that the compiler vectorises it:
+/// the decoder's 14,400 steps at 64 targets, which one at a time took three scalar `exp`s each.
+fn finish_steps(isa: Isa, r: &mut [f32]) {
+    dispatch!(isa, (r: &mut [f32]) {
+        let finish = |v: &mut f32, kind: u8| {
+            let x = *v;
+            let e = math::exp::<FMA>(if kind == 1 { x.clamp(-6.0, 4.0) } else { 2.0 * x });
+            // tanh x = 1 - 2 / (e^{2x} + 1), as `math::tanh`.
+            *v = match kind {
+                1 => e,
+                2 => 0.95 * (1.0 - 2.0 / (e + 1.0)),
+                _ => x,
+            };
+        };
+        let mut chunks = r.chunks_exact_mut(FINISH.len());
+        for chunk in &mut chunks {
+            chunk.iter_mut().zip(FINISH).for_each(|(v, kind)| finish(v, kind));
+        }
+        chunks.into_remainder().iter_mut().zip(FINISH).for_each(|(v, kind)| finish(v, kind));
+    })
 }
 
 fn log_softmax(x: &mut [f32]) {
@@ -146,6 +187,7 @@ impl Decoder {
         relu(mlp);
         let r = &mut s.r[..steps * n * STEP_OUTPUTS];
         self.mlp_out.forward(isa, mlp, r, q);
+        finish_steps(isa, r);
 
         grow(&mut s.logits, b * MANEUVERS);
         let logits = &mut s.logits[..b * MANEUVERS];
@@ -176,10 +218,33 @@ impl Decoder {
                     p.modes[mode][k] = GaussianStep {
                         mu_s: v[0] * t + r[0] * t,
                         mu_d: v[1] * t + r[1] * t,
-                        sigma_s: math::exp::<false>(r[2].clamp(-6.0, 4.0)) * spread,
-                        sigma_d: math::exp::<false>(r[3].clamp(-6.0, 4.0)) * spread,
-                        rho: 0.95 * math::tanh::<false>(r[4]),
+                        sigma_s: r[2] * spread,
+                        sigma_d: r[3] * spread,
+                        rho: r[4],
                     };
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// On every instruction set, the steps' outputs are finished as the formulas say (the
+    /// sigmas' clamp included), within f32 rounding, over whole vectors of 16 steps and the
+    /// steps left after them.
+    #[test]
+    fn every_instruction_set_finishes_the_steps_by_the_formulas() {
+        let raw: Vec<f32> = (0..37 * STEP_OUTPUTS).map(|i| ((i * 37 % 101) as f32 - 50.0) / 6.0).collect();
+        for isa in Isa::available() {
+            let mut r = raw.clone();
+            finish_steps(isa, &mut r);
+            for (k, (got, x)) in r.chunks_exact(STEP_OUTPUTS).zip(raw.chunks_exact(STEP_OUTPUTS)).enumerate() {
+                let want = [x[0], x[1], x[2].clamp(-6.0, 4.0).exp(), x[3].clamp(-6.0, 4.0).exp(), 0.95 * x[4].tanh()];
+                for (g, w) in got.iter().zip(want) {
+                    assert!((g - w).abs() <= 1e-6 * w.abs().max(1.0), "{isa:?}, step {k}: {got:?} against {want:?}");
                 }
             }
         }
