@@ -65,7 +65,7 @@ pub struct CognitiveSpec {
     pub backend: Backend,
     /// int8 or f32 (burn: f32 only).
     pub precision: Precision,
-    /// Threads the engine splits a frame's targets over (1 or 2).
+    /// Threads that share a frame's targets, in blocks of 8 taken in turn (1 or 2).
     pub threads: usize,
 }
 
