@@ -72,3 +72,10 @@ fn a_load_beyond_the_bounds_is_refused() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("agents must be 1 to 256"));
 }
+
+/// `--server-run-ahead-delay-us` reaches the server, which refuses a delay above one second,
+/// naming the setting.
+#[test]
+fn the_run_ahead_delay_reaches_the_server() {
+    assert_refused_naming(&["--server-run-ahead-delay-us", "2000000"], "run_ahead_delay_us");
+}

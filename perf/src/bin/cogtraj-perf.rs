@@ -140,6 +140,10 @@ struct LoadArgs {
     /// The server's `--run-ahead`: run the next step's recurrences between frames.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set, value_name = "BOOL")]
     server_run_ahead: bool,
+    /// The server's `--run-ahead-delay-us`: microseconds after a frame served before the work
+    /// run ahead starts (default: the server's own, 2,000).
+    #[arg(long)]
+    server_run_ahead_delay_us: Option<u64>,
 }
 
 impl LoadArgs {
@@ -163,6 +167,7 @@ impl LoadArgs {
             seed: self.seed,
             cpus: self.server_cpus.clone(),
             run_ahead: self.server_run_ahead,
+            run_ahead_delay_us: self.server_run_ahead_delay_us,
         }
     }
 }

@@ -76,6 +76,10 @@ pub struct LoadConfig {
     /// The server's `--run-ahead` (its default: on).
     #[serde(default = "on")]
     pub run_ahead: bool,
+    /// The server's `--run-ahead-delay-us`: how long after a frame served the work run ahead
+    /// starts, microseconds; `None`: the server's default.
+    #[serde(default)]
+    pub run_ahead_delay_us: Option<u64>,
 }
 
 fn on() -> bool {
@@ -103,6 +107,7 @@ impl Default for LoadConfig {
             seed: 7,
             cpus: String::new(),
             run_ahead: true,
+            run_ahead_delay_us: None,
         }
     }
 }
@@ -280,6 +285,9 @@ pub fn run(
     }
     if !config.run_ahead {
         command.args(["--run-ahead", "false"]);
+    }
+    if let Some(delay_us) = config.run_ahead_delay_us {
+        command.args(["--run-ahead-delay-us", &delay_us.to_string()]);
     }
     if !config.weights.is_empty() {
         command.args(["--weights", &config.weights]);
