@@ -4,11 +4,11 @@
 //! the previous step computed, and only the newest step is projected.
 //!
 //! Each cached sequence (a target-agent pair of the priority encoder, a distinct agent of a
-//! block of targets for the DBP encoder) keeps a ring of its last [`HISTORY`] inputs and their projections under a key.
-//! A projection is reused only when its input is bit for bit the one it was computed from: the
-//! new window's steps `0..15` must equal the stored steps `1..16` (a one-step slide) or all of
-//! them (the same step again); anything else (a gap, a reset stream, an agent seen anew) projects
-//! the whole sequence. So the answers are exactly those of an engine without the cache, which
+//! block of targets for the DBP encoder) keeps a ring of its last [`HISTORY`] inputs and their
+//! projections under a key. A projection is reused only when its input is bit for bit the one it
+//! was computed from: the new window's steps `0..15` must equal the stored steps `1..16` (a
+//! one-step slide) or all of them (the same step again); anything else (a gap, a reset stream,
+//! an agent seen anew) projects the whole sequence. So the answers are exactly those of an engine without the cache, which
 //! the tests check, and no bookkeeping of time is needed. The sequences a frame does not meet
 //! are dropped when it starts, their slots handed to the ones it meets anew; buffers keep their
 //! size, so a warm cache allocates nothing. A sequence costs about 9 KB (16 inputs and their

@@ -89,6 +89,8 @@ fn finish_steps(isa: Isa, r: &mut [f32]) {
                 _ => x,
             };
         };
+        // Whole chunks of 16 steps, of a length the compiler knows (with `chunks_mut` the pass
+        // took half as long again), then the steps after them.
         let mut chunks = r.chunks_exact_mut(FINISH.len());
         for chunk in &mut chunks {
             chunk.iter_mut().zip(FINISH).for_each(|(v, kind)| finish(v, kind));
