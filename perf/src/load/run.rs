@@ -424,8 +424,25 @@ struct Sent {
     lateness_ns: Vec<u64>,
 }
 
+/// How long before a frame is due the sender stops sleeping and spins (at most a twentieth of
+/// the period): a sleep overshoots its wake-up by 50 to 200 us on these guests, which every
+/// frame's latency, measured from its due time, would carry.
+const SEND_SPIN: Duration = Duration::from_micros(300);
+
+/// Returns at `due` or just after: sleeps until `spin` before it, then spins.
+fn wait_until(due: Instant, spin: Duration) {
+    if let Some(wait) = due.checked_duration_since(Instant::now() + spin) {
+        thread::sleep(wait);
+    }
+    while Instant::now() < due {
+        std::hint::spin_loop();
+    }
+}
+
 /// Sends every stream's frames on the schedule: frame `k` of stream `j` is due at
 /// `start + k period + j period / streams` (or all streams at `start + k period` in a burst).
+/// Each frame is generated and written into its loaned sample first, then sent at its due time
+/// ([`wait_until`]); its lateness is how long after that time it was sent.
 fn send(config: &LoadConfig, recordings: &Recordings, namespace: &str, progress: &dyn Fn(f64)) -> anyhow::Result<Sent> {
     let mut publisher = PerceptionPublisher::new(namespace, 0)?;
     let mut traffic: Vec<Traffic> =
@@ -441,16 +458,16 @@ fn send(config: &LoadConfig, recordings: &Recordings, namespace: &str, progress:
     let mut agents: Vec<AgentState> = Vec::with_capacity(256);
     let (mut failures, mut lateness_ns) = (0u64, Vec::with_capacity((measured * streams) as usize));
     let dt = period.as_secs_f64();
+    let spin = SEND_SPIN.min(period / 20);
+    let mut ids: Vec<u32> = Vec::with_capacity(256);
     for k in 0..total {
         for j in 0..streams {
             let intended = period.mul_f64(k as f64) + offset(j);
             let due = start + intended;
-            if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                thread::sleep(wait);
-            }
+            // The frame is made ready before it is due, as a perception process publishes a
+            // frame it has finished; then it leaves at its due time.
             traffic[j as usize].frame(k as f64 * dt, dt, &mut agents);
-            let late = Instant::now().saturating_duration_since(due);
-            let sent = (|| -> anyhow::Result<()> {
+            let sent = (|| -> anyhow::Result<Duration> {
                 let mut frame = publisher.loan()?;
                 frame.stream_id = j as u32;
                 frame.sequence = k;
@@ -460,16 +477,22 @@ fn send(config: &LoadConfig, recordings: &Recordings, namespace: &str, progress:
                     frame.push(*a)?;
                 }
                 if config.targets > 0 {
-                    let ids: Vec<u32> = agents.iter().take(config.targets).map(|a| a.id).collect();
+                    ids.clear();
+                    ids.extend(agents.iter().take(config.targets).map(|a| a.id));
                     frame.select_targets(&ids)?;
                 }
+                wait_until(due, spin);
+                let late = Instant::now().saturating_duration_since(due);
                 frame.send()?;
-                Ok(())
+                Ok(late)
             })();
             if k >= warmup {
-                lateness_ns.push(late.as_nanos() as u64);
-                if sent.is_err() {
-                    failures += 1;
+                match sent {
+                    Ok(late) => lateness_ns.push(late.as_nanos() as u64),
+                    Err(_) => {
+                        lateness_ns.push(Instant::now().saturating_duration_since(due).as_nanos() as u64);
+                        failures += 1;
+                    }
                 }
             }
         }
@@ -579,4 +602,22 @@ fn percentile_points(measured: &[&Arrival]) -> Vec<(f64, f64)> {
         return Vec::new();
     }
     h.iter_quantiles(2).map(|v| (v.quantile_iterated_to() * 100.0, v.value_iterated_to() as f64 * 1e-3)).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A frame never leaves before it is due, whether the wait is all sleep, ends in a spin or is
+    /// all spin; one already due leaves at once.
+    #[test]
+    fn frames_never_leave_before_they_are_due() {
+        for (ahead_us, spin_us) in [(2_000, 0), (2_000, 300), (200, 300), (0, 300)] {
+            let due = Instant::now() + Duration::from_micros(ahead_us);
+            wait_until(due, Duration::from_micros(spin_us));
+            assert!(Instant::now() >= due, "left before due ({ahead_us} us ahead, {spin_us} us spin)");
+        }
+        let past = Instant::now();
+        wait_until(past, SEND_SPIN);
+    }
 }

@@ -73,6 +73,15 @@ fn scales_of(max: f32, levels: f32) -> (f32, f32) {
     if max > 0.0 && max.is_finite() { (max / levels, levels / max) } else { (1.0, 1.0) }
 }
 
+/// Zeroes the padding of a quantised row `qr` past its `k` values, when it has any (a `fill`
+/// of nothing still called `memset` for every row: 1 % of an int8 pass).
+#[inline(always)]
+fn zero_padding(qr: &mut [i8], k: usize) {
+    if k < qr.len() {
+        qr[k..].fill(0);
+    }
+}
+
 /// Rows the x86 quantisations take per batch (see `x86::batches`).
 #[cfg(target_arch = "x86_64")]
 const BATCH: usize = 64;
@@ -151,7 +160,7 @@ fn quantize_rows_at(isa: Isa, levels: i32, x: &[f32], k: usize, q: &mut [i8], sc
             for (qv, &v) in qr.iter_mut().zip(row) {
                 *qv = quantize(v, inverse, levels);
             }
-            qr[k..].fill(0);
+            zero_padding(qr, k);
             *s = scale;
         }
     })
@@ -297,7 +306,7 @@ mod x86 {
                         _mm_mask_storeu_epi8(qr.as_mut_ptr().add(16 * whole), tail, bytes);
                     }
                 }
-                qr[k..].fill(0);
+                super::zero_padding(qr, k);
             }
         }
     }
@@ -361,7 +370,7 @@ mod x86 {
                 for (qv, &v) in qr[whole..k].iter_mut().zip(&row[whole..]) {
                     *qv = super::quantize(v, inverse, LEVELS);
                 }
-                qr[k..].fill(0);
+                super::zero_padding(qr, k);
             }
         }
     }

@@ -142,9 +142,12 @@ pub mod x86 {
     #[inline]
     #[target_feature(enable = "avx512f")]
     fn sigmoid_of_scaled<const RELAXED: bool>(x: __m512, k: f32) -> __m512 {
-        // 2^t, t kept within [-100, 100] so that 1 + 2^t stays finite.
+        // 2^t by `scalef`, which saturates to 0 or infinity far out, where the reciprocal
+        // estimate gives the sigmoid's limits 1 and 0. The Newton step would turn `1 / inf` into
+        // NaN, so the exact cells keep t within [-100, 100]; the relaxed ones save the clamp.
         let t = _mm512_mul_ps(x, _mm512_set1_ps(k));
-        let t = _mm512_min_ps(_mm512_max_ps(t, _mm512_set1_ps(-100.0)), _mm512_set1_ps(100.0));
+        let t =
+            if RELAXED { t } else { _mm512_min_ps(_mm512_max_ps(t, _mm512_set1_ps(-100.0)), _mm512_set1_ps(100.0)) };
         let n = _mm512_roundscale_ps::<{ _MM_FROUND_TO_NEAREST_INT | _MM_FROUND_NO_EXC }>(t);
         let r = _mm512_sub_ps(t, n);
         let table: &[f32] = if RELAXED { &EXP2_RELAXED } else { &EXP2_MINIMAX };
@@ -402,6 +405,39 @@ mod tests {
                 for (a, b) in c.iter().zip(c2).chain(out.iter().zip(out2)) {
                     assert!((a - b).abs() <= tolerance * a.abs().max(1.0), "h {h}: {a} against {b} ({tolerance})");
                 }
+            }
+        }
+    }
+
+    /// Far out (gates of hundreds to 1e30), every x86 cell still gives the portable cell's
+    /// numbers, the sigmoids' and tanh's limits: none overflows into NaN or infinity, clamped
+    /// (the exact cells) or not (the relaxed ones, whose `scalef` saturates).
+    #[test]
+    fn the_x86_cells_reach_their_limits_far_out() {
+        use crate::engine::Isa;
+        let isa = Isa::detect();
+        if isa == Isa::Portable {
+            eprintln!("skipped: neither AVX2 nor AVX-512 here");
+            return;
+        }
+        let (h, rows) = (16, 2);
+        let far = [1e30f32, -1e30, 200.0, -200.0, 1e4, -1e4, 90.0, -90.0];
+        let gates: Vec<f32> =
+            (0..rows * 4 * h).map(|i| far[i % far.len()] * if i / 8 % 2 == 0 { 1.0 } else { -1.0 }).collect();
+        let c0: Vec<f32> = (0..rows * h).map(|i| (i as f32 - 16.0) / 4.0).collect();
+        let (mut c, mut out) = (c0.clone(), vec![0f32; rows * h]);
+        lstm_cell::<false>(&gates, None, &mut c, &mut out, h);
+        type Cell = unsafe fn(&[f32], Option<&[f32]>, &mut [f32], &mut [f32], usize);
+        let mut cells: Vec<Cell> = vec![x86::lstm_cell_avx2::<false>, x86::lstm_cell_avx2::<true>];
+        if isa == Isa::Avx512Vnni {
+            cells.extend([x86::lstm_cell::<false> as Cell, x86::lstm_cell::<true>]);
+        }
+        for cell in cells {
+            let (mut c2, mut out2) = (c0.clone(), vec![0f32; rows * h]);
+            // SAFETY: the cells listed are those whose features the CPU has (checked above).
+            unsafe { cell(&gates, None, &mut c2, &mut out2, h) };
+            for (a, b) in c.iter().zip(c2).chain(out.iter().zip(out2)) {
+                assert!(b.is_finite() && (a - b).abs() <= 2e-3 * a.abs().max(1.0), "{a} against {b}");
             }
         }
     }
