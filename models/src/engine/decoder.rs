@@ -30,9 +30,10 @@ pub struct Decoder {
     pub heads: Option<(Linear, Linear)>,
     /// The context rows of the LSTM's input projection, `c W_c + b`: `[d, 4h]`.
     pub context: Linear,
-    /// The maneuver rows of the input projection, `[6, 4h]` (f32; added per mode).
-    pub maneuver_rows: Vec<f32>,
-    /// The LSTM's recurrence (its input projection is `context` and `maneuver_rows`).
+    /// Each mode's maneuver rows of the input projection, summed: `W_lat[m / 3] + W_lon[m % 3]`,
+    /// `[9, 4h]` (f32; added per mode; empty with one mode).
+    pub mode_rows: Vec<f32>,
+    /// The LSTM's recurrence (its input projection is `context` and `mode_rows`).
     pub recurrence: Recurrence,
     /// GroupNorm over the hidden state.
     pub norm: GroupNorm,
@@ -131,11 +132,22 @@ impl Decoder {
         let weight = t.get("decoder.lstm.input.weight", &[d + MANEUVERS, 4 * h])?;
         let bias = t.get("decoder.lstm.input.bias", &[4 * h])?;
         let context = Linear::new(weight[..d * 4 * h].to_vec(), Some(bias), d, 4 * h, p);
-        let maneuver_rows = weight[d * 4 * h..].to_vec();
+        let maneuvers = &weight[d * 4 * h..];
+        let mode_rows = if multimodal {
+            (0..MODES)
+                .flat_map(|mode| {
+                    let lateral = &maneuvers[(mode / LONGITUDINAL) * 4 * h..][..4 * h];
+                    let longitudinal = &maneuvers[(LATERAL + mode % LONGITUDINAL) * 4 * h..][..4 * h];
+                    lateral.iter().zip(longitudinal).map(|(a, c)| a + c)
+                })
+                .collect()
+        } else {
+            Vec::new()
+        };
         Ok(Decoder {
             heads,
             context,
-            maneuver_rows,
+            mode_rows,
             recurrence: Recurrence::load(t, "decoder.lstm", h, p)?,
             norm: GroupNorm { affine: t.affine("decoder.norm", h)?, groups },
             mlp_in: t.linear("decoder.mlp_in", h, h, true, p)?,
@@ -168,13 +180,14 @@ impl Decoder {
         for i in 0..b {
             for mode in 0..m {
                 let row = &mut input[(i * m + mode) * 4 * h..(i * m + mode + 1) * 4 * h];
-                row.copy_from_slice(&projected[i * 4 * h..(i + 1) * 4 * h]);
+                let context = &projected[i * 4 * h..(i + 1) * 4 * h];
                 if m == MODES {
-                    let lateral = &self.maneuver_rows[(mode / LONGITUDINAL) * 4 * h..][..4 * h];
-                    let longitudinal = &self.maneuver_rows[(LATERAL + mode % LONGITUDINAL) * 4 * h..][..4 * h];
-                    for ((v, a), c) in row.iter_mut().zip(lateral).zip(longitudinal) {
-                        *v += a + c;
+                    let maneuver = &self.mode_rows[mode * 4 * h..(mode + 1) * 4 * h];
+                    for ((v, c), a) in row.iter_mut().zip(context).zip(maneuver) {
+                        *v = c + a;
                     }
+                } else {
+                    row.copy_from_slice(context);
                 }
             }
         }

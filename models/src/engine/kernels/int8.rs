@@ -458,6 +458,16 @@ mod x86 {
         let mut x = [_mm512_setzero_si512(); R];
         // SAFETY: within the bounds the caller guarantees.
         unsafe {
+            // The sums start at minus what the rows' shift adds, `-128 sum_k q_n[k]`, so that
+            // the stores need no correction (the same integers: i32 sums wrap alike in any order).
+            for bb in 0..NB {
+                let sums = _mm512_loadu_si512(w.column_sums.as_ptr().add((b0 + bb) * 16).cast());
+                let start =
+                    _mm512_sub_epi32(_mm512_setzero_si512(), _mm512_slli_epi32::<{ SHIFT.trailing_zeros() }>(sums));
+                for i in 0..R {
+                    sum[i][bb] = start;
+                }
+            }
             let (rows, packed) = (q.as_ptr().add(r0 * row_len), w.packed.as_ptr().add(b0 * 64));
             for g in 0..w.k4 {
                 for i in 0..R {
@@ -476,11 +486,8 @@ mod x86 {
                 let col = (b0 + bb) * 16;
                 let scale = _mm512_loadu_ps(w.scales.as_ptr().add(col));
                 let bias = _mm512_loadu_ps(w.bias.as_ptr().add(col));
-                // What the rows' shift added: `128 sum_k q_n[k]`.
-                let sums = _mm512_loadu_si512(w.column_sums.as_ptr().add(col).cast());
-                let shift = _mm512_slli_epi32::<{ SHIFT.trailing_zeros() }>(sums);
                 for i in 0..R {
-                    let total = _mm512_cvtepi32_ps(_mm512_sub_epi32(sum[i][bb], shift));
+                    let total = _mm512_cvtepi32_ps(sum[i][bb]);
                     let y = _mm512_fmadd_ps(total, _mm512_mul_ps(_mm512_set1_ps(row_scales[r0 + i]), scale), bias);
                     let o = out.add(i * n + col);
                     // A masked store only at the edge: on AMD's cores it is several times
@@ -528,9 +535,20 @@ mod x86 {
     fn block<const NB: usize>(qr: &[i8], row_scale: f32, w: &QuantWeights, row: &mut [f32], b0: usize) {
         let (n16, n) = (w.n16, w.n);
         const SHIFT: i32 = super::shift_of(super::activation_levels(super::Isa::Avx2));
+        const { assert!(SHIFT.count_ones() == 1, "the shift is a power of two") };
         let ones = _mm256_set1_epi16(1);
         let shift = _mm256_set1_epi8(SHIFT as i8);
+        // The sums start at minus what the row's shift adds, `-64 sum_k q_n[k]` (as in the VNNI
+        // tiles: the same integers, and no correction at the stores). A plain loop: a closure
+        // would not be inlined into this function, whose target features differ.
         let mut sum = [_mm256_setzero_si256(); NB];
+        for bb in 0..NB {
+            let sums: &[i32; 8] = w.column_sums[(b0 + bb) * 8..(b0 + bb + 1) * 8].try_into().expect("8 lanes");
+            // SAFETY: 8 readable i32.
+            let sums = unsafe { _mm256_loadu_si256(sums.as_ptr().cast()) };
+            sum[bb] =
+                _mm256_sub_epi32(_mm256_setzero_si256(), _mm256_slli_epi32::<{ SHIFT.trailing_zeros() as i32 }>(sums));
+        }
         for (g, x) in qr.chunks_exact(4).enumerate().take(w.k4) {
             let x = _mm256_set1_epi32(i32::from_le_bytes([x[0] as u8, x[1] as u8, x[2] as u8, x[3] as u8]));
             // `q_x + 64` in [1, 127].
@@ -548,11 +566,7 @@ mod x86 {
         for bb in 0..NB {
             let col = (b0 + bb) * 8;
             let (scale, bias) = (load8(&w.scales, col), load8(&w.bias, col));
-            let sums: &[i32; 8] = w.column_sums[col..col + 8].try_into().expect("8 lanes");
-            // SAFETY: 8 readable i32.
-            let sums = unsafe { _mm256_loadu_si256(sums.as_ptr().cast()) };
-            // What the rows' shift added: `64 sum_k q_n[k]`.
-            let total = _mm256_sub_epi32(sum[bb], _mm256_mullo_epi32(sums, _mm256_set1_epi32(SHIFT)));
+            let total = sum[bb];
             // `a * (s_x * s_n) + b`, unfused, as the portable path computes it.
             let y = _mm256_add_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(total), _mm256_mul_ps(row_scale, scale)), bias);
             if col + 8 <= n {
