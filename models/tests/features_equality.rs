@@ -165,3 +165,34 @@ fn a_window_of_a_busy_scene_has_neighbours_and_risk() {
     assert!(safety.rti >= 0.0 && safety.rti <= 1.0 && safety.inverse_ttc >= 0.0);
     assert!(behaviour.bmi > 0.0, "a target with neighbours has a behaviour magnitude");
 }
+
+/// The windows' grids look only at the agents near their target (`OnlineFeatures::slot_features`
+/// searches the scene by lane and position) and find the agents a scan of the whole scene finds
+/// (`OnlineFeatures::slots`): on a jam of agents two to a cell, some at exactly the same
+/// position (a tie that the smaller key wins either way), at the edges of the grid's reach and
+/// in lanes two away.
+#[test]
+fn the_grid_of_the_agents_near_a_target_is_the_grid_of_the_whole_scene() {
+    let mut online = OnlineFeatures::new();
+    let (mut slots, mut compared) = (Vec::new(), 0);
+    for step in 0..3i64 {
+        let frame: Vec<(u32, State)> = (0..120u32)
+            .map(|id| {
+                // Ids 0..40 and 40..80 share positions (exact ties); 80.. are spread.
+                let place = if id < 80 { id % 40 } else { id };
+                let s = place as f32 * 2.3 + step as f32 + if id % 7 == 0 { 29.718 } else { 0.0 };
+                let state = State { s, d: 0.0, v_s: 10.0, v_d: 0.0, a_s: 0.0, a_d: 0.0, lane: (place % 5) as i32 };
+                (id * 3 + 1, state)
+            })
+            .collect();
+        online.observe(step, &frame).unwrap();
+        for (id, _) in &frame {
+            online.slot_features(*id, &mut slots).unwrap();
+            let near: Vec<u32> = slots.iter().map(|slot| slot.vehicle).collect();
+            let scanned: Vec<u32> = online.slots(*id).unwrap().iter().flatten().map(|a| a.vehicle).collect();
+            assert_eq!(near, scanned, "target {id} at step {step}");
+            compared += 1;
+        }
+    }
+    assert_eq!(compared, 360);
+}

@@ -41,6 +41,9 @@ pub const GRID_ROWS: usize = 3;
 pub const GRID_CELLS: usize = GRID_COLUMNS * GRID_ROWS;
 /// Length of one grid cell along the road, metres (15 ft).
 pub const CELL_M: f32 = 4.572;
+/// How far along the road an agent may be from the grid's centre and still fall in the grid,
+/// metres, with a cell to spare for rounding: [`neighbour_grid`] never places an agent farther.
+pub const GRID_REACH_M: f32 = (GRID_COLUMNS as f32 / 2.0 + 1.0) * CELL_M;
 /// Steps looked ahead and back for a lane change (4 s).
 const LANE_CHANGE_STEPS: usize = 20;
 
@@ -352,10 +355,12 @@ fn grid_of(scenes: &Scenes, present: &[u32], i: usize, step: i64, me: &State) ->
 }
 
 /// The CS-LSTM neighbour grid around `me`: for each cell `[row][column]` the key of the agent
-/// nearest along the road among `others` that fall in it. Rows are the lane to the left, the
-/// own lane and the lane to the right; columns are 4.572 m long, centred on `me`. Used by the
-/// offline windows and by the online feature cache alike.
-pub fn neighbour_grid<'a, K: Copy>(
+/// nearest along the road among `others` that fall in it (of two as near, the smaller key, so
+/// the grid does not depend on the order of `others`). Rows are the lane to the left, the own
+/// lane and the lane to the right; columns are 4.572 m long, centred on `me`. Used by the
+/// offline windows and by the online feature cache alike (which passes only the agents near
+/// `me`: [`GRID_REACH_M`]).
+pub fn neighbour_grid<'a, K: Copy + Ord>(
     me: &State,
     others: impl Iterator<Item = (K, &'a State)>,
 ) -> [[Option<K>; GRID_COLUMNS]; GRID_ROWS] {
@@ -375,7 +380,8 @@ pub fn neighbour_grid<'a, K: Copy>(
         // Truncation is the floor for an offset in [0, 13).
         let column = offset as usize;
         let gap = (other.s - me.s).abs();
-        if gap < nearest[row][column] {
+        let (best, kept) = (nearest[row][column], grid[row][column]);
+        if gap < best || (gap == best && kept.is_some_and(|k| key < k)) {
             nearest[row][column] = gap;
             grid[row][column] = Some(key);
         }

@@ -26,7 +26,7 @@ use super::behaviour::{Centralities, StepGraph};
 use super::pairs::{PairMemory, PairSteps};
 use super::safety::check_finite;
 use super::{AgentSteps, FeatureError, OwnFeatures, PairSlot, SLOTS, STEPS_KEPT, WindowFeatures, assemble};
-use crate::data::windows::{GRID_COLUMNS, HISTORY, State, neighbour_grid};
+use crate::data::windows::{GRID_COLUMNS, GRID_REACH_M, HISTORY, State, neighbour_grid};
 
 /// The longest run of missed steps filled by interpolation (1.6 s at 5 Hz).
 pub const MAX_GAP_STEPS: i64 = 8;
@@ -121,6 +121,10 @@ pub struct OnlineFeatures {
     last_step: Option<i64>,
     /// The last scene, sorted by id: where the grids of the windows are looked up.
     current: Vec<(u32, State)>,
+    /// `current` along the road: each agent's lane, longitudinal position (m) and index in
+    /// `current`, sorted by lane and position, so that a window's grid looks only at the agents
+    /// near its target instead of the whole scene.
+    by_road: Vec<(i32, f32, usize)>,
     /// For each agent of `current`, in the same order: its ring (whose steps end at the last
     /// step) and the features that do not depend on the target, shared by every window that
     /// holds it.
@@ -155,6 +159,7 @@ impl OnlineFeatures {
         for buffer in [&mut cache.current, &mut cache.scene, &mut cache.before, &mut cache.filled] {
             buffer.reserve(agents);
         }
+        cache.by_road.reserve(agents);
         cache.own.reserve(agents);
         cache.centralities.reserve(agents);
         cache
@@ -216,6 +221,9 @@ impl OnlineFeatures {
         // The old scene's buffer takes the next one.
         std::mem::swap(&mut self.current, &mut now);
         self.scene = now;
+        self.by_road.clear();
+        self.by_road.extend(self.current.iter().enumerate().map(|(k, (_, s))| (s.lane, s.s, k)));
+        self.by_road.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.total_cmp(&b.1)));
         // Agents unseen for longer than the kept steps can no longer be in any window; their
         // rings are kept for the agents that come.
         self.leaving.clear();
@@ -309,8 +317,7 @@ impl OnlineFeatures {
         let target_steps = &target_ring.steps;
         let mut memory = lock(&target_ring.pairs);
         let mut kept: PairSteps = Default::default();
-        let others = self.current.iter().enumerate().filter(|&(k, _)| k != me).map(|(k, (_, s))| (k, s));
-        let grid = neighbour_grid(&self.current[me].1, others);
+        let grid = neighbour_grid(&self.current[me].1, self.near(me));
         let agents = std::iter::once(me).chain(grid.iter().flatten().flatten().copied());
         // The slots are written in place: a kept `out` holds its largest window already.
         out.resize_with(agents.clone().count(), Default::default);
@@ -325,6 +332,19 @@ impl OnlineFeatures {
             }
         }
         Ok(())
+    }
+
+    /// The agents of the last scene (index in `current`, state) in the lanes beside and of agent
+    /// `me`, within [`GRID_REACH_M`] along the road: every agent its grid can hold, and few more.
+    fn near(&self, me: usize) -> impl Iterator<Item = (usize, &State)> + '_ {
+        let centre = self.current[me].1;
+        let at = |lane: i32, s: f32| self.by_road.partition_point(|&(l, p, _)| (l, p) < (lane, s));
+        (centre.lane - 1..=centre.lane + 1)
+            .flat_map(move |lane| {
+                self.by_road[at(lane, centre.s - GRID_REACH_M)..at(lane, centre.s + GRID_REACH_M)].iter()
+            })
+            .filter(move |&&(_, _, k)| k != me)
+            .map(|&(_, _, k)| (k, &self.current[k].1))
     }
 
     /// The features of `slot`'s agent that do not depend on the target, as kept for the last
