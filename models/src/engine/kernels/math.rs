@@ -372,40 +372,50 @@ pub mod x86 {
 mod tests {
     use super::*;
 
-    /// The AVX-512 and AVX2 cells give the portable cell's numbers to 1e-6, each where the CPU
-    /// has it, on hidden sizes 16 and 32 and with and without an input part.
-    #[test]
-    fn the_x86_cells_match_the_portable_cell() {
+    /// An x86 cell: gates, input, cell state, output, hidden size.
+    type Cell = unsafe fn(&[f32], Option<&[f32]>, &mut [f32], &mut [f32], usize);
+
+    /// Runs every x86 cell this CPU has on `gates`, `input` and the cell state `c0`, and checks
+    /// that its cell states and outputs are finite and the portable cell's within its tolerance
+    /// (1e-6, and 2e-3 relaxed: the int8 engine's; relative above 1). Checks nothing, and says
+    /// so, where the CPU has neither AVX2 nor AVX-512.
+    fn check_x86_cells(gates: &[f32], input: Option<&[f32]>, c0: &[f32], h: usize) {
         use crate::engine::Isa;
         let isa = Isa::detect();
         if isa == Isa::Portable {
             eprintln!("skipped: neither AVX2 nor AVX-512 here");
             return;
         }
+        let (mut c, mut out) = (c0.to_vec(), vec![0f32; c0.len()]);
+        lstm_cell::<false>(gates, input, &mut c, &mut out, h);
+        let mut cells: Vec<(Cell, f32)> =
+            vec![(x86::lstm_cell_avx2::<false>, 1e-6), (x86::lstm_cell_avx2::<true>, 2e-3)];
+        if isa == Isa::Avx512Vnni {
+            cells.extend([(x86::lstm_cell::<false> as Cell, 1e-6), (x86::lstm_cell::<true>, 2e-3)]);
+        }
+        for (cell, tolerance) in cells {
+            let (mut c2, mut out2) = (c0.to_vec(), vec![0f32; c0.len()]);
+            // SAFETY: the cells listed are those whose features the CPU has (checked above).
+            unsafe { cell(gates, input, &mut c2, &mut out2, h) };
+            for (a, b) in c.iter().zip(c2).chain(out.iter().zip(out2)) {
+                assert!(
+                    b.is_finite() && (a - b).abs() <= tolerance * a.abs().max(1.0),
+                    "h {h}: {a} against {b} ({tolerance})"
+                );
+            }
+        }
+    }
+
+    /// The AVX-512 and AVX2 cells give the portable cell's numbers, each where the CPU has it,
+    /// on hidden sizes 16 and 32 and with and without an input part.
+    #[test]
+    fn the_x86_cells_match_the_portable_cell() {
         for (h, with_input) in [(16, true), (32, true), (32, false), (48, true)] {
             let rows = 3;
             let gates: Vec<f32> = (0..rows * 4 * h).map(|i| ((i * 37 % 101) as f32 - 50.0) / 6.0).collect();
             let input: Vec<f32> = (0..rows * 4 * h).map(|i| ((i * 53 % 97) as f32 - 48.0) / 9.0).collect();
-            let input = with_input.then_some(&input[..]);
             let c0: Vec<f32> = (0..rows * h).map(|i| ((i * 29 % 31) as f32 - 15.0) / 5.0).collect();
-            let (mut c, mut out) = (c0.clone(), vec![0f32; rows * h]);
-            lstm_cell::<false>(&gates, input, &mut c, &mut out, h);
-            // Each x86 cell this CPU runs, with its tolerance: 1e-6, and 2e-3 relaxed (the int8
-            // engine's).
-            type Cell = unsafe fn(&[f32], Option<&[f32]>, &mut [f32], &mut [f32], usize);
-            let mut cells: Vec<(Cell, f32)> =
-                vec![(x86::lstm_cell_avx2::<false>, 1e-6), (x86::lstm_cell_avx2::<true>, 2e-3)];
-            if isa == Isa::Avx512Vnni {
-                cells.extend([(x86::lstm_cell::<false> as Cell, 1e-6), (x86::lstm_cell::<true>, 2e-3)]);
-            }
-            for (cell, tolerance) in cells {
-                let (mut c2, mut out2) = (c0.clone(), vec![0f32; rows * h]);
-                // SAFETY: the cells listed are those whose features the CPU has (checked above).
-                unsafe { cell(&gates, input, &mut c2, &mut out2, h) };
-                for (a, b) in c.iter().zip(c2).chain(out.iter().zip(out2)) {
-                    assert!((a - b).abs() <= tolerance * a.abs().max(1.0), "h {h}: {a} against {b} ({tolerance})");
-                }
-            }
+            check_x86_cells(&gates, with_input.then_some(&input[..]), &c0, h);
         }
     }
 
@@ -414,32 +424,12 @@ mod tests {
     /// (the exact cells) or not (the relaxed ones, whose `scalef` saturates).
     #[test]
     fn the_x86_cells_reach_their_limits_far_out() {
-        use crate::engine::Isa;
-        let isa = Isa::detect();
-        if isa == Isa::Portable {
-            eprintln!("skipped: neither AVX2 nor AVX-512 here");
-            return;
-        }
         let (h, rows) = (16, 2);
         let far = [1e30f32, -1e30, 200.0, -200.0, 1e4, -1e4, 90.0, -90.0];
         let gates: Vec<f32> =
             (0..rows * 4 * h).map(|i| far[i % far.len()] * if i / 8 % 2 == 0 { 1.0 } else { -1.0 }).collect();
         let c0: Vec<f32> = (0..rows * h).map(|i| (i as f32 - 16.0) / 4.0).collect();
-        let (mut c, mut out) = (c0.clone(), vec![0f32; rows * h]);
-        lstm_cell::<false>(&gates, None, &mut c, &mut out, h);
-        type Cell = unsafe fn(&[f32], Option<&[f32]>, &mut [f32], &mut [f32], usize);
-        let mut cells: Vec<Cell> = vec![x86::lstm_cell_avx2::<false>, x86::lstm_cell_avx2::<true>];
-        if isa == Isa::Avx512Vnni {
-            cells.extend([x86::lstm_cell::<false> as Cell, x86::lstm_cell::<true>]);
-        }
-        for cell in cells {
-            let (mut c2, mut out2) = (c0.clone(), vec![0f32; rows * h]);
-            // SAFETY: the cells listed are those whose features the CPU has (checked above).
-            unsafe { cell(&gates, None, &mut c2, &mut out2, h) };
-            for (a, b) in c.iter().zip(c2).chain(out.iter().zip(out2)) {
-                assert!(b.is_finite() && (a - b).abs() <= 2e-3 * a.abs().max(1.0), "{a} against {b}");
-            }
-        }
+        check_x86_cells(&gates, None, &c0, h);
     }
 
     #[test]
