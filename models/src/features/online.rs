@@ -339,7 +339,7 @@ impl OnlineFeatures {
     fn near(&self, me: usize) -> impl Iterator<Item = (usize, &State)> + '_ {
         let centre = self.current[me].1;
         let at = |lane: i32, s: f32| self.by_road.partition_point(|&(l, p, _)| (l, p) < (lane, s));
-        (centre.lane - 1..=centre.lane + 1)
+        (centre.lane.saturating_sub(1)..=centre.lane.saturating_add(1))
             .flat_map(move |lane| {
                 self.by_road[at(lane, centre.s - GRID_REACH_M)..at(lane, centre.s + GRID_REACH_M)].iter()
             })
