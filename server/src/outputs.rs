@@ -63,14 +63,44 @@ impl PendingSet {
 struct ZenohOutput {
     key: std::sync::Arc<str>,
     queue: Option<std::sync::mpsc::SyncSender<PendingSet>>,
-    free: std::sync::mpsc::Receiver<PendingSet>,
-    /// Returns a set the queue refused to the pool.
-    give_back: std::sync::mpsc::SyncSender<PendingSet>,
+    /// The copies to fill, shared with the zenoh thread, which returns each after its put.
+    free: Pool,
     worker: Option<std::thread::JoinHandle<()>>,
 }
 
 /// Copies of sets: one per queue slot, one being put, one being filled.
 const ZENOH_BUFFERS: usize = ZENOH_QUEUE + 2;
+
+/// The copies of sets the frame loop fills and the zenoh thread puts, at most
+/// [`ZENOH_BUFFERS`]: last in, first out, so that the frame loop fills the copy put last, whose
+/// memory is the likeliest to be in the caches still. (Taken in turn, each copy sat unused for
+/// five frames, and copying 64 targets into it took about 45 us, as fast as memory answers.)
+#[derive(Clone)]
+struct Pool(std::sync::Arc<std::sync::Mutex<Vec<PendingSet>>>);
+
+impl Pool {
+    /// A full pool.
+    fn new() -> Self {
+        Pool(std::sync::Arc::new(std::sync::Mutex::new((0..ZENOH_BUFFERS).map(|_| PendingSet::with_room()).collect())))
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Vec<PendingSet>> {
+        self.0.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// The copy put last, or a new one while the zenoh thread holds them all.
+    fn take(&self) -> PendingSet {
+        self.lock().pop().unwrap_or_else(PendingSet::with_room)
+    }
+
+    /// Returns a copy; a full pool drops it.
+    fn give_back(&self, set: PendingSet) {
+        let mut free = self.lock();
+        if free.len() < ZENOH_BUFFERS {
+            free.push(set);
+        }
+    }
+}
 
 /// The optional ROS 2 output: each set again as a `cogtraj_msgs/msg/PredictionSet` in CDR, on
 /// the key and with the attachment and liveliness tokens `rmw_zenoh` uses
@@ -135,11 +165,8 @@ impl ZenohOutput {
         mut ros2: Option<Ros2Output>,
     ) -> Result<Self, ServerError> {
         let (queue, sets) = std::sync::mpsc::sync_channel::<PendingSet>(ZENOH_QUEUE);
-        let (give_back, free) = std::sync::mpsc::sync_channel::<PendingSet>(ZENOH_BUFFERS);
-        for _ in 0..ZENOH_BUFFERS {
-            let _ = give_back.try_send(PendingSet::with_room());
-        }
-        let worker_give_back = give_back.clone();
+        let free = Pool::new();
+        let worker_free = free.clone();
         let worker_key = key.clone();
         let worker = std::thread::Builder::new()
             .name("zenoh-publish".into())
@@ -155,18 +182,17 @@ impl ZenohOutput {
                     if let Some(ros2) = ros2.as_mut() {
                         ros2.put(&bytes);
                     }
-                    // A full pool (or a stopped frame loop) just drops the copy.
-                    let _ = worker_give_back.try_send(set);
+                    worker_free.give_back(set);
                 }
             })
             .map_err(|e| ServerError::Wait(format!("cannot start the zenoh publishing thread: {e}")))?;
-        Ok(Self { key: key.into(), queue: Some(queue), free, give_back, worker: Some(worker) })
+        Ok(Self { key: key.into(), queue: Some(queue), free, worker: Some(worker) })
     }
 
     /// A copy of the set for the zenoh thread, in a returned buffer or a new one while the pool
     /// fills.
     fn copy(&self, header: &PredictionHeader, targets: &[TargetPrediction]) -> PendingSet {
-        let mut set = self.free.try_recv().unwrap_or_else(|_| PendingSet::with_room());
+        let mut set = self.free.take();
         set.header = *header;
         set.targets.clear();
         set.targets.extend_from_slice(targets);
@@ -278,7 +304,7 @@ impl Outputs {
             Some(z) => match z.queue.as_ref().map(|q| q.try_send(set)) {
                 Some(Ok(())) => Ok(()),
                 Some(Err(std::sync::mpsc::TrySendError::Full(set))) => {
-                    let _ = z.give_back.try_send(set);
+                    z.free.give_back(set);
                     Err(PublishError::ZenohBehind { key: z.key.clone() })
                 }
                 _ => Err(PublishError::ZenohStopped { key: z.key.clone() }),
@@ -304,4 +330,24 @@ impl PredictionLoan {
 /// [`ServerError::Client`] when the session cannot be opened (a listen endpoint taken, say).
 pub fn open_session(endpoints: &ZenohEndpoints) -> Result<zenoh::Session, ServerError> {
     Ok(endpoints.open()?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The pool hands out the copy returned last (the one likeliest to be in the caches), and
+    /// keeps at most `ZENOH_BUFFERS` copies.
+    #[test]
+    fn the_pool_hands_out_the_copy_put_last() {
+        let pool = Pool::new();
+        let mut set = pool.take();
+        set.header.sequence = 7;
+        pool.give_back(set);
+        assert_eq!(pool.take().header.sequence, 7);
+        for _ in 0..2 * ZENOH_BUFFERS {
+            pool.give_back(PendingSet::with_room());
+        }
+        assert_eq!(pool.lock().len(), ZENOH_BUFFERS);
+    }
 }
