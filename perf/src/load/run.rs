@@ -467,6 +467,7 @@ fn send(config: &LoadConfig, recordings: &Recordings, namespace: &str, progress:
             // The frame is made ready before it is due, as a perception process publishes a
             // frame it has finished; then it leaves at its due time.
             traffic[j as usize].frame(k as f64 * dt, dt, &mut agents);
+            let late = || Instant::now().saturating_duration_since(due);
             let sent = (|| -> anyhow::Result<Duration> {
                 let mut frame = publisher.loan()?;
                 frame.stream_id = j as u32;
@@ -482,18 +483,14 @@ fn send(config: &LoadConfig, recordings: &Recordings, namespace: &str, progress:
                     frame.select_targets(&ids)?;
                 }
                 wait_until(due, spin);
-                let late = Instant::now().saturating_duration_since(due);
+                let lateness = late();
                 frame.send()?;
-                Ok(late)
+                Ok(lateness)
             })();
             if k >= warmup {
-                match sent {
-                    Ok(late) => lateness_ns.push(late.as_nanos() as u64),
-                    Err(_) => {
-                        lateness_ns.push(Instant::now().saturating_duration_since(due).as_nanos() as u64);
-                        failures += 1;
-                    }
-                }
+                // A frame that could not be sent is as late as its failure.
+                lateness_ns.push(sent.as_ref().map_or_else(|_| late(), |l| *l).as_nanos() as u64);
+                failures += u64::from(sent.is_err());
             }
         }
         if k % 16 == 0 {
