@@ -30,6 +30,7 @@ use std::collections::HashMap;
 use std::collections::hash_map::Entry;
 
 use super::kernels::Isa;
+use super::kernels::math::StepInput;
 use super::linear::{Linear, Work, grow};
 use crate::data::windows::HISTORY;
 
@@ -192,6 +193,25 @@ impl Rings<'_> {
         let position = (self.base[slot] as usize + self.offset + t) % HISTORY;
         let at = (slot * HISTORY + position) * self.n;
         &self.outputs[at..at + self.n]
+    }
+
+    /// The rows at step `t`, as an LSTM cell's input.
+    pub(crate) fn step(&self, t: usize) -> RingStep<'_> {
+        RingStep { rings: self, t }
+    }
+}
+
+/// The projections of a [`Rings`]' rows at one step: what an LSTM cell adds to each row's gates.
+pub(crate) struct RingStep<'a> {
+    rings: &'a Rings<'a>,
+    t: usize,
+}
+
+impl StepInput for RingStep<'_> {
+    #[inline(always)]
+    fn row(&self, r: usize, width: usize) -> Option<&[f32]> {
+        debug_assert_eq!(width, self.rings.n, "a ring row is one projection");
+        Some(self.rings.at(r, self.t))
     }
 }
 

@@ -4,6 +4,7 @@
 
 use super::Precision;
 use super::cache::{Rings, StepCache};
+use super::kernels::math::StepInput;
 use super::kernels::{Isa, dispatch, math};
 use super::linear::{Linear, Work, grow};
 use super::tensors::{EngineError, Tensors};
@@ -45,9 +46,18 @@ pub enum Projected<'a> {
     Rings(Rings<'a>),
 }
 
-/// The element-wise LSTM step, on the chosen instruction set; in an int8 engine (`p`) the x86
-/// cells run relaxed (see `math::x86`), their error far below that of the int8 activations.
-fn cell(isa: Isa, p: Precision, recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
+/// The element-wise LSTM step, on the chosen instruction set, adding each row's `input` as it
+/// reads it; in an int8 engine (`p`) the x86 cells run relaxed (see `math::x86`), their error
+/// far below that of the int8 activations.
+fn cell(
+    isa: Isa,
+    p: Precision,
+    recurrent: &[f32],
+    input: &(impl StepInput + ?Sized),
+    c: &mut [f32],
+    out: &mut [f32],
+    h: usize,
+) {
     #[cfg(target_arch = "x86_64")]
     if isa == Isa::Avx512Vnni && h.is_multiple_of(16) {
         // SAFETY: `Isa::detect` chose this only where the CPU has AVX-512.
@@ -68,9 +78,19 @@ fn cell(isa: Isa, p: Precision, recurrent: &[f32], input: Option<&[f32]>, c: &mu
             }
         };
     }
-    dispatch!(isa, (recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
+    let input: &dyn StepInput = &Dyn(input);
+    dispatch!(isa, (recurrent: &[f32], input: &dyn StepInput, c: &mut [f32], out: &mut [f32], h: usize) {
         math::lstm_cell::<FMA>(recurrent, input, c, out, h)
     })
+}
+
+/// A [`StepInput`] seen through `dyn`, for the portable cells of `dispatch!`.
+struct Dyn<'a, I: ?Sized>(&'a I);
+
+impl<I: StepInput + ?Sized> StepInput for Dyn<'_, I> {
+    fn row(&self, r: usize, width: usize) -> Option<&[f32]> {
+        self.0.row(r, width)
+    }
 }
 
 impl Lstm {
@@ -216,7 +236,7 @@ impl Recurrence {
                         gates
                     }
                 };
-                cell(isa, precision, x, None, c, &mut hidden[slot * size..(slot + 1) * size], h);
+                cell(isa, precision, x, &None, c, &mut hidden[slot * size..(slot + 1) * size], h);
             } else {
                 let (before, after) = hidden.split_at_mut(slot.max(last) * size);
                 let (previous, current) = if slot > last {
@@ -225,18 +245,16 @@ impl Recurrence {
                     (&after[..size], &mut before[slot * size..(slot + 1) * size])
                 };
                 self.recurrent.forward(isa, previous, gates, q);
-                let x = match &projected {
-                    Projected::PerStep(x) => Some(&x[t * n * 4 * h..(t + 1) * n * 4 * h]),
-                    Projected::Constant(x) => Some(&x[..n * 4 * h]),
-                    Projected::Rings(rings) => {
-                        // The sum the cell forms from a contiguous input, formed here instead.
-                        for (row, g) in gates.chunks_exact_mut(4 * h).enumerate() {
-                            g.iter_mut().zip(rings.at(row, t)).for_each(|(g, x)| *g += x);
-                        }
-                        None
+                let current = &mut *current;
+                match &projected {
+                    Projected::PerStep(x) => {
+                        let x = Some(&x[t * n * 4 * h..(t + 1) * n * 4 * h]);
+                        cell(isa, precision, gates, &x, c, current, h);
                     }
-                };
-                cell(isa, precision, gates, x, c, current, h);
+                    Projected::Constant(x) => cell(isa, precision, gates, &Some(&x[..n * 4 * h]), c, current, h),
+                    // Each row's input read from its ring by the cell.
+                    Projected::Rings(rings) => cell(isa, precision, gates, &rings.step(t), c, current, h),
+                }
             }
             last = slot;
         }

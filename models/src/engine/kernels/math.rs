@@ -73,19 +73,41 @@ pub fn sum_lanes(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) -> f32 {
     (four[0] + four[2]) + (four[1] + four[3])
 }
 
+/// Each row's input part of an LSTM step's gates, `[4h]` per row, which the cell adds to the
+/// recurrent part as it reads it: no input, `[rows, 4h]` in one slice (`Option<&[f32]>`), or
+/// rows found elsewhere (the projection rings of a step cache). Reading each row where it is
+/// saves a pass that would first add the rows into the gates.
+pub trait StepInput {
+    /// Row `r`'s `width` inputs; `None` when there is nothing to add.
+    fn row(&self, r: usize, width: usize) -> Option<&[f32]>;
+}
+
+impl StepInput for Option<&[f32]> {
+    #[inline(always)]
+    fn row(&self, r: usize, width: usize) -> Option<&[f32]> {
+        self.map(|x| &x[r * width..(r + 1) * width])
+    }
+}
+
 /// One LSTM step for `rows` sequences of hidden size `h`: the gates (i, f, g, o) are
-/// `recurrent [rows, 4h]` plus `input [rows, 4h]` (none at the first step, whose recurrent part
+/// `recurrent [rows, 4h]` plus each row's `input` (none at the first step, whose recurrent part
 /// is zero: pass the input as `recurrent`); `c [rows, h]` is updated in place and the new
 /// hidden state goes to `out [rows, h]`.
 /// `c_t = sigmoid(f) c_{t-1} + sigmoid(i) tanh(g)`, `h_t = sigmoid(o) tanh(c_t)`.
 #[inline(always)]
-pub fn lstm_cell<const FMA: bool>(recurrent: &[f32], input: Option<&[f32]>, c: &mut [f32], out: &mut [f32], h: usize) {
+pub fn lstm_cell<const FMA: bool>(
+    recurrent: &[f32],
+    input: &(impl StepInput + ?Sized),
+    c: &mut [f32],
+    out: &mut [f32],
+    h: usize,
+) {
     for (r, (c, o)) in c.chunks_exact_mut(h).zip(out.chunks_exact_mut(h)).enumerate() {
         let [i, f, g, og] = gates(&recurrent[r * 4 * h..(r + 1) * 4 * h], h);
         let (c, o) = (&mut c[..h], &mut o[..h]);
-        match input {
+        match input.row(r, 4 * h) {
             Some(x) => {
-                let [xi, xf, xg, xo] = gates(&x[r * 4 * h..(r + 1) * 4 * h], h);
+                let [xi, xf, xg, xo] = gates(x, h);
                 for j in 0..h {
                     (c[j], o[j]) = cell_unit::<FMA>([i[j] + xi[j], f[j] + xf[j], g[j] + xg[j], og[j] + xo[j]], c[j]);
                 }
@@ -185,33 +207,32 @@ pub mod x86 {
     #[target_feature(enable = "avx512f")]
     pub fn lstm_cell<const RELAXED: bool>(
         recurrent: &[f32],
-        input: Option<&[f32]>,
+        input: &(impl super::StepInput + ?Sized),
         c: &mut [f32],
         out: &mut [f32],
         h: usize,
     ) {
-        assert!(
-            h.is_multiple_of(16)
-                && recurrent.len() >= c.len() * 4
-                && input.is_none_or(|x| x.len() >= c.len() * 4)
-                && out.len() >= c.len(),
-            "cell shapes"
-        );
-        // Every row's units, 16 at a time, by pointer within the lengths checked above. As a
-        // function of its own per 16 units, with bounds checks, this was not inlined; one loop
-        // without the calls and checks is a few per cent faster.
-        let (recurrent, input) = (recurrent.as_ptr(), input.map(<[f32]>::as_ptr));
+        assert!(h.is_multiple_of(16) && recurrent.len() >= c.len() * 4 && out.len() >= c.len(), "cell shapes");
+        // Every row's units, 16 at a time, by pointer within the lengths checked above (a row's
+        // input within the `4h` of its slice). As a function of its own per 16 units, with
+        // bounds checks, this was not inlined; one loop without the calls and checks is a few
+        // per cent faster.
+        let recurrent = recurrent.as_ptr();
         for r in 0..c.len() / h {
+            let x = input.row(r, 4 * h).map(|x| {
+                assert!(x.len() >= 4 * h, "cell input shapes");
+                x.as_ptr()
+            });
             for j in (0..h).step_by(16) {
                 // SAFETY: row `r`'s gate `k` of units `j .. j + 16` starts at `4 h r + k h + j`,
-                // within the `4 c.len()` values of `recurrent` and `input`; its cell values and
-                // outputs at `h r + j`, within the `c.len()` of `c` and `out`.
+                // within the `4 c.len()` values of `recurrent`, and at `k h + j` of the row's
+                // input; its cell values and outputs at `h r + j`, within the `c.len()` of `c`
+                // and `out`.
                 unsafe {
                     let gate = |k: usize| {
-                        let at = r * 4 * h + k * h + j;
-                        let g = _mm512_loadu_ps(recurrent.add(at));
-                        match input {
-                            Some(x) => _mm512_add_ps(g, _mm512_loadu_ps(x.add(at))),
+                        let g = _mm512_loadu_ps(recurrent.add(r * 4 * h + k * h + j));
+                        match x {
+                            Some(x) => _mm512_add_ps(g, _mm512_loadu_ps(x.add(k * h + j))),
                             None => g,
                         }
                     };
@@ -329,7 +350,7 @@ pub mod x86 {
     #[target_feature(enable = "avx2,fma")]
     pub fn lstm_cell_avx2<const RELAXED: bool>(
         recurrent: &[f32],
-        input: Option<&[f32]>,
+        input: &(impl super::StepInput + ?Sized),
         c: &mut [f32],
         out: &mut [f32],
         h: usize,
@@ -337,12 +358,12 @@ pub mod x86 {
         assert!(h.is_multiple_of(8) && recurrent.len() >= c.len() * 4 && out.len() >= c.len(), "cell shapes");
         let (load, store) = (load8, store8);
         for r in 0..c.len() / h {
+            let x = input.row(r, 4 * h);
             for j in (0..h).step_by(8) {
                 let gate = |k: usize| {
-                    let at = r * 4 * h + k * h + j;
-                    let g = load(recurrent, at);
-                    match input {
-                        Some(x) => _mm256_add_ps(g, load(x, at)),
+                    let g = load(recurrent, r * 4 * h + k * h + j);
+                    match x {
+                        Some(x) => _mm256_add_ps(g, load(x, k * h + j)),
                         None => g,
                     }
                 };
@@ -372,35 +393,54 @@ pub mod x86 {
 mod tests {
     use super::*;
 
-    /// An x86 cell: gates, input, cell state, output, hidden size.
-    type Cell = unsafe fn(&[f32], Option<&[f32]>, &mut [f32], &mut [f32], usize);
+    /// The x86 cells and the tolerance each keeps against the portable cell: AVX2 and AVX-512,
+    /// exact and relaxed (the int8 engine's).
+    const X86_CELLS: [(&str, f32); 4] =
+        [("avx2", 1e-6), ("avx2, relaxed", 2e-3), ("avx512", 1e-6), ("avx512, relaxed", 2e-3)];
+
+    /// Runs x86 cell `k` of [`X86_CELLS`] when the CPU has it; returns whether it ran.
+    fn run_x86_cell(
+        k: usize,
+        gates: &[f32],
+        input: &(impl StepInput + ?Sized),
+        c: &mut [f32],
+        out: &mut [f32],
+        h: usize,
+    ) -> bool {
+        use crate::engine::Isa;
+        let isa = Isa::detect();
+        if isa == Isa::Portable || (k >= 2 && isa != Isa::Avx512Vnni) {
+            return false;
+        }
+        // SAFETY: each cell runs only where the CPU has its features (checked above).
+        unsafe {
+            match k {
+                0 => x86::lstm_cell_avx2::<false>(gates, input, c, out, h),
+                1 => x86::lstm_cell_avx2::<true>(gates, input, c, out, h),
+                2 => x86::lstm_cell::<false>(gates, input, c, out, h),
+                _ => x86::lstm_cell::<true>(gates, input, c, out, h),
+            }
+        }
+        true
+    }
 
     /// Runs every x86 cell this CPU has on `gates`, `input` and the cell state `c0`, and checks
     /// that its cell states and outputs are finite and the portable cell's within its tolerance
     /// (1e-6, and 2e-3 relaxed: the int8 engine's; relative above 1). Checks nothing, and says
     /// so, where the CPU has neither AVX2 nor AVX-512.
     fn check_x86_cells(gates: &[f32], input: Option<&[f32]>, c0: &[f32], h: usize) {
-        use crate::engine::Isa;
-        let isa = Isa::detect();
-        if isa == Isa::Portable {
-            eprintln!("skipped: neither AVX2 nor AVX-512 here");
-            return;
-        }
         let (mut c, mut out) = (c0.to_vec(), vec![0f32; c0.len()]);
-        lstm_cell::<false>(gates, input, &mut c, &mut out, h);
-        let mut cells: Vec<(Cell, f32)> =
-            vec![(x86::lstm_cell_avx2::<false>, 1e-6), (x86::lstm_cell_avx2::<true>, 2e-3)];
-        if isa == Isa::Avx512Vnni {
-            cells.extend([(x86::lstm_cell::<false> as Cell, 1e-6), (x86::lstm_cell::<true>, 2e-3)]);
-        }
-        for (cell, tolerance) in cells {
+        lstm_cell::<false>(gates, &input, &mut c, &mut out, h);
+        for (k, (name, tolerance)) in X86_CELLS.into_iter().enumerate() {
             let (mut c2, mut out2) = (c0.to_vec(), vec![0f32; c0.len()]);
-            // SAFETY: the cells listed are those whose features the CPU has (checked above).
-            unsafe { cell(gates, input, &mut c2, &mut out2, h) };
+            if !run_x86_cell(k, gates, &input, &mut c2, &mut out2, h) {
+                eprintln!("skipped {name}: not on this CPU");
+                continue;
+            }
             for (a, b) in c.iter().zip(c2).chain(out.iter().zip(out2)) {
                 assert!(
                     b.is_finite() && (a - b).abs() <= tolerance * a.abs().max(1.0),
-                    "h {h}: {a} against {b} ({tolerance})"
+                    "{name}, h {h}: {a} against {b} ({tolerance})"
                 );
             }
         }
@@ -430,6 +470,45 @@ mod tests {
             (0..rows * 4 * h).map(|i| far[i % far.len()] * if i / 8 % 2 == 0 { 1.0 } else { -1.0 }).collect();
         let c0: Vec<f32> = (0..rows * h).map(|i| (i as f32 - 16.0) / 4.0).collect();
         check_x86_cells(&gates, None, &c0, h);
+    }
+
+    /// Rows of `4h` inputs kept in reverse order, as a step cache's rings keep rows apart.
+    struct Reversed<'a>(&'a [f32], usize);
+
+    impl StepInput for Reversed<'_> {
+        fn row(&self, r: usize, width: usize) -> Option<&[f32]> {
+            let at = (self.1 - 1 - r) * width;
+            Some(&self.0[at..at + width])
+        }
+    }
+
+    /// Every cell (portable, and each x86 one the CPU has) gives bit for bit the same numbers
+    /// whether each row's input is found where it lies (a cache's rings) or in one slice.
+    #[test]
+    fn a_cell_reads_rows_where_they_lie_as_it_reads_one_slice() {
+        let (rows, h) = (5, 32);
+        let gates: Vec<f32> = (0..rows * 4 * h).map(|i| ((i * 37 % 101) as f32 - 50.0) / 6.0).collect();
+        let input: Vec<f32> = (0..rows * 4 * h).map(|i| ((i * 53 % 97) as f32 - 48.0) / 9.0).collect();
+        let reversed: Vec<f32> = input.chunks_exact(4 * h).rev().flatten().copied().collect();
+        let c0: Vec<f32> = (0..rows * h).map(|i| ((i * 29 % 31) as f32 - 15.0) / 5.0).collect();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let run = |k: Option<usize>, input: &dyn StepInput| {
+            let (mut c, mut out) = (c0.clone(), vec![0f32; c0.len()]);
+            let ran = match k {
+                None => {
+                    lstm_cell::<true>(&gates, input, &mut c, &mut out, h);
+                    true
+                }
+                Some(k) => run_x86_cell(k, &gates, input, &mut c, &mut out, h),
+            };
+            ran.then(|| (bits(&c), bits(&out)))
+        };
+        for k in std::iter::once(None).chain((0..X86_CELLS.len()).map(Some)) {
+            let one_slice = run(k, &Some(&input[..]));
+            let apart = run(k, &Reversed(&reversed, rows));
+            assert_eq!(one_slice, apart, "cell {k:?}");
+            assert!(k.is_some() || one_slice.is_some(), "the portable cell always runs");
+        }
     }
 
     #[test]
