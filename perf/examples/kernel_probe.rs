@@ -54,22 +54,22 @@ fn main() {
         use cogtraj_models::engine::kernels::math::x86::lstm_cell_avx2;
         let cell = fastest(3000, || {
             // SAFETY: `Isa::detect` chose AVX2 or better only where the CPU has AVX2 and FMA.
-            unsafe { lstm_cell_avx2::<false>(&gates, Some(&input), &mut c, &mut hidden, h) }
+            unsafe { lstm_cell_avx2::<false>(&gates, &Some(&input[..]), &mut c, &mut hidden, h) }
         });
         let relaxed = fastest(3000, || {
             // SAFETY: as above.
-            unsafe { lstm_cell_avx2::<true>(&gates, Some(&input), &mut c, &mut hidden, h) }
+            unsafe { lstm_cell_avx2::<true>(&gates, &Some(&input[..]), &mut c, &mut hidden, h) }
         });
         println!("LSTM cell (AVX2), {sequences} x {h}: {cell:.2} us, relaxed (int8) {relaxed:.2} us");
         if isa == Isa::Avx512Vnni {
             use cogtraj_models::engine::kernels::math::x86::lstm_cell;
             let cell = fastest(3000, || {
                 // SAFETY: `Isa::detect` chose AVX-512 only where the CPU has it.
-                unsafe { lstm_cell::<false>(&gates, Some(&input), &mut c, &mut hidden, h) }
+                unsafe { lstm_cell::<false>(&gates, &Some(&input[..]), &mut c, &mut hidden, h) }
             });
             let relaxed = fastest(3000, || {
                 // SAFETY: as above.
-                unsafe { lstm_cell::<true>(&gates, Some(&input), &mut c, &mut hidden, h) }
+                unsafe { lstm_cell::<true>(&gates, &Some(&input[..]), &mut c, &mut hidden, h) }
             });
             println!("LSTM cell (AVX-512), {sequences} x {h}: {cell:.2} us, relaxed (int8) {relaxed:.2} us");
         }
