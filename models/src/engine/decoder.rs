@@ -22,6 +22,9 @@ use crate::net::decoder::{LATERAL, LONGITUDINAL, MODES};
 const STEP_OUTPUTS: usize = 5;
 /// Maneuver one-hot width.
 const MANEUVERS: usize = LATERAL + LONGITUDINAL;
+/// Rows (target, mode and step) the decoder's head takes at least at a time: whole steps of
+/// every target's modes, about 64 KB of hidden states.
+const HEAD_ROWS: usize = 512;
 
 /// The decoder.
 #[derive(Debug, Clone)]
@@ -194,14 +197,20 @@ impl Decoder {
         grow(&mut s.hidden, steps * n * h);
         let hidden = &mut s.hidden[..steps * n * h];
         self.recurrence.run(isa, Projected::Constant(input), n, steps, Some(&mut *hidden), &mut s.lstm, q);
-        self.norm.forward(isa, hidden);
-        grow(&mut s.mlp, steps * n * h);
+        // The head, a few steps' rows at a time (every kernel is row by row: the same numbers),
+        // so that each chunk's hidden states, MLP activations and outputs stay in the core's
+        // caches: all 25 steps at once are 1.8 MB at 64 targets, past a core's L2.
+        let chunk = n * HEAD_ROWS.div_ceil(n).min(steps);
+        grow(&mut s.mlp, chunk * h);
         grow(&mut s.r, steps * n * STEP_OUTPUTS);
-        let mlp = &mut s.mlp[..steps * n * h];
-        self.mlp_in.forward(isa, hidden, mlp, q);
-        relu(mlp);
         let r = &mut s.r[..steps * n * STEP_OUTPUTS];
-        self.mlp_out.forward(isa, mlp, r, q);
+        for (hidden, r) in hidden.chunks_mut(chunk * h).zip(r.chunks_mut(chunk * STEP_OUTPUTS)) {
+            let mlp = &mut s.mlp[..hidden.len()];
+            self.norm.forward(isa, hidden);
+            self.mlp_in.forward(isa, hidden, mlp, q);
+            relu(mlp);
+            self.mlp_out.forward(isa, mlp, r, q);
+        }
         finish_steps(isa, r);
 
         grow(&mut s.logits, b * MANEUVERS);
