@@ -195,9 +195,9 @@ impl Rings<'_> {
         &self.outputs[at..at + self.n]
     }
 
-    /// The rows at step `t`, as an LSTM cell's input.
-    pub(crate) fn step(&self, t: usize) -> RingStep<'_> {
-        RingStep { rings: self, t }
+    /// The rows from `first` on at step `t`, as an LSTM cell's input (its row 0 is row `first`).
+    pub(crate) fn step(&self, t: usize, first: usize) -> RingStep<'_> {
+        RingStep { rings: self, t, first }
     }
 }
 
@@ -205,13 +205,15 @@ impl Rings<'_> {
 pub(crate) struct RingStep<'a> {
     rings: &'a Rings<'a>,
     t: usize,
+    /// The rings' row that is the input's row 0.
+    first: usize,
 }
 
 impl StepInput for RingStep<'_> {
     #[inline(always)]
     fn row(&self, r: usize, width: usize) -> Option<&[f32]> {
         debug_assert_eq!(width, self.rings.n, "a ring row is one projection");
-        Some(self.rings.at(r, self.t))
+        Some(self.rings.at(self.first + r, self.t))
     }
 }
 

@@ -93,6 +93,11 @@ impl<I: StepInput + ?Sized> StepInput for Dyn<'_, I> {
     }
 }
 
+/// Rows whose recurrent product and cell a step runs together (see [`Recurrence::steps`]): their
+/// gates, 32 KB at the shipped hidden size of 32, stay in the core's L1 between the two; the
+/// x86 quantisation takes rows in batches of as many.
+const BLOCK_ROWS: usize = 64;
+
 impl Lstm {
     /// Reads `<name>.input` and `<name>.recurrent` for `d_input` inputs and `d_hidden` units.
     ///
@@ -244,16 +249,26 @@ impl Recurrence {
                 } else {
                     (&after[..size], &mut before[slot * size..(slot + 1) * size])
                 };
-                self.recurrent.forward(isa, previous, gates, q);
-                let current = &mut *current;
-                match &projected {
-                    Projected::PerStep(x) => {
-                        let x = Some(&x[t * n * 4 * h..(t + 1) * n * 4 * h]);
-                        cell(isa, precision, gates, &x, c, current, h);
+                // A block of rows at a time, its product then its cell, so that the block's gates
+                // stay in the core's L1 (every row's at once are 295 KB at the decoder's 576 rows).
+                for first in (0..n).step_by(BLOCK_ROWS) {
+                    let rows = first..(first + BLOCK_ROWS).min(n);
+                    let gates = &mut gates[..rows.len() * 4 * h];
+                    self.recurrent.forward(isa, &previous[rows.start * h..rows.end * h], gates, q);
+                    let (c, current) =
+                        (&mut c[rows.start * h..rows.end * h], &mut current[rows.start * h..rows.end * h]);
+                    let inputs = (rows.start * 4 * h, rows.end * 4 * h);
+                    match &projected {
+                        Projected::PerStep(x) => {
+                            let x = &x[t * n * 4 * h..(t + 1) * n * 4 * h];
+                            cell(isa, precision, gates, &Some(&x[inputs.0..inputs.1]), c, current, h);
+                        }
+                        Projected::Constant(x) => {
+                            cell(isa, precision, gates, &Some(&x[inputs.0..inputs.1]), c, current, h);
+                        }
+                        // Each row's input read from its ring by the cell.
+                        Projected::Rings(rings) => cell(isa, precision, gates, &rings.step(t, first), c, current, h),
                     }
-                    Projected::Constant(x) => cell(isa, precision, gates, &Some(&x[..n * 4 * h]), c, current, h),
-                    // Each row's input read from its ring by the cell.
-                    Projected::Rings(rings) => cell(isa, precision, gates, &rings.step(t), c, current, h),
                 }
             }
             last = slot;
