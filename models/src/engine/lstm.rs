@@ -49,15 +49,7 @@ pub enum Projected<'a> {
 /// The element-wise LSTM step, on the chosen instruction set, adding each row's `input` as it
 /// reads it; in an int8 engine (`p`) the x86 cells run relaxed (see `math::x86`), their error
 /// far below that of the int8 activations.
-fn cell(
-    isa: Isa,
-    p: Precision,
-    recurrent: &[f32],
-    input: &(impl StepInput + ?Sized),
-    c: &mut [f32],
-    out: &mut [f32],
-    h: usize,
-) {
+fn cell(isa: Isa, p: Precision, recurrent: &[f32], input: &impl StepInput, c: &mut [f32], out: &mut [f32], h: usize) {
     #[cfg(target_arch = "x86_64")]
     if isa == Isa::Avx512Vnni && h.is_multiple_of(16) {
         // SAFETY: `Isa::detect` chose this only where the CPU has AVX-512.
@@ -78,19 +70,10 @@ fn cell(
             }
         };
     }
-    let input: &dyn StepInput = &Dyn(input);
+    let input: &dyn StepInput = input;
     dispatch!(isa, (recurrent: &[f32], input: &dyn StepInput, c: &mut [f32], out: &mut [f32], h: usize) {
         math::lstm_cell::<FMA>(recurrent, input, c, out, h)
     })
-}
-
-/// A [`StepInput`] seen through `dyn`, for the portable cells of `dispatch!`.
-struct Dyn<'a, I: ?Sized>(&'a I);
-
-impl<I: StepInput + ?Sized> StepInput for Dyn<'_, I> {
-    fn row(&self, r: usize, width: usize) -> Option<&[f32]> {
-        self.0.row(r, width)
-    }
 }
 
 /// Rows whose recurrent product and cell a step runs together (see [`Recurrence::steps`]): their
