@@ -58,6 +58,9 @@ pub struct Analysis {
     weight: Vec<f64>,
     /// The normalised adjacency `D^-1/2 W D^-1/2` at each edge (eigenvalues in [-1, 1]).
     normalised: Vec<f64>,
+    /// Each row again, `(length, neighbour)` by increasing length, for Dijkstra: a node's
+    /// relaxations stop at the first neighbour beyond the path cutoff.
+    nearest: Vec<(f64, usize)>,
     degree: Vec<f64>,
     /// The edges of a petgraph graph being laid out, and each row's next free entry.
     edges: Vec<Edge>,
@@ -175,6 +178,13 @@ impl Analysis {
             for e in self.edges(v) {
                 self.normalised.push(self.weight[e] / (self.degree[v] * self.degree[self.target[e]]).sqrt());
             }
+        }
+        self.nearest.clear();
+        self.nearest.extend(self.length.iter().zip(&self.target).map(|(&length, &u)| (length, u)));
+        for v in 0..nodes {
+            // Lengths are finite (distances between finite states), so the order is total.
+            self.nearest[self.start[v]..self.start[v + 1]]
+                .sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
         }
     }
 
@@ -527,7 +537,7 @@ impl ShortestPaths {
     /// farther than the cutoff is never given a distance, so every node touched is settled.
     fn run(&mut self, a: &Analysis, s: usize, cutoff_m: f64) {
         let Self { dist, sigma, delta, settled, preds, pred_count, order, heap } = self;
-        let (start, target, length) = (&a.start[..], &a.target[..], &a.length[..]);
+        let (start, nearest) = (&a.start[..], &a.nearest[..]);
         for &v in order.iter() {
             (dist[v], sigma[v], delta[v], settled[v], pred_count[v]) = (f64::INFINITY, 0.0, 0.0, false, 0);
         }
@@ -539,11 +549,15 @@ impl ShortestPaths {
             settled[v] = true;
             order.push(v);
             let (d, paths) = (dist[v], sigma[v]);
-            let row = start[v]..start[v + 1];
-            for (&u, &len) in target[row.clone()].iter().zip(&length[row]) {
-                // Beyond the cutoff the path is infinitely long: it neither shortens nor ties
-                // any distance (a select rather than a branch, which the data would mispredict).
-                let nd = if d + len > cutoff_m { f64::INFINITY } else { d + len };
+            // Nearest neighbour first: past the cutoff a path is infinitely long, so it neither
+            // shortens nor ties any distance, and neither does any longer edge after it. Each
+            // neighbour is relaxed once from `v`, so the order within the row changes nothing:
+            // the heap pops by (distance, index) whatever order it was filled in.
+            for &(len, u) in &nearest[start[v]..start[v + 1]] {
+                let nd = d + len;
+                if nd > cutoff_m {
+                    break;
+                }
                 let du = dist[u];
                 // A settled node is at most `d` away, so it is never shortened, and the tie
                 // branch skips it (only a zero-length edge could tie it).
@@ -921,5 +935,42 @@ mod tests {
         let measures = |a: &Analysis| (a.closeness_betweenness(60.0), a.eigenvector(3), a.power(), a.katz(0.5, 8));
         assert_eq!(measures(&Analysis::new(&g)), measures(&listed));
         assert_eq!(Analysis::new(&g).weighted_degree(), listed.weighted_degree());
+    }
+
+    /// Closeness and betweenness keep their bits on 200 random scenes (the demo's geometry in
+    /// f32 as `behaviour::scene_edges_into` builds it, half of them with a lane of evenly spaced
+    /// cars whose shortest paths tie or are split by rounding): the hash below is the one before
+    /// Dijkstra stopped at the first neighbour beyond the cutoff. A change here changes the
+    /// features the shipped network was trained on, which needs retraining, not a new hash.
+    #[test]
+    fn closeness_and_betweenness_keep_their_bits() {
+        let mut random = crate::random::SplitMix64::new(11);
+        let mut hash = 0xcbf2_9ce4_8422_2325u64;
+        let mut analysis = Analysis::default();
+        for scene in 0..200 {
+            let n = 10 + random.index(90);
+            let position: Vec<(f32, f32)> = (0..n)
+                .map(|k| match scene % 2 {
+                    0 if k < n / 2 => (7.5 * k as f32, 0.0),
+                    _ => (random.between(0.0, 400.0) as f32, 3.5 * random.index(4) as f32),
+                })
+                .collect();
+            let mut edges = Vec::new();
+            for a in 0..n {
+                for b in a + 1..n {
+                    let (ds, dd) = (position[a].0 - position[b].0, position[a].1 - position[b].1);
+                    let d = (ds * ds + dd * dd).sqrt();
+                    if d < 30.0 {
+                        edges.push((a, b, Link { length: f64::from(d), weight: f64::from(1.0 - d / 30.0) }));
+                    }
+                }
+            }
+            analysis.lay_out_edges(n, &edges);
+            let (closeness, betweenness) = analysis.closeness_betweenness(60.0);
+            for x in closeness.iter().chain(&betweenness) {
+                hash = (hash ^ x.to_bits()).wrapping_mul(0x100_0000_01b3);
+            }
+        }
+        assert_eq!(format!("{hash:016x}"), "b6d82a86482d63ae");
     }
 }
