@@ -937,13 +937,14 @@ mod tests {
         assert_eq!(Analysis::new(&g).weighted_degree(), listed.weighted_degree());
     }
 
-    /// Closeness and betweenness keep their bits on 200 random scenes (the demo's geometry in
+    /// Every measure keeps its bits on 200 random scenes (the demo's geometry in
     /// f32 as `behaviour::scene_edges_into` builds it, half of them with a lane of evenly spaced
-    /// cars whose shortest paths tie or are split by rounding): the hash below is the one before
-    /// Dijkstra stopped at the first neighbour beyond the cutoff. A change here changes the
+    /// cars whose shortest paths tie or are split by rounding), at the shipped reach: the hash
+    /// below is the one of the code before Dijkstra stopped at the first neighbour beyond the
+    /// cutoff. A change here changes the
     /// features the shipped network was trained on, which needs retraining, not a new hash.
     #[test]
-    fn closeness_and_betweenness_keep_their_bits() {
+    fn the_measures_keep_their_bits() {
         let mut random = crate::random::SplitMix64::new(11);
         let mut hash = 0xcbf2_9ce4_8422_2325u64;
         let mut analysis = Analysis::default();
@@ -966,11 +967,14 @@ mod tests {
                 }
             }
             analysis.lay_out_edges(n, &edges);
-            let (closeness, betweenness) = analysis.closeness_betweenness(60.0);
-            for x in closeness.iter().chain(&betweenness) {
+            let reach = crate::features::behaviour::REACH;
+            let (closeness, betweenness) = analysis.closeness_betweenness(reach.path_cutoff_m);
+            let eigenvector = analysis.eigenvector(reach.walk_steps);
+            let (power, katz) = (analysis.power(), analysis.katz(reach.katz_alpha, reach.katz_steps));
+            for x in closeness.iter().chain(&betweenness).chain(&eigenvector).chain(&power).chain(&katz) {
                 hash = (hash ^ x.to_bits()).wrapping_mul(0x100_0000_01b3);
             }
         }
-        assert_eq!(format!("{hash:016x}"), "b6d82a86482d63ae");
+        assert_eq!(format!("{hash:016x}"), "aea7318ec04b8d94");
     }
 }
