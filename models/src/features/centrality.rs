@@ -392,8 +392,15 @@ impl Analysis {
     /// tie strengths `W`, or the normalised adjacency `A`).
     fn product(&self, entries: &[f64], x: &[f64], y: &mut [f64]) {
         for (v, y) in y.iter_mut().enumerate() {
-            *y = self.edges(v).map(|e| entries[e] * x[self.target[e]]).sum();
+            *y = self.row(v, entries).map(|(u, a)| a * x[u]).sum();
         }
+    }
+
+    /// Row `v` of the matrix with the adjacency's pattern and `entries` at its edges:
+    /// `(neighbour, entry)` in neighbour order, read as two slices (no index checks per entry).
+    fn row<'a>(&'a self, v: usize, entries: &'a [f64]) -> impl Iterator<Item = (usize, f64)> + 'a {
+        let edges = self.edges(v);
+        self.target[edges.clone()].iter().copied().zip(entries[edges].iter().copied())
     }
 
     /// Katz centrality cut after `steps` steps, a new vector (see [`Analysis::katz_into`]).
@@ -461,19 +468,17 @@ impl Analysis {
                 continue;
             }
             // Row i of A^2, sparse.
-            for e in self.edges(i) {
-                let (k, aik) = (self.target[e], self.normalised[e]);
-                for f in self.edges(k) {
-                    let j = self.target[f];
+            for (k, aik) in self.row(i, &self.normalised) {
+                for (j, akj) in self.row(k, &self.normalised) {
                     if row2[j] == 0.0 {
                         touched.push(j);
                     }
-                    row2[j] += aik * self.normalised[f];
+                    row2[j] += aik * akj;
                 }
             }
             let a2 = row2[i];
             // (A^3)_ii = sum_j (A^2)_ij A_ji; (A^4)_ii = sum_j (A^2)_ij^2 (A symmetric).
-            let a3: f64 = self.edges(i).map(|e| row2[self.target[e]] * self.normalised[e]).sum();
+            let a3: f64 = self.row(i, &self.normalised).map(|(j, aij)| row2[j] * aij).sum();
             let a4: f64 = touched.iter().map(|&j| row2[j] * row2[j]).sum();
             *out_i = a2 / 2.0 + a3 / 6.0 + a4 / 24.0;
             for &j in touched.iter() {
