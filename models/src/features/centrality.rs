@@ -517,7 +517,7 @@ struct ShortestPaths {
     pred_count: Vec<usize>,
     /// Nodes in the order Dijkstra settled them.
     order: Vec<usize>,
-    heap: NodeHeap,
+    frontier: Frontier,
 }
 
 impl ShortestPaths {
@@ -534,14 +534,14 @@ impl ShortestPaths {
         self.pred_count.resize(nodes, 0);
         self.order.clear();
         self.order.reserve(nodes);
-        self.heap.reset(nodes);
+        self.frontier.reset(nodes);
     }
 
     /// Dijkstra from `s` on the edge lengths of `a`, up to `cutoff_m` metres, counting shortest
     /// paths and keeping predecessors; nodes settle in the order of (distance, index). A node
     /// farther than the cutoff is never given a distance, so every node touched is settled.
     fn run(&mut self, a: &Analysis, s: usize, cutoff_m: f64) {
-        let Self { dist, sigma, delta, settled, preds, pred_count, order, heap } = self;
+        let Self { dist, sigma, delta, settled, preds, pred_count, order, frontier } = self;
         let (start, nearest) = (&a.start[..], &a.nearest[..]);
         for &v in order.iter() {
             (dist[v], sigma[v], delta[v], settled[v], pred_count[v]) = (f64::INFINITY, 0.0, 0.0, false, 0);
@@ -549,15 +549,15 @@ impl ShortestPaths {
         order.clear();
         dist[s] = 0.0;
         sigma[s] = 1.0;
-        heap.push_or_decrease(s, 0.0);
-        while let Some(v) = heap.pop() {
+        frontier.set(s, 0.0);
+        while let Some(v) = frontier.pop() {
             settled[v] = true;
             order.push(v);
             let (d, paths) = (dist[v], sigma[v]);
             // Nearest neighbour first: past the cutoff a path is infinitely long, so it neither
             // shortens nor ties any distance, and neither does any longer edge after it. Each
             // neighbour is relaxed once from `v`, so the order within the row changes nothing:
-            // the heap pops by (distance, index) whatever order it was filled in.
+            // the nodes settle by (distance, index) whatever order the frontier is in.
             for &(len, u) in &nearest[start[v]..start[v + 1]] {
                 let nd = d + len;
                 if nd > cutoff_m {
@@ -567,11 +567,11 @@ impl ShortestPaths {
                 // A settled node is at most `d` away, so it is never shortened, and the tie
                 // branch skips it (only a zero-length edge could tie it).
                 if nd < du - TIE_M {
+                    frontier.set(u, nd);
                     dist[u] = nd;
                     sigma[u] = paths;
                     preds[start[u]] = v;
                     pred_count[u] = 1;
-                    heap.push_or_decrease(u, nd);
                 } else if (nd - du).abs() <= TIE_M && !settled[u] {
                     sigma[u] += paths;
                     preds[start[u] + pred_count[u]] = v;
@@ -598,90 +598,51 @@ impl ShortestPaths {
     }
 }
 
-/// A binary min-heap of nodes keyed by `(distance, index)`, holding each node at most once: a
-/// shorter distance moves a node up where it is (Dijkstra's decrease-key). Each entry carries
-/// its distance, so sifting compares entries without looking the distances up.
+/// The nodes reached and not yet settled, with their distances: what Dijkstra settles next is
+/// found by a scan, not a heap. The measures are local, so a source's frontier holds about ten
+/// nodes (a few tens in a jam), and scanning them costs less than a heap's upkeep.
 #[derive(Debug, Clone, Default)]
-struct NodeHeap {
-    heap: Vec<(f64, usize)>,
-    /// Where each node is in `heap`; `usize::MAX` when it is not there.
+struct Frontier {
+    nodes: Vec<(f64, usize)>,
+    /// Where each node is in `nodes`; `usize::MAX` when it is not there.
     position: Vec<usize>,
 }
 
-impl NodeHeap {
-    /// Empties the heap for a graph of `nodes` nodes.
+impl Frontier {
+    /// Empties the frontier for a graph of `nodes` nodes.
     fn reset(&mut self, nodes: usize) {
-        self.heap.clear();
-        self.heap.reserve(nodes);
+        self.nodes.clear();
+        self.nodes.reserve(nodes);
         self.position.clear();
         self.position.resize(nodes, usize::MAX);
     }
 
-    /// `(da, a) < (db, b)`, written out (distances are never NaN).
-    fn less((da, a): (f64, usize), (db, b): (f64, usize)) -> bool {
-        da < db || (da == db && a < b)
-    }
-
-    /// Inserts `v` at distance `d`, or moves it up after its distance fell to `d`.
-    fn push_or_decrease(&mut self, v: usize, d: f64) {
-        let at = match self.position[v] {
+    /// Puts `v` in at distance `d`, or moves it to `d` if it is in already.
+    fn set(&mut self, v: usize, d: f64) {
+        match self.position[v] {
             usize::MAX => {
-                self.heap.push((d, v));
-                self.heap.len() - 1
+                self.position[v] = self.nodes.len();
+                self.nodes.push((d, v));
             }
-            at => at,
-        };
-        self.sift_up(at, (d, v));
+            at => self.nodes[at].0 = d,
+        }
     }
 
-    /// Removes and returns the node of the least `(distance, index)`.
+    /// Removes and returns the node of least `(distance, index)`. Distances are never NaN, so the
+    /// order is total: nodes settle in the same order whatever order the frontier is in.
     fn pop(&mut self) -> Option<usize> {
-        let (_, top) = *self.heap.first()?;
-        let last = self.heap.pop()?;
-        self.position[top] = usize::MAX;
-        if !self.heap.is_empty() {
-            self.sift_down(last);
-        }
-        Some(top)
-    }
-
-    /// Puts `entry` at `at` or above it, moving larger parents down.
-    fn sift_up(&mut self, mut at: usize, entry: (f64, usize)) {
-        while at > 0 {
-            let parent = (at - 1) / 2;
-            let p = self.heap[parent];
-            if !Self::less(entry, p) {
-                break;
+        let (mut at, mut best) = (0, *self.nodes.first()?);
+        for (k, &entry) in self.nodes.iter().enumerate().skip(1) {
+            if entry.0 < best.0 || (entry.0 == best.0 && entry.1 < best.1) {
+                (at, best) = (k, entry);
             }
-            self.heap[at] = p;
-            self.position[p.1] = at;
-            at = parent;
         }
-        self.heap[at] = entry;
-        self.position[entry.1] = at;
-    }
-
-    /// Puts `entry` at the root or below it, moving smaller children up.
-    fn sift_down(&mut self, entry: (f64, usize)) {
-        let len = self.heap.len();
-        let mut at = 0;
-        loop {
-            let left = 2 * at + 1;
-            if left >= len {
-                break;
-            }
-            let right = left + 1;
-            let child = if right < len && Self::less(self.heap[right], self.heap[left]) { right } else { left };
-            let c = self.heap[child];
-            if !Self::less(c, entry) {
-                break;
-            }
-            self.heap[at] = c;
-            self.position[c.1] = at;
-            at = child;
+        self.nodes.swap_remove(at);
+        if let Some(&(_, moved)) = self.nodes.get(at) {
+            self.position[moved] = at;
         }
-        self.heap[at] = entry;
-        self.position[entry.1] = at;
+        self.position[best.1] = usize::MAX;
+        Some(best.1)
     }
 }
 
