@@ -232,6 +232,12 @@ impl Recurrence {
                 } else {
                     (&after[..size], &mut before[slot * size..(slot + 1) * size])
                 };
+                // The step's contiguous input, `[n, 4h]` (none: each row read from its ring).
+                let step_input = match &projected {
+                    Projected::PerStep(x) => Some(&x[t * n * 4 * h..(t + 1) * n * 4 * h]),
+                    Projected::Constant(x) => Some(&x[..n * 4 * h]),
+                    Projected::Rings(_) => None,
+                };
                 // A block of rows at a time, its product then its cell, so that the block's gates
                 // stay in the core's L1 (every row's at once are 295 KB at the decoder's 576 rows).
                 for first in (0..n).step_by(BLOCK_ROWS) {
@@ -240,17 +246,13 @@ impl Recurrence {
                     self.recurrent.forward(isa, &previous[rows.start * h..rows.end * h], gates, q);
                     let (c, current) =
                         (&mut c[rows.start * h..rows.end * h], &mut current[rows.start * h..rows.end * h]);
-                    let inputs = (rows.start * 4 * h, rows.end * 4 * h);
                     match &projected {
-                        Projected::PerStep(x) => {
-                            let x = &x[t * n * 4 * h..(t + 1) * n * 4 * h];
-                            cell(isa, precision, gates, &Some(&x[inputs.0..inputs.1]), c, current, h);
-                        }
-                        Projected::Constant(x) => {
-                            cell(isa, precision, gates, &Some(&x[inputs.0..inputs.1]), c, current, h);
-                        }
                         // Each row's input read from its ring by the cell.
                         Projected::Rings(rings) => cell(isa, precision, gates, &rings.step(t, first), c, current, h),
+                        _ => {
+                            let x = step_input.map(|x| &x[rows.start * 4 * h..rows.end * 4 * h]);
+                            cell(isa, precision, gates, &x, c, current, h);
+                        }
                     }
                 }
             }
