@@ -3,13 +3,15 @@
 //! The demo's synthetic highway (4 lanes, 6 m of road per vehicle as in the demo's 100 agents on
 //! 600 m, so 8 to 12 neighbours within the 30 m radius; and the demo's 256 agents on its 600 m,
 //! a jam) sends frames at 10 Hz, every other one completing a 5 Hz step. Per frame, after 40
-//! frames of warm-up, over 120 frames:
+//! frames of warm-up:
 //! - stage: what the server times as its features stage, [`StreamFeatures::observe`] then the
 //!   cognitive predictor's `update_features` (each target's network input and scores) for 64
-//!   targets (all agents when fewer), p50 and p99 over the step frames (the others cost only
-//!   the frame's copy);
-//! - the same stage with every agent a target;
-//! - inside a step, medians: the scene graph (built and laid out), closeness and betweenness,
+//!   targets (all agents when fewer), p50, p99 and the slowest over 1,000 step frames (the
+//!   others cost only the frame's copy; of 60, as measured until 2026-12-20, the nearest-rank
+//!   p99 was the slowest);
+//! - the same stage with every agent a target, over 100 step frames (p99: the slowest but one);
+//! - inside a step, over 60 steps:
+//!   medians of the scene graph (built and laid out), closeness and betweenness,
 //!   eigenvector, power and Katz; the whole update (the centralities and the rings);
 //! - from scratch: a new cache fed the 18 steps of a window, the cost the incremental update
 //!   avoids.
@@ -30,7 +32,13 @@ use cogtraj_models::features::stream::{STEP_NS, StreamFeatures};
 use cogtraj_models::{CognitivePredictor, Frame, Predictor, Scene};
 
 const WARM_UP: usize = 40;
-const MEASURED: usize = 120;
+/// Step frames measured for the stage with 64 targets: enough for the 99th percentile to be
+/// the tenth slowest rather than the slowest.
+const STEP_FRAMES: usize = 1000;
+/// Step frames measured with every agent a target (up to 256 targets, milliseconds each).
+const STEP_FRAMES_ALL: usize = 100;
+/// Steps measured inside the update.
+const STEPS_INSIDE: usize = 60;
 const FRAME_NS: u64 = STEP_NS / 2;
 
 /// The value at `q` (0 to 1) of `v`, microseconds, nearest rank.
@@ -43,14 +51,15 @@ fn micros(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e6
 }
 
-/// Stage p50 and p99 (step frames) with `targets` targets per frame, microseconds.
-fn stage(predictor: &mut CognitivePredictor, config: HighwayConfig, targets: usize) -> (f64, f64) {
+/// Stage p50, p99 and slowest over `step_frames` step frames with `targets` targets per frame,
+/// microseconds.
+fn stage(predictor: &mut CognitivePredictor, config: HighwayConfig, targets: usize, step_frames: usize) -> [f64; 3] {
     let mut highway = HighwayScene::new(config);
     let mut scene = Scene::new(config.vehicles as usize);
     let mut stream = StreamFeatures::new(FRAME_NS).with_capacity(config.vehicles as usize);
     let mut states = Vec::new();
     let mut times = Vec::new();
-    for k in 0..(WARM_UP + MEASURED) as u64 {
+    for k in 0..(WARM_UP + 2 * step_frames) as u64 {
         highway.step(0.1);
         let t_ns = 10 * STEP_NS + k * FRAME_NS;
         scene.observe(t_ns, highway.agents());
@@ -66,7 +75,7 @@ fn stage(predictor: &mut CognitivePredictor, config: HighwayConfig, targets: usi
             times.push(elapsed);
         }
     }
-    (quantile(&mut times, 0.5), quantile(&mut times, 0.99))
+    [0.5, 0.99, 1.0].map(|q| quantile(&mut times, q))
 }
 
 /// Medians inside a 5 Hz step: graph, closeness and betweenness, eigenvector, power and Katz,
@@ -80,7 +89,7 @@ fn inside(config: HighwayConfig) -> [f64; 6] {
     let (mut graph, mut degree, mut analysis, mut scratch) =
         (Vec::new(), Vec::new(), Analysis::default(), Scratch::default());
     let mut measures: [Vec<f64>; 5] = Default::default();
-    for step in 0..(WARM_UP + MEASURED / 2) as i64 {
+    for step in 0..(WARM_UP + STEPS_INSIDE) as i64 {
         highway.step(0.2);
         let mut f: Vec<(u32, State)> = highway.agents().map(|a| (a.id, State::from(a))).collect();
         f.sort_by_key(|(id, _)| *id);
@@ -134,19 +143,30 @@ fn main() {
     let mut predictor = CognitivePredictor::load(&weights, Backend::Engine, Precision::Int8).expect("shipped weights");
     println!("features stage per step frame (10 Hz frames, 5 Hz steps), microseconds");
     println!(
-        "{:>14} {:>9} {:>9} {:>9} {:>9} | {:>7} {:>7} {:>7} {:>8} {:>7} {:>8}",
-        "agents", "64 p50", "64 p99", "all p50", "all p99", "graph", "paths", "eigen", "pow+katz", "update", "scratch"
+        "{:>14} {:>9} {:>9} {:>9} {:>9} {:>9} | {:>7} {:>7} {:>7} {:>8} {:>7} {:>8}",
+        "agents",
+        "64 p50",
+        "64 p99",
+        "64 max",
+        "all p50",
+        "all p99",
+        "graph",
+        "paths",
+        "eigen",
+        "pow+katz",
+        "update",
+        "scratch"
     );
     let demo = |vehicles: u32, road_length: f32| HighwayConfig { vehicles, road_length, ..HighwayConfig::default() };
     let scenes = [(50, 300.0), (100, 600.0), (200, 1200.0), (256, 1536.0), (256, 600.0)];
     for (agents, road) in scenes {
         let config = demo(agents, road);
-        let (p50, p99) = stage(&mut predictor, config, 64);
-        let (all50, all99) = stage(&mut predictor, config, agents as usize);
+        let [p50, p99, max] = stage(&mut predictor, config, 64, STEP_FRAMES);
+        let [all50, all99, _] = stage(&mut predictor, config, agents as usize, STEP_FRAMES_ALL);
         let [graph, paths, eigen, spectral, update, scratch] = inside(config);
         let label = format!("{agents} on {road:.0} m");
         println!(
-            "{label:>14} {p50:>9.0} {p99:>9.0} {all50:>9.0} {all99:>9.0} | {graph:>7.0} {paths:>7.0} {eigen:>7.0} {spectral:>8.0} {update:>7.0} {scratch:>8.0}"
+            "{label:>14} {p50:>9.0} {p99:>9.0} {max:>9.0} {all50:>9.0} {all99:>9.0} | {graph:>7.0} {paths:>7.0} {eigen:>7.0} {spectral:>8.0} {update:>7.0} {scratch:>8.0}"
         );
     }
 }

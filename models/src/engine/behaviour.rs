@@ -27,7 +27,6 @@ pub struct BehaviourEncoder {
 /// Working memory of the DBP encoder.
 #[derive(Debug, Default)]
 pub struct BehaviourScratch {
-    projected: Vec<f32>,
     lstm: LstmScratch,
     joined: Vec<f32>,
     x: Vec<f32>,
@@ -63,7 +62,7 @@ impl BehaviourEncoder {
     ) {
         let (u, rows, h, d) = (input.unique, input.rows, self.lstm.recurrence.d_hidden, self.join.n);
         let key = |j: usize| u64::from(input.vehicle_of_unique[j]);
-        let e = self.lstm.encode(isa, &input.behaviour, u, HISTORY, key, cache, &mut s.projected, &mut s.lstm, q);
+        let e = self.lstm.encode(isa, &input.behaviour, u, HISTORY, key, cache, &mut s.lstm, q);
         grow(&mut s.joined, rows * (h + d));
         let joined = &mut s.joined[..rows * (h + d)];
         for r in 0..rows {

@@ -34,9 +34,11 @@ pub struct LstmScratch {
     gates: Vec<f32>,
     cell: Vec<f32>,
     hidden: Vec<f32>,
+    /// A block's projected inputs (`Projected::Unprojected`), `[BLOCK_ROWS, 4h]`.
+    block_input: Vec<f32>,
 }
 
-/// The input of a recurrence, already projected (`x W_x + b`).
+/// The input of a recurrence: projected (`x W_x + b`) already, or projected as it steps.
 pub enum Projected<'a> {
     /// Time-major `[steps, n, 4h]`.
     PerStep(&'a [f32]),
@@ -44,6 +46,16 @@ pub enum Projected<'a> {
     Constant(&'a [f32]),
     /// Each sequence's steps in its ring of a [`super::cache::ProjectionCache`].
     Rings(Rings<'a>),
+    /// The unprojected inputs `x`, time-major `[steps, n, k]`, projected by `layer` a block of
+    /// rows at a time just before the block's cell reads them: the same numbers as projecting
+    /// every step first into `PerStep`, without writing and reading back `[steps, n, 4h]`
+    /// (4.5 MB for the priority LSTM at 64 targets, far more than a core's L2).
+    Unprojected {
+        /// `[steps, n, k]`.
+        x: &'a [f32],
+        /// `W_x`, `b`.
+        layer: &'a Linear,
+    },
 }
 
 /// The element-wise LSTM step, on the chosen instruction set, adding each row's `input` as it
@@ -95,7 +107,8 @@ impl Lstm {
 
     /// Runs the LSTM from a zero state over the `steps` steps of `n` sequences `x` (time-major
     /// `[steps, n, d_input]`) and returns the last hidden states, `[n, h]`. The inputs are
-    /// projected into `projected`, or, with a `cache`, taken from it where earlier frames
+    /// projected a block of rows at a time as the recurrence reaches them
+    /// ([`Projected::Unprojected`]), or, with a `cache`, taken from it where earlier frames
     /// projected them (`key(i)` names sequence `i`, see [`StepCache`]); with a cache, a
     /// sequence whose first `steps - 1` steps [`Lstm::prepare`] ran ahead resumes from there.
     #[allow(clippy::too_many_arguments)]
@@ -107,17 +120,13 @@ impl Lstm {
         steps: usize,
         key: impl Fn(usize) -> u64,
         cache: Option<&'s mut StepCache>,
-        projected: &'s mut Vec<f32>,
         s: &'s mut LstmScratch,
         q: &mut Work,
     ) -> &'s [f32] {
-        let width = 4 * self.recurrence.d_hidden;
         let x = &x[..steps * n * self.input.k];
         let Some(cache) = cache else {
-            grow(projected, steps * n * width);
-            let projected = &mut projected[..steps * n * width];
-            self.input.forward(isa, x, projected, q);
-            return self.recurrence.run(isa, Projected::PerStep(projected), n, steps, None, s, q);
+            let input = Projected::Unprojected { x, layer: &self.input };
+            return self.recurrence.run(isa, input, n, steps, None, s, q);
         };
         assert_eq!(steps, HISTORY, "a cache holds windows of HISTORY steps");
         cache.project(isa, &self.input, x, n, key, q);
@@ -205,7 +214,8 @@ impl Recurrence {
             }
         };
         let precision = self.recurrent.precision();
-        let (gates, c) = (&mut s.gates[..n * 4 * h], &mut s.cell[..size]);
+        grow(&mut s.block_input, BLOCK_ROWS * 4 * h);
+        let (gates, c, block_input) = (&mut s.gates[..n * 4 * h], &mut s.cell[..size], &mut s.block_input[..]);
         if steps.start == 0 {
             c.fill(0.0);
         }
@@ -223,6 +233,10 @@ impl Recurrence {
                         }
                         gates
                     }
+                    Projected::Unprojected { x, layer } => {
+                        layer.forward(isa, &x[..n * layer.k], gates, q);
+                        gates
+                    }
                 };
                 cell(isa, precision, x, &None, c, &mut hidden[slot * size..(slot + 1) * size], h);
             } else {
@@ -236,7 +250,7 @@ impl Recurrence {
                 let step_input = match &projected {
                     Projected::PerStep(x) => Some(&x[t * n * 4 * h..(t + 1) * n * 4 * h]),
                     Projected::Constant(x) => Some(&x[..n * 4 * h]),
-                    Projected::Rings(_) => None,
+                    Projected::Rings(_) | Projected::Unprojected { .. } => None,
                 };
                 // A block of rows at a time, its product then its cell, so that the block's gates
                 // stay in the core's L1 (every row's at once are 295 KB at the decoder's 576 rows).
@@ -249,6 +263,12 @@ impl Recurrence {
                     match &projected {
                         // Each row's input read from its ring by the cell.
                         Projected::Rings(rings) => cell(isa, precision, gates, &rings.step(t, first), c, current, h),
+                        Projected::Unprojected { x, layer } => {
+                            let k = layer.k;
+                            let block_input = &mut block_input[..rows.len() * 4 * h];
+                            layer.forward(isa, &x[(t * n + rows.start) * k..(t * n + rows.end) * k], block_input, q);
+                            cell(isa, precision, gates, &Some(&*block_input), c, current, h);
+                        }
                         _ => {
                             let x = step_input.map(|x| &x[rows.start * 4 * h..rows.end * 4 * h]);
                             cell(isa, precision, gates, &x, c, current, h);

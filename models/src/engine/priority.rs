@@ -26,7 +26,6 @@ pub struct PriorityEncoder {
 /// Working memory of the priority encoder.
 #[derive(Debug, Default)]
 pub struct PriorityScratch {
-    projected: Vec<f32>,
     lstm: LstmScratch,
     x: Vec<f32>,
     tail: TailScratch,
@@ -58,7 +57,7 @@ impl PriorityEncoder {
     ) {
         let (rows, d) = (input.rows, self.embed.n);
         let key = |r: usize| input.pair_key(r);
-        let e = self.lstm.encode(isa, &input.priority, rows, HISTORY, key, cache, &mut s.projected, &mut s.lstm, q);
+        let e = self.lstm.encode(isa, &input.priority, rows, HISTORY, key, cache, &mut s.lstm, q);
         grow(&mut s.x, rows * d);
         let x = &mut s.x[..rows * d];
         self.embed.forward(isa, e, x, q);
