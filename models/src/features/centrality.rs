@@ -181,10 +181,12 @@ impl Analysis {
         }
         self.nearest.clear();
         self.nearest.extend(self.length.iter().zip(&self.target).map(|(&length, &u)| (length, u)));
+        // Lengths are distances between finite states: finite and not below +0, where the bits
+        // of an f64 read as an integer are in the order of its value. So one integer comparison
+        // (then the neighbour's) gives `total_cmp`'s order, at a fraction of its cost.
+        debug_assert!(self.length.iter().all(|l| l.is_finite() && l.is_sign_positive()), "lengths +0 or more");
         for v in 0..nodes {
-            // Lengths are finite (distances between finite states), so the order is total.
-            self.nearest[self.start[v]..self.start[v + 1]]
-                .sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            self.nearest[self.start[v]..self.start[v + 1]].sort_unstable_by_key(|&(length, u)| (length.to_bits(), u));
         }
     }
 
