@@ -12,7 +12,9 @@
 //! the next step's recurrences run ahead before each timed run (`Engine::prepare`, as the
 //! server does between frames; the prepare is timed apart, its own column). Also: the
 //! multiply-accumulates the engine counted, the rate it achieved, and the peak of the same
-//! kernels on a large well-shaped product (`2048 x 128 x 128`), for each precision, and the
+//! kernels on a large well-shaped product (`2048 x 128 x 128`) on the engine's pinned thread,
+//! right before and right after the one-thread runs (the rates against the higher), for each
+//! precision, and the
 //! share of the time the CPUs wanted that the host took away during the engine's and burn's
 //! runs (hypervisor steal, `/proc/stat`: on a shared guest, how much of a figure is the
 //! neighbours').
@@ -96,14 +98,6 @@ fn main() -> anyhow::Result<()> {
     let (small_steps, large_steps) = (highway_frames(100, 320.0, RUNS + 4)?, highway_frames(256, 820.0, RUNS + 4)?);
     let (small, large) = (&small_steps[0], &large_steps[0]);
     println!("network {} ({}); engine kernels on {}, one thread", card.name, dir.display(), isa.name());
-    let peaks = [peak(isa, Precision::F32), peak(isa, Precision::Int8)];
-    println!("kernel peak (2048 x 128 x 128): f32 {:.1} G MAC/s, int8 {:.1} G MAC/s\n", peaks[0] / 1e9, peaks[1] / 1e9);
-    println!(
-        "| scene | targets | agents/window | burn-f32 ms | engine-f32 ms | engine-int8 ms | f32, 2 threads | int8, 2 threads | f32 cached, 2 threads | int8 cached, 2 threads | f32 ahead, 2 threads | int8 ahead, 2 threads | int8 prepare, 2 threads | burn / int8 (best whole pass) | M MAC/target | cached | f32 G MAC/s (of peak) | int8 G MAC/s (of peak) |"
-    );
-    println!(
-        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
-    );
     let cases = [(1, small), (16, small), (64, small), (128, large), (256, large)];
     let steps = [&small_steps, &small_steps, &small_steps, &large_steps, &large_steps];
     // Each implementation over every case before the next: burn and the two-thread engine leave
@@ -164,16 +158,35 @@ fn main() -> anyhow::Result<()> {
                 if let Some((frame_loop, _)) = cpus {
                     cogtraj_models::helper::pin_current_thread(frame_loop)?;
                 }
+                // The kernels' peak on this thread right before and after the one-thread runs.
+                let peaks = || [peak(isa, Precision::F32), peak(isa, Precision::Int8)];
+                let before = peaks();
                 let (f32_1, int8_1) = (measure(&mut f32_engine), measure(&mut int8_engine));
+                let after = peaks();
                 let (f32_2, int8_2) = (measure(&mut f32_two), measure(&mut int8_two));
                 let (f32_c, int8_c) = (measure_cached(&mut f32_two, false), measure_cached(&mut int8_two, false));
                 let (f32_a, int8_a) = (measure_cached(&mut f32_two, true), measure_cached(&mut int8_two, true));
-                anyhow::Ok((f32_1, int8_1, f32_2, int8_2, f32_c, int8_c, f32_a, int8_a))
+                anyhow::Ok(([before, after], f32_1, int8_1, f32_2, int8_2, f32_c, int8_c, f32_a, int8_a))
             });
             runs.join().map_err(|_| anyhow::anyhow!("the engine's runs panicked"))?
         })
     });
-    let (f32_1, int8_1, f32_2, int8_2, f32_c, int8_c, f32_a, int8_a) = engine_runs?;
+    let ([before, after], f32_1, int8_1, f32_2, int8_2, f32_c, int8_c, f32_a, int8_a) = engine_runs?;
+    // Against the higher of the two: on a shared host a slow spell lowers a peak measured in it.
+    let peaks = [before[0].max(after[0]), before[1].max(after[1])];
+    println!(
+        "kernel peak (2048 x 128 x 128) before / after the one-thread runs: f32 {:.1} / {:.1} G MAC/s, int8 {:.1} / {:.1} G MAC/s (rates below: of the higher)\n",
+        before[0] / 1e9,
+        after[0] / 1e9,
+        before[1] / 1e9,
+        after[1] / 1e9
+    );
+    println!(
+        "| scene | targets | agents/window | burn-f32 ms | engine-f32 ms | engine-int8 ms | f32, 2 threads | int8, 2 threads | f32 cached, 2 threads | int8 cached, 2 threads | f32 ahead, 2 threads | int8 ahead, 2 threads | int8 prepare, 2 threads | burn / int8 (best whole pass) | M MAC/target | cached | f32 G MAC/s (of peak) | int8 G MAC/s (of peak) |"
+    );
+    println!(
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"
+    );
     let (burn, burn_steal) = with_steal(|| {
         cases
             .iter()
