@@ -326,22 +326,49 @@ pub struct Batch {
 /// standardising a value is a subtraction and a multiplication.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Standardiser {
-    safety: [(f32, f32); PAIR_FEATURES],
-    behaviour: [(f32, f32); BEHAVIOUR_FEATURES],
-    priority: [(f32, f32); PRIORITY_INPUTS],
+    safety: Moments<PAIR_FEATURES>,
+    behaviour: Moments<BEHAVIOUR_FEATURES>,
+    /// The priority inputs `[S, P]` as one (absolute coordinates) and in their two halves.
+    priority: Moments<PRIORITY_INPUTS>,
+    deltas: Moments<PRIORITY_FEATURES>,
+    relative: Moments<PRIORITY_FEATURES>,
     absolute: bool,
+}
+
+/// The means and inverted standard deviations of `N` inputs, each in an array of its own, so
+/// that standardising `N` values of known length is a few whole-vector operations (as slices
+/// of pairs it was a loop of scalar steps per field, 6 % of an int8 pass at 64 targets).
+#[derive(Debug, Clone, Copy)]
+struct Moments<const N: usize> {
+    mean: [f32; N],
+    inverse: [f32; N],
+}
+
+impl<const N: usize> Moments<N> {
+    /// The moments `(mean, std)` of `N` inputs, each standard deviation inverted.
+    fn inverted(moments: &[(f32, f32)]) -> Self {
+        Moments { mean: std::array::from_fn(|i| moments[i].0), inverse: std::array::from_fn(|i| 1.0 / moments[i].1) }
+    }
+
+    /// `out = (x - mean) * inverse`, element by element, into the first `N` values of `out`.
+    #[inline(always)]
+    fn standardise(&self, out: &mut [f32], x: &[f32; N]) {
+        let out: &mut [f32; N] = (&mut out[..N]).try_into().expect("N values");
+        for i in 0..N {
+            out[i] = (x[i] - self.mean[i]) * self.inverse[i];
+        }
+    }
 }
 
 impl InputScale {
     /// The [`Standardiser`] of this scale.
     pub(crate) fn standardiser(&self) -> Standardiser {
-        fn inverted<const N: usize>(moments: &[(f32, f32); N]) -> [(f32, f32); N] {
-            moments.map(|(mean, std)| (mean, 1.0 / std))
-        }
         Standardiser {
-            safety: inverted(&self.safety),
-            behaviour: inverted(&self.behaviour),
-            priority: inverted(&self.priority),
+            safety: Moments::inverted(&self.safety),
+            behaviour: Moments::inverted(&self.behaviour),
+            priority: Moments::inverted(&self.priority),
+            deltas: Moments::inverted(&self.priority[..PRIORITY_FEATURES]),
+            relative: Moments::inverted(&self.priority[PRIORITY_FEATURES..]),
             absolute: self.absolute,
         }
     }
@@ -365,25 +392,17 @@ impl Standardiser {
             return;
         }
         if agent > 0 {
-            standardise(safety, step.safety, &self.safety);
+            self.safety.standardise(safety, step.safety);
         }
-        standardise(behaviour, step.behaviour, &self.behaviour);
+        self.behaviour.standardise(behaviour, step.behaviour);
         if self.absolute {
-            standardise(priority, &priority_inputs(w, agent, k, true), &self.priority);
+            self.priority.standardise(priority, &priority_inputs(w, agent, k, true));
         } else {
             // `S` then `P`: the step's deltas and relative state, side by side.
             let (deltas, relative) = priority.split_at_mut(PRIORITY_FEATURES);
-            let (delta_moments, relative_moments) = self.priority.split_at(PRIORITY_FEATURES);
-            standardise(deltas, step.deltas, delta_moments);
-            standardise(relative, &step.relative, relative_moments);
+            self.deltas.standardise(deltas, step.deltas);
+            self.relative.standardise(relative, &step.relative);
         }
-    }
-}
-
-/// `out = (x - mean) * inverse`, element by element.
-fn standardise(out: &mut [f32], x: &[f32], moments: &[(f32, f32)]) {
-    for ((out, &x), &(mean, inverse)) in out.iter_mut().zip(x).zip(moments) {
-        *out = (x - mean) * inverse;
     }
 }
 
@@ -531,6 +550,50 @@ pub(crate) mod tests {
         let history = std::array::from_fn(|k| [100.0 + 4.0 * k as f32, 1.8, 20.0, 0.0, 0.0, 0.0]);
         let future = [Some([3.0, 4.0]); FUTURE];
         Sample { agents: 2, vehicles: vec![1, 2], steps, target_history: history, future, maneuver: 4 }
+    }
+
+    /// Every input is standardised as `(x - mean) * (1 / std)` with its own moments, bit for
+    /// bit; the target gets no safety values and an absent step nothing at all.
+    #[test]
+    fn a_step_is_standardised_value_by_value() {
+        let mut s = two_agents();
+        let at = (HISTORY + 3) * STEP_VALUES;
+        for (i, v) in s.steps[at + 1..at + STEP_VALUES].iter_mut().enumerate() {
+            *v = (i as f32 * 0.37).sin() * 5.0;
+        }
+        s.steps[HISTORY * STEP_VALUES + 5 * STEP_VALUES] = 0.0;
+        let scale = InputScale {
+            safety: std::array::from_fn(|i| (0.1 * i as f32, 0.5 + i as f32)),
+            behaviour: std::array::from_fn(|i| (-0.2 * i as f32, 0.3 + 0.1 * i as f32)),
+            priority: std::array::from_fn(|i| (1.5 - 0.4 * i as f32, 2.0 + 0.7 * i as f32)),
+            absolute: false,
+        };
+        let standardiser = scale.standardiser();
+        let want = |x: f32, (mean, std): (f32, f32)| (x - mean) * (1.0 / std);
+        let run = |agent: usize, k: usize| {
+            let (mut safety, mut behaviour, mut priority) =
+                ([9f32; PAIR_FEATURES], [9f32; BEHAVIOUR_FEATURES], [9f32; PRIORITY_INPUTS]);
+            standardiser.step(&s, agent, k, &mut safety, &mut behaviour, &mut priority);
+            (safety, behaviour, priority)
+        };
+        let (safety, behaviour, priority) = run(1, 3);
+        let step = s.step(1, 3);
+        let inputs = step.deltas.iter().chain(&step.relative);
+        assert!(
+            safety.iter().zip(step.safety).zip(scale.safety).all(|((g, &x), m)| g.to_bits() == want(x, m).to_bits())
+        );
+        assert!(
+            behaviour
+                .iter()
+                .zip(step.behaviour)
+                .zip(scale.behaviour)
+                .all(|((g, &x), m)| g.to_bits() == want(x, m).to_bits())
+        );
+        assert!(
+            priority.iter().zip(inputs).zip(scale.priority).all(|((g, &x), m)| g.to_bits() == want(x, m).to_bits())
+        );
+        assert_eq!(run(0, 3).0, [9.0; PAIR_FEATURES], "the target has no pair values");
+        assert_eq!(run(1, 5), ([9.0; PAIR_FEATURES], [9.0; BEHAVIOUR_FEATURES], [9.0; PRIORITY_INPUTS]), "absent");
     }
 
     /// Two agents 10 m apart: tie 1 - 10/30 = 2/3, degrees 5/3 each, so the normalised
