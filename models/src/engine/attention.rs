@@ -168,7 +168,18 @@ mod x86 {
         let mut highest = [0f32; 4];
         // SAFETY: 4 writable f32.
         unsafe { _mm_storeu_ps(highest.as_mut_ptr(), max) };
-        for (s, m) in scores.iter_mut().zip(highest.iter().cycle()) {
+        // Two keys' four heads at a time, in a loop of known width that the compiler vectorises
+        // (over the maxima cycled it stayed scalar: one `exp` at a time, 34 per query at 8.6
+        // agents), then the last key's four.
+        let highest8: [f32; 8] = std::array::from_fn(|i| highest[i % 4]);
+        let mut pairs = scores.chunks_exact_mut(8);
+        for s in &mut pairs {
+            let s: &mut [f32; 8] = s.try_into().expect("8 scores");
+            for (s, m) in s.iter_mut().zip(highest8) {
+                *s = math::exp::<true>(*s - m);
+            }
+        }
+        for (s, m) in pairs.into_remainder().iter_mut().zip(highest) {
             *s = math::exp::<true>(*s - m);
         }
         let load4 = |s: &[f32]| -> __m128 {
