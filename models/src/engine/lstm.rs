@@ -38,18 +38,17 @@ pub struct LstmScratch {
     block_input: Vec<f32>,
 }
 
-/// The input of a recurrence: projected (`x W_x + b`) already, or projected as it steps.
+/// The input of a recurrence: projected (`x W_x + b`) already, or projected as it steps. (The
+/// burn LSTM's `PerStep`, every step projected first, is `Unprojected` here.)
 pub enum Projected<'a> {
-    /// Time-major `[steps, n, 4h]`.
-    PerStep(&'a [f32]),
     /// `[n, 4h]`, the same at every step.
     Constant(&'a [f32]),
     /// Each sequence's steps in its ring of a [`super::cache::ProjectionCache`].
     Rings(Rings<'a>),
     /// The unprojected inputs `x`, time-major `[steps, n, k]`, projected by `layer` a block of
     /// rows at a time just before the block's cell reads them: the same numbers as projecting
-    /// every step first into `PerStep`, without writing and reading back `[steps, n, 4h]`
-    /// (4.5 MB for the priority LSTM at 64 targets, far more than a core's L2).
+    /// every step first, without writing and reading back `[steps, n, 4h]` (4.5 MB for the
+    /// priority LSTM at 64 targets, far more than a core's L2).
     Unprojected {
         /// `[steps, n, k]`.
         x: &'a [f32],
@@ -226,7 +225,7 @@ impl Recurrence {
             let slot = slot_of(t);
             if t == 0 {
                 let x: &[f32] = match &projected {
-                    Projected::PerStep(x) | Projected::Constant(x) => &x[..n * 4 * h],
+                    Projected::Constant(x) => &x[..n * 4 * h],
                     Projected::Rings(rings) => {
                         for (row, g) in gates.chunks_exact_mut(4 * h).enumerate() {
                             g.copy_from_slice(rings.at(row, 0));
@@ -246,12 +245,6 @@ impl Recurrence {
                 } else {
                     (&after[..size], &mut before[slot * size..(slot + 1) * size])
                 };
-                // The step's contiguous input, `[n, 4h]` (none: each row read from its ring).
-                let step_input = match &projected {
-                    Projected::PerStep(x) => Some(&x[t * n * 4 * h..(t + 1) * n * 4 * h]),
-                    Projected::Constant(x) => Some(&x[..n * 4 * h]),
-                    Projected::Rings(_) | Projected::Unprojected { .. } => None,
-                };
                 // A block of rows at a time, its product then its cell, so that the block's gates
                 // stay in the core's L1 (every row's at once are 295 KB at the decoder's 576 rows).
                 for first in (0..n).step_by(BLOCK_ROWS) {
@@ -269,9 +262,9 @@ impl Recurrence {
                             layer.forward(isa, &x[(t * n + rows.start) * k..(t * n + rows.end) * k], block_input, q);
                             cell(isa, precision, gates, &Some(&*block_input), c, current, h);
                         }
-                        _ => {
-                            let x = step_input.map(|x| &x[rows.start * 4 * h..rows.end * 4 * h]);
-                            cell(isa, precision, gates, &x, c, current, h);
+                        Projected::Constant(x) => {
+                            let x = &x[rows.start * 4 * h..rows.end * 4 * h];
+                            cell(isa, precision, gates, &Some(x), c, current, h);
                         }
                     }
                 }
