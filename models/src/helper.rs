@@ -3,9 +3,11 @@
 //! (rayon's `join` from outside its pool queues through an injector that allocates now and then,
 //! which the frame loop must not).
 //!
-//! The helper sleeps on a condition variable between jobs, so it costs no CPU while the server
-//! waits for frames. The engine keeps one of its own; the feature engine's shortest paths borrow
-//! the process's [`shared`] one.
+//! After a job the helper polls for the next one for [`POLL_AFTER_JOB`] (a step frame's joins
+//! come tens of microseconds apart, and waking a sleeping thread costs as much on a virtual
+//! machine), yielding its CPU to any other thread that wants it, then sleeps on a condition
+//! variable, so it costs no CPU while the server waits for frames. The engine keeps one of its
+//! own; the feature engine's shortest paths borrow the process's [`shared`] one.
 //!
 //! Helpers started after [`pin_helpers_to`] pin themselves to that CPU. Without it, on a virtual
 //! machine, a helper woken after the frame loop slept tends to be put on the frame loop's own
@@ -16,6 +18,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard, OnceLock, PoisonError, TryLockError};
 use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
 
 thread_local! {
     /// Set on every helper thread, for [`on_helper_thread`].
@@ -103,12 +106,21 @@ struct State {
     changed: Condvar,
     /// Set when the slot turns `Done`: what a caller polls before it sleeps on `changed`.
     done: AtomicBool,
+    /// Set when the slot turns `Ready` (or `Stop`): what the helper polls after a job.
+    posted: AtomicBool,
 }
 
 /// How long a caller polls for the helper's result before it sleeps: about 30 us. A sleeping
 /// caller is woken by the helper's notification, which costs tens of microseconds on a virtual
 /// machine; the helper's last task usually ends well within this.
 const POLL_ROUNDS: u32 = 4096;
+
+/// How long the helper polls for its next job after one before it sleeps. A step frame joins
+/// the feature engine's helper twice (its measures, then its windows, 30 to 60 us apart); fed
+/// back to back, the features stage was 10 to 13 % faster with it (`docs/performance.md`). While
+/// polling it yields its CPU between checks, so the engine's helper, pinned to the same CPU,
+/// runs at once when woken.
+pub const POLL_AFTER_JOB: Duration = Duration::from_micros(200);
 
 impl State {
     fn lock(&self) -> MutexGuard<'_, Slot> {
@@ -139,8 +151,12 @@ impl Helper {
     /// # Errors
     /// When the operating system cannot start a thread.
     pub fn new() -> std::io::Result<Helper> {
-        let state =
-            Arc::new(State { slot: Mutex::new(Slot::Idle), changed: Condvar::new(), done: AtomicBool::new(false) });
+        let state = Arc::new(State {
+            slot: Mutex::new(Slot::Idle),
+            changed: Condvar::new(),
+            done: AtomicBool::new(false),
+            posted: AtomicBool::new(false),
+        });
         let shared = Arc::clone(&state);
         // Relaxed: a plain setting, read once here.
         let cpu = HELPER_CPU.load(Ordering::Relaxed);
@@ -155,6 +171,9 @@ impl Helper {
             loop {
                 match std::mem::replace(&mut *slot, Slot::Running) {
                     Slot::Ready(Job(job)) => {
+                        // Relaxed: read and written under the slot's lock here; the poll below
+                        // only hints when to take the lock again.
+                        shared.posted.store(false, Ordering::Relaxed);
                         drop(slot);
                         // SAFETY: `join` lent this pointer and blocks until the slot is `Done`.
                         let panicked = catch_unwind(AssertUnwindSafe(|| unsafe { (*job)() })).is_err();
@@ -162,6 +181,12 @@ impl Helper {
                         *slot = Slot::Done(panicked);
                         shared.done.store(true, Ordering::Release);
                         shared.changed.notify_all();
+                        drop(slot);
+                        let until = Instant::now() + POLL_AFTER_JOB;
+                        while !shared.posted.load(Ordering::Acquire) && Instant::now() < until {
+                            std::thread::yield_now();
+                        }
+                        slot = shared.lock();
                     }
                     Slot::Stop => return,
                     other => {
@@ -191,6 +216,8 @@ impl Helper {
             let mut slot = self.state.lock();
             *slot = Slot::Ready(Job(job));
             self.state.done.store(false, Ordering::Relaxed);
+            // Release: a polling helper that sees it takes the lock, which orders the job.
+            self.state.posted.store(true, Ordering::Release);
             self.state.changed.notify_all();
         }
         let finished = Finished(&self.state);
@@ -201,6 +228,7 @@ impl Helper {
             if ready {
                 // The helper has not started it and, finding the slot idle, never will.
                 *slot = Slot::Idle;
+                self.state.posted.store(false, Ordering::Relaxed);
             }
             ready
         };
@@ -251,6 +279,7 @@ fn wait_done(state: &State) -> bool {
 impl Drop for Helper {
     fn drop(&mut self) {
         *self.state.lock() = Slot::Stop;
+        self.state.posted.store(true, Ordering::Release);
         self.state.changed.notify_all();
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
