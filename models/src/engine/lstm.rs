@@ -46,7 +46,8 @@ pub enum Projected<'a> {
     /// Each sequence's steps in its ring of a [`super::cache::ProjectionCache`].
     Rings(Rings<'a>),
     /// The unprojected inputs `x`, time-major `[steps, n, k]`, projected by `layer` a block of
-    /// rows at a time just before the block's cell reads them: the same numbers as projecting
+    /// rows at a time just before the block's cell reads them (the first step, which has no
+    /// recurrent product, all rows at once into the gates): the same numbers as projecting
     /// every step first, without writing and reading back `[steps, n, 4h]` (4.5 MB for the
     /// priority LSTM at 64 targets, far more than a core's L2).
     Unprojected {
@@ -213,7 +214,9 @@ impl Recurrence {
             }
         };
         let precision = self.recurrent.precision();
-        grow(&mut s.block_input, BLOCK_ROWS * 4 * h);
+        if matches!(projected, Projected::Unprojected { .. }) {
+            grow(&mut s.block_input, BLOCK_ROWS * 4 * h);
+        }
         let (gates, c, block_input) = (&mut s.gates[..n * 4 * h], &mut s.cell[..size], &mut s.block_input[..]);
         if steps.start == 0 {
             c.fill(0.0);

@@ -328,8 +328,7 @@ pub struct Batch {
 pub(crate) struct Standardiser {
     safety: Moments<PAIR_FEATURES>,
     behaviour: Moments<BEHAVIOUR_FEATURES>,
-    /// The priority inputs `[S, P]` as one (absolute coordinates) and in their two halves.
-    priority: Moments<PRIORITY_INPUTS>,
+    /// The priority inputs' two halves, `S` and `P` (or the absolute state).
     deltas: Moments<PRIORITY_FEATURES>,
     relative: Moments<PRIORITY_FEATURES>,
     absolute: bool,
@@ -366,7 +365,6 @@ impl InputScale {
         Standardiser {
             safety: Moments::inverted(&self.safety),
             behaviour: Moments::inverted(&self.behaviour),
-            priority: Moments::inverted(&self.priority),
             deltas: Moments::inverted(&self.priority[..PRIORITY_FEATURES]),
             relative: Moments::inverted(&self.priority[PRIORITY_FEATURES..]),
             absolute: self.absolute,
@@ -395,11 +393,14 @@ impl Standardiser {
             self.safety.standardise(safety, step.safety);
         }
         self.behaviour.standardise(behaviour, step.behaviour);
+        // `S` then `P` (or the absolute state), side by side.
+        let (deltas, relative) = priority.split_at_mut(PRIORITY_FEATURES);
         if self.absolute {
-            self.priority.standardise(priority, &priority_inputs(w, agent, k, true));
+            let inputs = priority_inputs(w, agent, k, true);
+            let (s, p) = inputs.split_at(PRIORITY_FEATURES);
+            self.deltas.standardise(deltas, s.try_into().expect("S"));
+            self.relative.standardise(relative, p.try_into().expect("P"));
         } else {
-            // `S` then `P`: the step's deltas and relative state, side by side.
-            let (deltas, relative) = priority.split_at_mut(PRIORITY_FEATURES);
             self.deltas.standardise(deltas, step.deltas);
             self.relative.standardise(relative, &step.relative);
         }
@@ -592,6 +593,11 @@ pub(crate) mod tests {
         assert!(
             priority.iter().zip(inputs).zip(scale.priority).all(|((g, &x), m)| g.to_bits() == want(x, m).to_bits())
         );
+        let absolute = InputScale { absolute: true, ..scale.clone() }.standardiser();
+        let mut got = [9f32; PRIORITY_INPUTS];
+        absolute.step(&s, 1, 3, &mut [0.0; PAIR_FEATURES], &mut [0.0; BEHAVIOUR_FEATURES], &mut got);
+        let inputs = priority_inputs(&s, 1, 3, true);
+        assert!(got.iter().zip(inputs).zip(scale.priority).all(|((g, x), m)| g.to_bits() == want(x, m).to_bits()));
         assert_eq!(run(0, 3).0, [9.0; PAIR_FEATURES], "the target has no pair values");
         assert_eq!(run(1, 5), ([9.0; PAIR_FEATURES], [9.0; BEHAVIOUR_FEATURES], [9.0; PRIORITY_INPUTS]), "absent");
     }
