@@ -3,6 +3,7 @@
 //! own), joined only through a zenoh router in the test process; neither namespace has a route to
 //! the other. Every set crosses the router. The same run then joins the two namespaces with a
 //! direct link and measures the peer connection, for comparison (printed with `--nocapture`).
+//! Every set arrives or is counted lost by the subscriber (see `Received::assert_complete`).
 //!
 //! The router is a zenoh session in router mode (`ZenohMode::Router`), the same code `zenohd`
 //! runs, so the test needs no second build of zenoh. Making namespaces needs root (CAP_NET_ADMIN)
@@ -94,9 +95,42 @@ fn in_netns(netns: &str, name: &str, program: &str, args: &[&str]) -> ChildGuard
     ChildGuard::spawn(name, command).unwrap()
 }
 
+/// What a listener saw of a run.
+struct Received {
+    /// Each set's sequence number and latency, ns, in the order they came.
+    sets: Vec<(u64, u64)>,
+    /// Sets the listener counted as lost between two it received (zenoh drops rather than stall).
+    missed: u64,
+}
+
+impl Received {
+    /// Checks that every set came or was counted lost: the sets received, the gaps the listener
+    /// counted, and the sets sent before the first one that arrived add up to `FRAMES`. Sets put
+    /// before the subscriber's declaration reached the publisher's side are the only ones nobody
+    /// can count (zenoh drops them), so only the first few may be missing that way.
+    fn assert_complete(&self, route: &str) {
+        let first = self.sets.first().map(|s| s.0).expect("sets arrive");
+        assert!(first < 5, "{route}: the first set to arrive was the {first}th");
+        assert_eq!(self.sets.len() as u64 + self.missed + first, FRAMES, "{route}: every set came or was counted");
+        if self.sets.len() as u64 != FRAMES {
+            println!(
+                "{route}: {} of {FRAMES} sets, {} counted missed, {first} before the first",
+                self.sets.len(),
+                self.missed
+            );
+        }
+    }
+
+    fn median_us(&self) -> f64 {
+        let mut v: Vec<u64> = self.sets.iter().map(|s| s.1).collect();
+        v.sort_unstable();
+        v[v.len() / 2] as f64 / 1e3
+    }
+}
+
 /// Starts the server in `netns` with `zenoh` flags, a listener in `listener_netns` connecting to
-/// `connect` in `mode`, sends `FRAMES` frames at 50 frames/s; returns each set's latency, ns.
-fn run(namespace: &str, netns: &str, zenoh: &[&str], listener_netns: &str, connect: &str, mode: &str) -> Vec<u64> {
+/// `connect` in `mode`, sends `FRAMES` frames at 50 frames/s; returns what the listener saw.
+fn run(namespace: &str, netns: &str, zenoh: &[&str], listener_netns: &str, connect: &str, mode: &str) -> Received {
     let mut args = vec!["serve", "--namespace", namespace, "--log-interval-s", "0", "--model", "constant-velocity"];
     args.extend_from_slice(zenoh);
     let mut server = in_netns(netns, "server", env!("CARGO_BIN_EXE_server-under-test"), &args);
@@ -126,23 +160,20 @@ fn run(namespace: &str, netns: &str, zenoh: &[&str], listener_netns: &str, conne
         frame.send().unwrap();
         std::thread::sleep(Duration::from_millis(20));
     }
-    let mut latencies = Vec::new();
+    let mut received = Received { sets: Vec::new(), missed: 0 };
     let deadline = Instant::now() + Duration::from_secs(30);
     while let Some(line) = listener.next_line(deadline.saturating_duration_since(Instant::now())) {
-        if line == "done" {
+        if let Some(rest) = line.strip_prefix("missed ") {
+            received.missed = rest.parse().expect("missed <count>");
             break;
         }
         if let Some(rest) = line.strip_prefix("latency ") {
-            latencies.push(rest.split(' ').nth(1).and_then(|v| v.parse().ok()).expect("latency <seq> <ns>"));
+            let mut fields = rest.split(' ').map(|v| v.parse().expect("latency <seq> <ns>"));
+            received.sets.push((fields.next().expect("a sequence"), fields.next().expect("a latency")));
         }
     }
     assert!(server.stop().is_some_and(|s| s.success()), "the server stops cleanly");
-    latencies
-}
-
-fn median_us(mut v: Vec<u64>) -> f64 {
-    v.sort_unstable();
-    v[v.len() / 2] as f64 / 1e3
+    received
 }
 
 #[test]
@@ -174,7 +205,7 @@ fn a_server_and_a_subscriber_on_separate_hosts_meet_only_through_a_router() {
     let server_flags = ["--zenoh-listen", "none", "--zenoh-connect", &to_router, "--zenoh-mode", "client"];
     let through_router =
         run(&routed, &server_ns, &server_flags, &subscriber_ns, &format!("tcp/{}:{port}", address(2, 1)), "client");
-    assert_eq!(through_router.len() as u64, FRAMES, "every set crossed the router");
+    through_router.assert_complete("through the router");
     drop(router);
 
     // The same two hosts joined directly: the server listens on the link, the subscriber is a peer.
@@ -182,12 +213,12 @@ fn a_server_and_a_subscriber_on_separate_hosts_meet_only_through_a_router() {
     let direct = support::unique_namespace("netns-direct");
     let on_link = format!("tcp/{}:{port}", address(3, 1));
     let peer = run(&direct, &server_ns, &["--zenoh-listen", &on_link], &subscriber_ns, &on_link, "peer");
-    assert_eq!(peer.len() as u64, FRAMES);
+    peer.assert_complete("direct peer");
     println!(
         "zenoh across network namespaces, median of {FRAMES} sets of 20 targets: through a router {:.0} us, \
          direct peer {:.0} us",
-        median_us(through_router),
-        median_us(peer)
+        through_router.median_us(),
+        peer.median_us()
     );
     assert!(support::services_of(&routed).is_empty() && support::services_of(&direct).is_empty());
 }

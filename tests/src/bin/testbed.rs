@@ -223,7 +223,9 @@ fn main() -> anyhow::Result<()> {
                     }
                     Err(other) => return Err(other.into()),
                 })
-            })
+            })?;
+            println!("missed {}", remote.sets_missed());
+            Ok(())
         }
     }
 }
