@@ -157,39 +157,47 @@ pub fn behaviour_window(c: &[Option<Centralities>]) -> Vec<[f32; BEHAVIOUR_FEATU
 pub fn behaviour_window_into(c: &[Option<Centralities>], out: &mut [[f32; BEHAVIOUR_FEATURES]]) {
     let mut cumulative = 0.0f32;
     // The last two steps as the model sees them (the degree accumulated within the window, 0
-    // before it).
-    let (mut prev2, mut prev): (Option<Centralities>, Option<Centralities>) = (None, None);
+    // before it), and whether they are known.
+    let unknown = [0.0; CENTRALITIES];
+    let (mut prev2, mut prev) = ((unknown, false), (unknown, false));
     for (k, x) in c.iter().enumerate() {
-        let seen = x.map(|mut x| {
-            if k >= 2 {
-                cumulative += x[0];
-                x[0] = cumulative;
-            } else {
-                x[0] = 0.0;
+        let seen = match *x {
+            Some(mut x) => {
+                if k >= 2 {
+                    cumulative += x[0];
+                    x[0] = cumulative;
+                } else {
+                    x[0] = 0.0;
+                }
+                (x, true)
             }
-            x
-        });
+            None => (unknown, false),
+        };
         if let Some(slot) = k.checked_sub(2).and_then(|at| out.get_mut(at)) {
-            *slot = seen.map_or([0.0; BEHAVIOUR_FEATURES], |now| indices(&now, prev.as_ref(), prev2.as_ref()));
+            *slot = if seen.1 { indices(&seen.0, prev, prev2) } else { [0.0; BEHAVIOUR_FEATURES] };
         }
         (prev2, prev) = (prev, seen);
     }
 }
 
-/// BMI, BTI and BCI at a step from the centralities there and at the two steps before.
-fn indices(now: &Centralities, prev: Option<&Centralities>, prev2: Option<&Centralities>) -> [f32; BEHAVIOUR_FEATURES] {
+/// BMI, BTI and BCI at a step from the centralities there and at the two steps before (each
+/// with whether it is known).
+fn indices(
+    now: &Centralities,
+    (prev, prev_known): (Centralities, bool),
+    (prev2, prev2_known): (Centralities, bool),
+) -> [f32; BEHAVIOUR_FEATURES] {
     let dt = STEP_S as f32;
+    // An unknown step differences against no change: it takes the value after it.
+    let before = if prev_known { prev } else { *now };
+    let before2 = if prev_known && prev2_known { prev2 } else { before };
     let mut out = [0.0; BEHAVIOUR_FEATURES];
+    let (level, rest) = out.split_at_mut(CENTRALITIES);
+    let (rate, change) = rest.split_at_mut(CENTRALITIES);
     for m in 0..CENTRALITIES {
-        // An unknown step differences against no change: it takes the value after it.
-        let before = prev.map_or(now[m], |p| p[m]);
-        let before2 = match prev {
-            Some(_) => prev2.map_or(before, |p| p[m]),
-            None => before,
-        };
-        out[m] = now[m].abs();
-        out[CENTRALITIES + m] = (now[m] - before).abs() / dt;
-        out[2 * CENTRALITIES + m] = (now[m] - 2.0 * before + before2).abs() / (dt * dt);
+        level[m] = now[m].abs();
+        rate[m] = (now[m] - before[m]).abs() / dt;
+        change[m] = (now[m] - 2.0 * before[m] + before2[m]).abs() / (dt * dt);
     }
     out
 }
@@ -258,6 +266,8 @@ mod tests {
         assert!((w[2][13] - 25.0).abs() < 1e-4, "{}", w[2][13]);
         assert_eq!((w[0][0], w[1][0], w[2][0]), (1.0, 2.0, 3.0));
         assert_eq!(w[0][7], 0.0, "no predecessor: no change");
+        // One known step before, none before it: that one stands in for it, |2 - 2 + 1| / 0.04.
+        assert!((w[1][13] - 25.0).abs() < 1e-4, "{}", w[1][13]);
         // A known step, an unknown one, then a known one: no rate and no curvature at the last.
         let w = behaviour_window(&[None, None, step(1.0), None, step(4.0)]);
         assert_eq!((w[2][7], w[2][13]), (0.0, 0.0));

@@ -342,7 +342,7 @@ impl Analysis {
             if !self.edges(s).is_empty() {
                 paths.run(self, s, cutoff_m);
                 let reached = paths.order.len() - 1;
-                let total: f64 = paths.order.iter().map(|&v| paths.dist[v]).sum();
+                let total: f64 = paths.settled_distances().sum();
                 (closeness[s], reach[s]) = (reached as f64 / total.max(0.1 * reached as f64), reached);
                 paths.accumulate(self, s, dependency);
             }
@@ -504,58 +504,79 @@ const PARALLEL_NODES: usize = 48;
 const TIE_M: f64 = 1e-9;
 
 /// The buffers of Brandes' algorithm from one source, sized once per graph and reused for every
-/// source: Dijkstra's distances, path counts and predecessors, then the dependencies. Only the
-/// nodes a source reaches are touched, and only they are reset for the next source.
+/// source: each node's Dijkstra and back-propagation state, its predecessors, the frontier. Only
+/// the nodes a source reaches are touched, and only they are reset for the next source.
 #[derive(Debug, Clone, Default)]
 struct ShortestPaths {
-    dist: Vec<f64>,
-    /// Shortest paths from the source.
-    sigma: Vec<f64>,
-    delta: Vec<f64>,
-    settled: Vec<bool>,
-    /// Node `v`'s predecessors are `preds[start[v]..start[v] + pred_count[v]]`, with `start` the
+    /// Each node's state, in one record so that a relaxation reads and writes one cache line.
+    nodes: Vec<PathNode>,
+    /// Node `v`'s predecessors are `preds[start[v]..start[v] + nodes[v].preds]`, with `start` the
     /// adjacency's row offsets: a predecessor is a neighbour, so a row has room for all of them.
     preds: Vec<usize>,
-    pred_count: Vec<usize>,
     /// Nodes in the order Dijkstra settled them.
     order: Vec<usize>,
-    frontier: Frontier,
+    /// The nodes reached and not yet settled, `(distance, node)`: what Dijkstra settles next is
+    /// found by a scan, not a heap. The measures are local, so a source's frontier holds about
+    /// ten nodes (a few tens in a jam), and scanning them costs less than a heap's upkeep.
+    frontier: Vec<(f64, usize)>,
+}
+
+/// A node's state in one source's shortest paths (32 bytes).
+#[derive(Debug, Clone, Copy)]
+struct PathNode {
+    /// Distance from the source, m; infinite until reached.
+    dist: f64,
+    /// Shortest paths from the source.
+    sigma: f64,
+    /// Its dependency on the source.
+    delta: f64,
+    /// How many predecessors it has.
+    preds: u32,
+    /// Where it is in the frontier, or [`PathNode::UNREACHED`] or [`PathNode::SETTLED`].
+    slot: u32,
+}
+
+impl PathNode {
+    /// Not in the frontier and never reached.
+    const UNREACHED: u32 = u32::MAX;
+    /// Settled: its distance is final.
+    const SETTLED: u32 = u32::MAX - 1;
+    /// A node no path has reached yet.
+    const FRESH: PathNode = PathNode { dist: f64::INFINITY, sigma: 0.0, delta: 0.0, preds: 0, slot: Self::UNREACHED };
 }
 
 impl ShortestPaths {
     /// Sizes and clears the buffers for a graph of `nodes` nodes and `arcs` directed edges.
     fn reset(&mut self, nodes: usize, arcs: usize) {
-        for (buffer, empty) in [(&mut self.dist, f64::INFINITY), (&mut self.sigma, 0.0), (&mut self.delta, 0.0)] {
-            buffer.clear();
-            buffer.resize(nodes, empty);
-        }
-        self.settled.clear();
-        self.settled.resize(nodes, false);
+        self.nodes.clear();
+        self.nodes.resize(nodes, PathNode::FRESH);
         self.preds.resize(arcs, 0);
-        self.pred_count.clear();
-        self.pred_count.resize(nodes, 0);
         self.order.clear();
         self.order.reserve(nodes);
-        self.frontier.reset(nodes);
+        self.frontier.clear();
+        self.frontier.reserve(nodes);
+    }
+
+    /// The distance of every node settled from the last source, in the order they settled, m.
+    fn settled_distances(&self) -> impl Iterator<Item = f64> + '_ {
+        self.order.iter().map(|&v| self.nodes[v].dist)
     }
 
     /// Dijkstra from `s` on the edge lengths of `a`, up to `cutoff_m` metres, counting shortest
     /// paths and keeping predecessors; nodes settle in the order of (distance, index). A node
     /// farther than the cutoff is never given a distance, so every node touched is settled.
     fn run(&mut self, a: &Analysis, s: usize, cutoff_m: f64) {
-        let Self { dist, sigma, delta, settled, preds, pred_count, order, frontier } = self;
+        let Self { nodes, preds, order, frontier } = self;
         let (start, nearest) = (&a.start[..], &a.nearest[..]);
         for &v in order.iter() {
-            (dist[v], sigma[v], delta[v], settled[v], pred_count[v]) = (f64::INFINITY, 0.0, 0.0, false, 0);
+            nodes[v] = PathNode::FRESH;
         }
         order.clear();
-        dist[s] = 0.0;
-        sigma[s] = 1.0;
-        frontier.set(s, 0.0);
-        while let Some(v) = frontier.pop() {
-            settled[v] = true;
+        nodes[s] = PathNode { dist: 0.0, sigma: 1.0, slot: 0, ..PathNode::FRESH };
+        frontier.push((0.0, s));
+        while let Some(v) = settle_nearest(frontier, nodes) {
             order.push(v);
-            let (d, paths) = (dist[v], sigma[v]);
+            let PathNode { dist: d, sigma: paths, .. } = nodes[v];
             // Nearest neighbour first: past the cutoff a path is infinitely long, so it neither
             // shortens nor ties any distance, and neither does any longer edge after it. Each
             // neighbour is relaxed once from `v`, so the order within the row changes nothing:
@@ -565,19 +586,24 @@ impl ShortestPaths {
                 if nd > cutoff_m {
                     break;
                 }
-                let du = dist[u];
+                let node = &mut nodes[u];
+                let du = node.dist;
                 // A settled node is at most `d` away, so it is never shortened, and the tie
                 // branch skips it (only a zero-length edge could tie it).
                 if nd < du - TIE_M {
-                    frontier.set(u, nd);
-                    dist[u] = nd;
-                    sigma[u] = paths;
+                    match node.slot {
+                        PathNode::UNREACHED => {
+                            node.slot = frontier.len() as u32;
+                            frontier.push((nd, u));
+                        }
+                        at => frontier[at as usize].0 = nd,
+                    }
+                    (node.dist, node.sigma, node.preds) = (nd, paths, 1);
                     preds[start[u]] = v;
-                    pred_count[u] = 1;
-                } else if (nd - du).abs() <= TIE_M && !settled[u] {
-                    sigma[u] += paths;
-                    preds[start[u] + pred_count[u]] = v;
-                    pred_count[u] += 1;
+                } else if (nd - du).abs() <= TIE_M && node.slot != PathNode::SETTLED {
+                    node.sigma += paths;
+                    preds[start[u] + node.preds as usize] = v;
+                    node.preds += 1;
                 }
             }
         }
@@ -586,66 +612,37 @@ impl ShortestPaths {
     /// Appends every reached node's dependency on the source `s` (Brandes' back-propagation,
     /// from the farthest settled node in) to `dependency`, as (node, dependency).
     fn accumulate(&mut self, a: &Analysis, s: usize, dependency: &mut Vec<(usize, f64)>) {
-        let Self { sigma, delta, preds, pred_count, order, .. } = self;
+        let Self { nodes, preds, order, .. } = self;
         for &w in order.iter().rev() {
             let first = a.start[w];
-            let (paths, beyond) = (sigma[w], 1.0 + delta[w]);
-            for &v in &preds[first..first + pred_count[w]] {
-                delta[v] += sigma[v] / paths * beyond;
+            let PathNode { sigma: paths, delta, preds: count, .. } = nodes[w];
+            let beyond = 1.0 + delta;
+            for &v in &preds[first..first + count as usize] {
+                let node = &mut nodes[v];
+                node.delta += node.sigma / paths * beyond;
             }
             if w != s {
-                dependency.push((w, delta[w]));
+                dependency.push((w, delta));
             }
         }
     }
 }
 
-/// The nodes reached and not yet settled, with their distances: what Dijkstra settles next is
-/// found by a scan, not a heap. The measures are local, so a source's frontier holds about ten
-/// nodes (a few tens in a jam), and scanning them costs less than a heap's upkeep.
-#[derive(Debug, Clone, Default)]
-struct Frontier {
-    nodes: Vec<(f64, usize)>,
-    /// Where each node is in `nodes`; `usize::MAX` when it is not there.
-    position: Vec<usize>,
-}
-
-impl Frontier {
-    /// Empties the frontier for a graph of `nodes` nodes.
-    fn reset(&mut self, nodes: usize) {
-        self.nodes.clear();
-        self.nodes.reserve(nodes);
-        self.position.clear();
-        self.position.resize(nodes, usize::MAX);
-    }
-
-    /// Puts `v` in at distance `d`, or moves it to `d` if it is in already.
-    fn set(&mut self, v: usize, d: f64) {
-        match self.position[v] {
-            usize::MAX => {
-                self.position[v] = self.nodes.len();
-                self.nodes.push((d, v));
-            }
-            at => self.nodes[at].0 = d,
+/// Removes from `frontier` and settles the node of least `(distance, index)`. Distances are never
+/// NaN, so the order is total: nodes settle in the same order whatever order the frontier is in.
+fn settle_nearest(frontier: &mut Vec<(f64, usize)>, nodes: &mut [PathNode]) -> Option<usize> {
+    let (mut at, mut best) = (0, *frontier.first()?);
+    for (k, &entry) in frontier.iter().enumerate().skip(1) {
+        if entry.0 < best.0 || (entry.0 == best.0 && entry.1 < best.1) {
+            (at, best) = (k, entry);
         }
     }
-
-    /// Removes and returns the node of least `(distance, index)`. Distances are never NaN, so the
-    /// order is total: nodes settle in the same order whatever order the frontier is in.
-    fn pop(&mut self) -> Option<usize> {
-        let (mut at, mut best) = (0, *self.nodes.first()?);
-        for (k, &entry) in self.nodes.iter().enumerate().skip(1) {
-            if entry.0 < best.0 || (entry.0 == best.0 && entry.1 < best.1) {
-                (at, best) = (k, entry);
-            }
-        }
-        self.nodes.swap_remove(at);
-        if let Some(&(_, moved)) = self.nodes.get(at) {
-            self.position[moved] = at;
-        }
-        self.position[best.1] = usize::MAX;
-        Some(best.1)
+    frontier.swap_remove(at);
+    if let Some(&(_, moved)) = frontier.get(at) {
+        nodes[moved].slot = at as u32;
     }
+    nodes[best.1].slot = PathNode::SETTLED;
+    Some(best.1)
 }
 
 #[cfg(test)]

@@ -44,6 +44,10 @@ struct Ring {
     pairs: Mutex<PairMemory>,
 }
 
+/// Scenes of at least twice this many agents compute their own features on two threads: below
+/// it, handing half to the helper costs more than it saves.
+const OWN_PER_HALF: usize = 32;
+
 /// The last step of a ring that holds none: far enough back that any step shifts it all out.
 const NO_STEP: i64 = i64::MIN / 2;
 
@@ -237,10 +241,22 @@ impl OnlineFeatures {
         // Every agent of the scene was just pushed: its ring's steps end at this step, and its
         // own features are written in place (1.6 KB each, which a push would move).
         self.own.resize_with(self.current.len(), Default::default);
-        for (&k, (ring, own)) in self.pushed.iter().zip(&mut self.own) {
-            *ring = k;
-            own.set(&self.rings[k].steps);
-        }
+        let rings = &self.rings;
+        let fill = |pushed: &[usize], own: &mut [(usize, OwnFeatures)]| {
+            for (&k, (ring, own)) in pushed.iter().zip(own) {
+                *ring = k;
+                own.set(&rings[k].steps);
+            }
+        };
+        // Each agent's are its own: the two halves on two threads give the same numbers.
+        let half = self.pushed.len() / 2;
+        let (pushed_first, pushed_second) = self.pushed.split_at(half);
+        let (own_first, own_second) = self.own.split_at_mut(half);
+        crate::helper::join_shared(
+            half >= OWN_PER_HALF,
+            || fill(pushed_first, own_first),
+            || fill(pushed_second, own_second),
+        );
         Ok(())
     }
 
