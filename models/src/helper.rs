@@ -94,6 +94,8 @@ unsafe impl Send for Job {}
 
 enum Slot {
     Idle,
+    /// Asked to wake and poll for a job ([`Helper::wake`]).
+    Wake,
     Ready(Job),
     Running,
     /// Finished; `true` when the job panicked.
@@ -182,10 +184,15 @@ impl Helper {
                         shared.done.store(true, Ordering::Release);
                         shared.changed.notify_all();
                         drop(slot);
-                        let until = Instant::now() + POLL_AFTER_JOB;
-                        while !shared.posted.load(Ordering::Acquire) && Instant::now() < until {
-                            std::thread::yield_now();
-                        }
+                        poll_for_job(&shared);
+                        slot = shared.lock();
+                    }
+                    Slot::Wake => {
+                        *slot = Slot::Idle;
+                        // Relaxed: as above.
+                        shared.posted.store(false, Ordering::Relaxed);
+                        drop(slot);
+                        poll_for_job(&shared);
                         slot = shared.lock();
                     }
                     Slot::Stop => return,
@@ -197,6 +204,20 @@ impl Helper {
             }
         })?;
         Ok(Helper { state, thread: Some(thread) })
+    }
+
+    /// Wakes the helper, if it is idle, to poll for a job for [`POLL_AFTER_JOB`]; returns at
+    /// once. A caller that will [`Helper::join`] soon calls it first, so that the helper's
+    /// wake-up (tens of microseconds on a virtual machine after an idle spell) runs while the
+    /// caller does its own work instead of when the job is posted.
+    pub fn wake(&mut self) {
+        let mut slot = self.state.lock();
+        if matches!(*slot, Slot::Idle) {
+            *slot = Slot::Wake;
+            // Release: as in `join`.
+            self.state.posted.store(true, Ordering::Release);
+            self.state.changed.notify_all();
+        }
     }
 
     /// Runs `here` on the calling thread and `there` on the helper, and returns when both have
@@ -238,6 +259,15 @@ impl Helper {
         } else if finished.wait() {
             panic!("the helper thread's job panicked");
         }
+    }
+}
+
+/// The helper's wait for its next job after one (or after [`Helper::wake`]): it yields its CPU
+/// between checks of `posted` for up to [`POLL_AFTER_JOB`].
+fn poll_for_job(state: &State) {
+    let until = Instant::now() + POLL_AFTER_JOB;
+    while !state.posted.load(Ordering::Acquire) && Instant::now() < until {
+        std::thread::yield_now();
     }
 }
 
@@ -297,6 +327,13 @@ pub fn join_shared(parallel: bool, here: impl FnOnce(), mut there: impl FnMut() 
             here();
             there();
         }
+    }
+}
+
+/// [`Helper::wake`] on the process's [`shared`] helper, when it is free.
+pub fn wake_shared() {
+    if let Some(mut helper) = shared() {
+        helper.wake();
     }
 }
 
@@ -393,6 +430,29 @@ mod tests {
         let mut b = 0;
         helper.join(|| {}, || b = 1);
         assert_eq!(b, 1);
+    }
+
+    /// Woken with no job, asleep or polling, the helper still runs the next job on its own
+    /// thread, once; wakes in a row, and a drop right after one, are harmless.
+    #[test]
+    fn a_woken_helper_runs_the_next_job_and_wakes_alone_are_harmless() {
+        let mut helper = Helper::new().unwrap();
+        let caller = std::thread::current().id();
+        for round in 0..50 {
+            helper.wake();
+            if round % 2 == 0 {
+                std::thread::sleep(std::time::Duration::from_micros(50));
+            }
+            assert_ne!(on_the_helper(&mut helper, || std::thread::current().id()), caller);
+            let mut b = 0;
+            helper.join(|| {}, || b += 1);
+            assert_eq!(b, 1);
+        }
+        helper.wake();
+        helper.wake();
+        drop(helper);
+        let mut woken = Helper::new().unwrap();
+        woken.wake();
     }
 
     /// The shared helper goes to one holder at a time; the others are told to work alone.

@@ -373,6 +373,11 @@ impl Engine {
             None if stream_count < self.max_streams => None,
             None => return self.refuse(frame, FrameRejection::TooManyStreams(self.max_streams), 0),
         };
+        // A frame that reaches a 5 Hz step runs the step's measures on the shared helper: woken
+        // now, the helper's wake-up overlaps with admission and the scene update.
+        if stream.as_ref().and_then(|s| s.features.as_ref()).is_some_and(|f| f.reaches_step(frame.timestamp_ns)) {
+            cogtraj_models::helper::wake_shared();
+        }
         // Frames between this one and the stream's last one never arrived.
         let missed = stream.as_deref_mut().map_or(0, |s| {
             let gap = frame.sequence.saturating_sub(s.last_sequence.saturating_add(1));

@@ -77,6 +77,25 @@ impl StreamFeatures {
         &self.features
     }
 
+    /// Whether a frame at `t_ns` (as [`StreamFeatures::observe`] takes it) reaches a 5 Hz step
+    /// after the last frame's, and so will compute a step unless it is refused or comes after
+    /// too long a gap: what a server checks first, to wake the helper that the step's measures
+    /// will use (`helper::wake_shared`).
+    pub fn reaches_step(&self, t_ns: u64) -> bool {
+        let t_ns = t_ns.saturating_sub(self.phase_ns);
+        self.previous_ns.is_none_or(|p| t_ns > p) && !self.steps_until(t_ns).is_empty()
+    }
+
+    /// The steps from the last frame's (exclusive, or from the first step at or after `t_ns`
+    /// for the first frame) up to `t_ns` on the stream's grid (inclusive).
+    fn steps_until(&self, t_ns: u64) -> std::ops::RangeInclusive<u64> {
+        let first = match self.previous_ns {
+            Some(t_prev) => t_prev / STEP_NS + 1,
+            None => t_ns.div_ceil(STEP_NS),
+        };
+        first..=t_ns / STEP_NS
+    }
+
     /// Adds the frame measured at `t_ns` (nanoseconds on any fixed time base, the frame
     /// timestamps of the wire for example: integers, so grid times are exact at any epoch);
     /// returns how many 5 Hz steps it completed. Step `k` is the time `phase + k * 0.2 s`.
@@ -100,13 +119,8 @@ impl StreamFeatures {
         self.now.extend_from_slice(agents);
         // Ids are unique in a frame: an unstable sort (which needs no buffer) orders them the same.
         self.now.sort_unstable_by_key(|(id, _)| *id);
-        let last_k = t_ns / STEP_NS;
-        let first_k = match self.previous_ns {
-            Some(t_prev) => t_prev / STEP_NS + 1,
-            None => t_ns.div_ceil(STEP_NS),
-        };
         let mut steps = 0;
-        for k in first_k..=last_k {
+        for k in self.steps_until(t_ns) {
             let t = k * STEP_NS;
             if t == t_ns {
                 self.features.observe(k as i64, &self.now)?;
@@ -160,6 +174,25 @@ mod tests {
         }
         assert_eq!(plain.features().last_step(), shifted.features().last_step());
         assert_eq!(plain.features().window(1).unwrap(), shifted.features().window(1).unwrap());
+    }
+
+    /// A frame reaches a step exactly when observing it completes one (at 10 Hz, every other
+    /// frame; on a shifted grid, the frames after its steps).
+    #[test]
+    fn a_frame_reaches_a_step_when_it_completes_one() {
+        for phase in [0, StreamFeatures::phase_of_stream(3)] {
+            let mut stream = StreamFeatures::with_phase(100_000_000, phase);
+            let mut reached = 0;
+            for k in 0..40u64 {
+                let t = 1_000_000_000 + k * 100_000_000 + 37_000;
+                let expected = stream.reaches_step(t);
+                let steps = stream.observe(t, &car(k as f32 * 0.1)).unwrap();
+                assert_eq!(expected, steps > 0, "phase {phase}, frame {k}");
+                reached += usize::from(expected);
+                assert!(!stream.reaches_step(t), "a frame's own time again reaches nothing");
+            }
+            assert!((19..=20).contains(&reached), "phase {phase}: {reached}");
+        }
     }
 
     /// Sixteen consecutive stream ids spread over the step: no two phases closer than 5 ms.
