@@ -65,10 +65,8 @@ fn main() -> anyhow::Result<()> {
     let start = Instant::now();
     let host_before = HostTicks::now();
     let (mut times, mut prepares) = (Vec::new(), Vec::new());
+    // At least one pass, however short the time given.
     for (refs, ids) in frames.iter().cycle() {
-        if start.elapsed() >= Duration::from_secs_f64(seconds) {
-            break;
-        }
         let t = Instant::now();
         if cached {
             engine.forward_cached(&mut cache, refs, ids, &mut out);
@@ -82,6 +80,9 @@ fn main() -> anyhow::Result<()> {
             prepares.push(t.elapsed().as_secs_f64() * 1e3);
         }
         std::thread::sleep(pause);
+        if start.elapsed() >= Duration::from_secs_f64(seconds) {
+            break;
+        }
     }
     let steal = HostTicks::steal_since(host_before);
     let summary = |mut v: Vec<f64>| {
