@@ -1,9 +1,11 @@
 //! A routed deployment across hosts: the server and a remote subscriber each in a network
 //! namespace of their own (made by the test with `ip netns` and veth pairs, addresses of its
 //! own), joined only through a zenoh router in the test process; neither namespace has a route to
-//! the other. Every set crosses the router. The same run then joins the two namespaces with a
+//! the other. The sets cross the router. The same run then joins the two namespaces with a
 //! direct link and measures the peer connection, for comparison (printed with `--nocapture`).
-//! Every set arrives or is counted lost by the subscriber (see `Received::assert_complete`).
+//! On both routes every set arrives or is counted lost by the subscriber, but for the first few,
+//! which zenoh drops unseen while the subscriber's declaration travels
+//! (`Received::assert_complete`).
 //!
 //! The router is a zenoh session in router mode (`ZenohMode::Router`), the same code `zenohd`
 //! runs, so the test needs no second build of zenoh. Making namespaces needs root (CAP_NET_ADMIN)

@@ -44,8 +44,9 @@ struct Ring {
     pairs: Mutex<PairMemory>,
 }
 
-/// Scenes of at least twice this many agents compute their own features on two threads: below
-/// it, handing half to the helper costs more than it saves.
+/// Scenes of at least twice this many agents compute their own features on two threads. Chosen
+/// past the measures' own threshold (48 nodes, `centrality::PARALLEL_NODES`), not tuned apart:
+/// the gain was measured at 100 agents only (`docs/performance.md`, stop 33).
 const OWN_PER_HALF: usize = 32;
 
 /// The last step of a ring that holds none: far enough back that any step shifts it all out.
