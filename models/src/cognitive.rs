@@ -158,6 +158,28 @@ impl CognitivePredictor {
         self
     }
 
+    /// Every target's window and scores (`windows[i]` and `built[i]` for `targets[i]`), the
+    /// targets shared with the process's shared helper thread when there are
+    /// [`MIN_TARGETS_PER_HALF`] or more per half.
+    fn build_windows(&mut self, features: &OnlineFeatures, targets: &[u32]) {
+        let n = targets.len();
+        if self.windows.len() < n {
+            self.windows.resize_with(n, SlotWindow::default);
+        }
+        self.built.clear();
+        self.built.resize(n, None);
+        // Both threads take the next few targets until none is left, so a helper that wakes
+        // late (10 to 100 us on a virtual machine) or a half with larger windows delays nothing.
+        let chunks = targets.chunks(WINDOWS_PER_TAKE).zip(self.windows[..n].chunks_mut(WINDOWS_PER_TAKE));
+        let next = std::sync::Mutex::new(chunks.zip(self.built.chunks_mut(WINDOWS_PER_TAKE)));
+        let build = || loop {
+            let taken = next.lock().unwrap_or_else(std::sync::PoisonError::into_inner).next();
+            let Some(((targets, windows), built)) = taken else { break };
+            build_windows(features, targets, windows, built);
+        };
+        crate::helper::join_shared(n / 2 >= MIN_TARGETS_PER_HALF, build, build);
+    }
+
     /// The network on the frame's windows, read from `features` (the cache they were built
     /// from, unchanged since).
     fn run_network(&mut self, stream_id: u32, features: &OnlineFeatures) {
@@ -199,24 +221,10 @@ impl Predictor for CognitivePredictor {
         let Some(features) = frame.features.filter(|_| frame.new_steps > 0) else { return Ok(()) };
         let n = frame.targets.len();
         let burn = matches!(self.runner, Runner::Burn { .. });
-        if self.windows.len() < n {
-            self.windows.resize_with(n, SlotWindow::default);
-        }
         if burn && self.samples.len() < n {
             self.samples.resize_with(n, Sample::default);
         }
-        self.built.clear();
-        self.built.resize(n, None);
-        // Both threads take the next few targets until none is left, so a helper that wakes
-        // late (10 to 100 us on a virtual machine) or a half with larger windows delays nothing.
-        let chunks = frame.targets.chunks(WINDOWS_PER_TAKE).zip(self.windows[..n].chunks_mut(WINDOWS_PER_TAKE));
-        let next = std::sync::Mutex::new(chunks.zip(self.built.chunks_mut(WINDOWS_PER_TAKE)));
-        let build = || loop {
-            let taken = next.lock().unwrap_or_else(std::sync::PoisonError::into_inner).next();
-            let Some(((targets, windows), built)) = taken else { break };
-            build_windows(features, targets, windows, built);
-        };
-        crate::helper::join_shared(n / 2 >= MIN_TARGETS_PER_HALF, build, build);
+        self.build_windows(features, frame.targets);
         // The burn backend reads samples: the windows copied (the reference, not the fast path).
         if burn {
             let windows = self.windows[..n].iter().zip(&mut self.samples[..n]).zip(&self.built).zip(frame.targets);
@@ -285,6 +293,14 @@ impl Predictor for CognitivePredictor {
             }
         }
         Ok(())
+    }
+
+    /// The frame's windows built again into the kept buffers, unless a network run still waits
+    /// for them: between steps nothing reads them (the next step builds its own).
+    fn rehearse(&mut self, frame: &Frame<'_>) {
+        if let (false, Some(features)) = (self.pending, frame.features) {
+            self.build_windows(features, frame.targets);
+        }
     }
 
     /// On the engine: the next step's recurrences of one stream not yet prepared, run ahead
@@ -390,7 +406,7 @@ mod tests {
     /// does) answers every frame as one that does not, bit for bit, at step frames and between
     /// them, and says when it had work to run ahead, one stream per call.
     #[test]
-    fn running_ahead_between_frames_changes_no_answer() {
+    fn running_ahead_and_rehearsing_between_frames_change_no_answer() {
         let load = || CognitivePredictor::load(&shipped(), Backend::Engine, Precision::Int8).unwrap();
         let (mut ahead, mut plain) = (load(), load());
         let (mut scene, mut online) = (Scene::new(32), OnlineFeatures::new());
@@ -415,6 +431,9 @@ mod tests {
             compared += usize::from(want[0].mode_count == 9);
             prepared += usize::from(ahead.prepare());
             assert!(!ahead.prepare(), "frame {k}: prepared twice");
+            // As a server before the next step frame: the last frame's windows built again.
+            ahead.rehearse(&frame);
+            ahead.rehearse(&frame);
         }
         assert!(compared > 40, "{compared} frames answered by the network");
         assert!(prepared >= 20, "{prepared} preparations");

@@ -85,6 +85,14 @@ pub trait Predictor: Send {
     /// [`PredictError::UnknownTarget`] when a target has no track.
     fn predict(&mut self, frame: &Frame<'_>, out: &mut [TargetPrediction]) -> Result<(), PredictError>;
 
+    /// The features stage's work for `frame`, the last frame served, again, changing no answer:
+    /// what a server runs just before a frame that it expects to complete a 5 Hz step, so that
+    /// the step's code is in the core's caches when the frame comes (see
+    /// [`crate::features::online::OnlineFeatures::rehearse`]). The default does nothing.
+    fn rehearse(&mut self, frame: &Frame<'_>) {
+        let _ = frame;
+    }
+
     /// Work for frames still to come that needs nothing from them: the cognitive model on the
     /// engine runs its next 5 Hz step's recurrences ahead ([`crate::engine::Engine::prepare`]).
     /// Each call does one stream's share and returns whether there was any (the default: none);

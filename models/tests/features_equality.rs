@@ -51,6 +51,39 @@ fn samples_and_scores_from_slots_equal_those_from_the_window() {
     assert!(compared > 500, "{compared} windows");
 }
 
+/// Rehearsing the last step (what a server does just before a frame it expects to complete a
+/// step) changes no feature: a cache that rehearses twice between its steps gives every window,
+/// and every slot's own features, bit for bit as one that never does.
+#[test]
+fn rehearsing_a_step_changes_no_feature() {
+    let dataset = Dataset::build(&[synthetic()], DatasetSpec::default());
+    let scenes = &dataset.scenes[0];
+    let (mut plain, mut rehearsed) = (OnlineFeatures::new(), OnlineFeatures::new());
+    rehearsed.rehearse();
+    let (mut compared, mut slots) = (0, Vec::new());
+    for step in 0..400 {
+        let frame: Vec<(u32, State)> =
+            scenes.agents.iter().filter_map(|a| a.at(step).map(|s| (a.vehicle, *s))).collect();
+        if frame.is_empty() {
+            continue;
+        }
+        plain.observe(step, &frame).unwrap();
+        rehearsed.observe(step, &frame).unwrap();
+        for _ in 0..2 {
+            rehearsed.rehearse();
+        }
+        for (id, _) in frame.iter().step_by(3) {
+            assert_eq!(plain.window(*id).unwrap(), rehearsed.window(*id).unwrap(), "step {step}, agent {id}");
+            rehearsed.slot_features(*id, &mut slots).unwrap();
+            for slot in &slots {
+                assert_eq!(plain.own_features(slot), rehearsed.own_features(slot), "step {step}, agent {id}");
+            }
+            compared += 1;
+        }
+    }
+    assert!(compared > 500, "{compared} windows");
+}
+
 #[test]
 fn filled_gaps_equal_the_drop_test_sets_on_synthetic_traffic() {
     let dataset = Dataset::build(&[synthetic()], DatasetSpec { window_stride: 1, ..DatasetSpec::default() });

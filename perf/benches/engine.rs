@@ -25,7 +25,8 @@
 //! this package's `cogtraj-perf serve` as the server): 4 s of warm-up, 10 s measured, latency at
 //! the planner against each frame's intended send time (coordinated omission corrected), and
 //! the per-stage times of the same frames from their set headers; with the server's threads
-//! pinned (its default), pinned without running ahead (`--run-ahead false`), and not pinned
+//! pinned (its default), pinned without rehearsing each step before its frame at 10 frames/s
+//! (`--rehearse-us 0`), pinned without running ahead (`--run-ahead false`), and not pinned
 //! (`--cpus -1`). `COGTRAJ_BENCH_NO_SERVER=1` skips this part.
 
 use std::path::PathBuf;
@@ -246,23 +247,25 @@ fn end_to_end() -> anyhow::Result<()> {
     println!("\nserver end to end, cognitive/engine-int8, 100 agents, 64 targets, WaitSet, microseconds:\n");
     println!("| frames/s | server | measured | lost | host steal | path or stage | p50 | p90 | p99 | p99.9 |");
     println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |");
-    // The server's default (its threads pinned to the last two CPUs, running ahead), without
-    // running ahead, and not pinned.
+    // The server's default (its threads pinned to the last two CPUs, running ahead, rehearsing
+    // each step before its frame), without rehearsing, without running ahead, and not pinned.
     let runs = [
-        (10.0, "", true),
-        (100.0, "", true),
-        (10.0, "", false),
-        (100.0, "", false),
-        (10.0, "-1", true),
-        (100.0, "-1", true),
+        (10.0, "", true, true),
+        (100.0, "", true, true),
+        (10.0, "", true, false),
+        (10.0, "", false, true),
+        (100.0, "", false, true),
+        (10.0, "-1", true, true),
+        (100.0, "-1", true, true),
     ];
-    for (rate_hz, cpus, run_ahead) in runs {
+    for (rate_hz, cpus, run_ahead, rehearse) in runs {
         let config = LoadConfig {
             rate_hz,
             seconds: 10.0,
             subscribers: 0,
             cpus: cpus.into(),
             run_ahead,
+            rehearse_us: (!rehearse).then_some(0),
             ..LoadConfig::default()
         };
         let r = run(&config, &recordings, &server, &|_| {})?;
@@ -275,10 +278,11 @@ fn end_to_end() -> anyhow::Result<()> {
                 ahead.map(|s| (format!("server: run ahead between frames, {} times (warm-up included)", s.count), s)),
             );
         for (name, s) in rows {
-            let threads = match (cpus.is_empty(), run_ahead) {
-                (true, true) => "pinned",
-                (true, false) => "pinned, not ahead",
-                (false, _) => "not pinned",
+            let threads = match (cpus.is_empty(), run_ahead, rehearse) {
+                (true, true, true) => "pinned",
+                (true, true, false) => "pinned, not rehearsed",
+                (true, false, _) => "pinned, not ahead",
+                (false, _, _) => "not pinned",
             };
             println!(
                 "| {rate_hz} | {threads} | {} | {} | {} | {name} | {:.0} | {:.0} | {:.0} | {:.0} |",

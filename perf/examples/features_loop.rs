@@ -1,9 +1,11 @@
 //! Runs the server's features stage on a highway again and again, for profilers (`perf record`):
 //! `cargo run --release -p cogtraj-perf --example features_loop -- [AGENTS] [TARGETS] [STEPS]
-//! [PAUSE_MS] [THREADS] [ROAD_M]` (defaults: 100 agents on 600 m of the demo's highway, 64
-//! targets, 2,000 steps of 5 Hz, one 10 Hz frame in between each, no pause between frames, two
-//! threads, 6 m of road per agent; 256 agents on 600 m is the benches' jam). A
-//! pause shows what a server idle between frames pays (its helper asleep, its caches cooled);
+//! [PAUSE_MS] [THREADS] [ROAD_M] [REHEARSE_US]` (defaults: 100 agents on 600 m of the demo's
+//! highway, 64 targets, 2,000 steps of 5 Hz, one 10 Hz frame in between each, no pause between
+//! frames, two threads, 6 m of road per agent, no rehearsal; 256 agents on 600 m is the
+//! benches' jam). A pause shows what a server idle between frames pays (its helper asleep, its
+//! caches cooled), and `REHEARSE_US` what rehearsing the last step for that long just before
+//! each step frame wins back (`OnlineFeatures::rehearse`, as the server does by default);
 //! one thread (the shared helper held here) measures the work itself, which this noisy host
 //! repeats to within a few per cent where two threads vary by tens. The threads are pinned as
 //! the server pins them by default. It prints the median and 99th percentile of the step
@@ -28,6 +30,7 @@ fn main() -> anyhow::Result<()> {
     let threads: usize = args.get(4).map_or(Ok(2), |a| a.parse())?;
     // The demo's density: 6 m of road per vehicle.
     let road_length: f32 = args.get(5).map_or(Ok(6.0 * agents as f32), |a| a.parse())?;
+    let rehearsal = std::time::Duration::from_micros(args.get(6).map_or(Ok(0), |a| a.parse())?);
     // Holding the shared helper makes the stage run both halves of its work on this thread.
     let _one_thread = if threads == 1 { cogtraj_models::helper::shared() } else { None };
     if let Some(cpus) = cogtraj_server::config::ServerConfig::default().cpus {
@@ -44,8 +47,22 @@ fn main() -> anyhow::Result<()> {
     let (mut states, mut ids, mut times, mut updates) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     for k in 0..2 * steps as u64 {
         std::thread::sleep(pause);
-        highway.step(0.1);
         let t_ns = 10 * STEP_NS + k * frame_ns;
+        if !rehearsal.is_zero() && stream.reaches_step(t_ns) {
+            let until = Instant::now() + rehearsal;
+            while Instant::now() < until {
+                stream.rehearse();
+                let last = Frame {
+                    stream_id: 0,
+                    scene: &scene,
+                    targets: &ids,
+                    features: Some(stream.features()),
+                    new_steps: 0,
+                };
+                predictor.rehearse(&last);
+            }
+        }
+        highway.step(0.1);
         scene.observe(t_ns, highway.agents());
         ids.clear();
         ids.extend(highway.agents().map(|a| a.id).take(targets));

@@ -20,6 +20,8 @@ struct Cli {
     command: Command,
 }
 
+// Parsed once at start: the size of the largest variant costs nothing.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Subcommand)]
 enum Command {
     /// Serve predictions until SIGINT or SIGTERM. Prints one line `ready namespace=<ns>` on stdout
@@ -71,6 +73,10 @@ pub struct ServeArgs {
     /// run ahead starts.
     #[arg(long, value_name = "US")]
     pub run_ahead_delay_us: Option<u64>,
+    /// Microseconds before a stream's next expected step frame at which its last step is
+    /// rehearsed, so the step's code is warm when the frame comes; 0: never.
+    #[arg(long, value_name = "US")]
+    pub rehearse_us: Option<u64>,
     /// Compute the cognitive features and send each target's safety and behaviour scores.
     #[arg(long)]
     pub features: bool,
@@ -140,6 +146,7 @@ impl ServeArgs {
             cpus: self.cpus.clone(),
             run_ahead: self.run_ahead,
             run_ahead_delay_us: self.run_ahead_delay_us,
+            rehearse_us: self.rehearse_us,
             features: self.features.then_some(true),
             frame_period_ms: self.frame_period_ms,
             history_frames: self.history_frames,

@@ -49,6 +49,14 @@ pub enum ModelChoice {
 /// time a co-located planner takes to receive its answers (about 0.5 ms here), with margin.
 pub const DEFAULT_RUN_AHEAD_DELAY_US: u64 = 2_000;
 
+/// How long before an expected step frame the frame loop starts rehearsing the last step, by
+/// default, microseconds: the WaitSet's whole milliseconds of wake-up and what it takes the
+/// rehearsal to bring the step's code back (the last millisecond's passes, measured).
+pub const DEFAULT_REHEARSE_US: u64 = 1_500;
+
+/// The longest `rehearse_us` accepted: half a 5 Hz step.
+const MAX_REHEARSE_US: u64 = 100_000;
+
 /// The longest `run_ahead_delay_us` accepted: one second.
 const MAX_RUN_AHEAD_DELAY_US: u64 = 1_000_000;
 
@@ -173,6 +181,8 @@ pub struct RawConfig {
     pub run_ahead: Option<bool>,
     /// How long after a frame served (the first since the work last ran), microseconds.
     pub run_ahead_delay_us: Option<u64>,
+    /// How long before an expected step frame the last step is rehearsed, microseconds (0: not).
+    pub rehearse_us: Option<u64>,
     /// Compute the cognitive features and scores.
     pub features: Option<bool>,
     /// Nominal perception frame period, milliseconds.
@@ -260,6 +270,7 @@ impl RawConfig {
             cpus: over.cpus.or(self.cpus),
             run_ahead: over.run_ahead.or(self.run_ahead),
             run_ahead_delay_us: over.run_ahead_delay_us.or(self.run_ahead_delay_us),
+            rehearse_us: over.rehearse_us.or(self.rehearse_us),
             features: over.features.or(self.features),
             frame_period_ms: over.frame_period_ms.or(self.frame_period_ms),
             history_frames: over.history_frames.or(self.history_frames),
@@ -370,6 +381,10 @@ impl RawConfig {
         if delay_us > MAX_RUN_AHEAD_DELAY_US {
             return Err(invalid("run_ahead_delay_us", "must be at most 1000000 (one second)"));
         }
+        let rehearse_us = full.rehearse_us.unwrap_or(DEFAULT_REHEARSE_US);
+        if rehearse_us > MAX_REHEARSE_US {
+            return Err(invalid("rehearse_us", "must be at most 100000 (half a 5 Hz step)"));
+        }
         let cpus = pinning(&full.cpus.unwrap_or_default(), &cogtraj_models::helper::allowed_cpus())
             .map_err(|reason| invalid("cpus", &reason))?;
         let weights = full.weights.filter(|w| !w.as_os_str().is_empty()).unwrap_or_else(|| SHIPPED_WEIGHTS.into());
@@ -383,6 +398,7 @@ impl RawConfig {
             cognitive: CognitiveSpec { weights, backend, precision, threads },
             cpus,
             run_ahead: full.run_ahead.unwrap_or(true).then(|| Duration::from_micros(delay_us)),
+            rehearse: (rehearse_us > 0).then(|| Duration::from_micros(rehearse_us)),
             features: features.then(|| Duration::from_millis(frame_period_ms)),
             history_frames,
             evict_after: Duration::from_millis(evict_after_ms),
@@ -449,6 +465,10 @@ pub struct ServerConfig {
     /// while no frame waits, the work of the next frames that needs nothing from them
     /// ([`cogtraj_models::Predictor::prepare`]); `None`: it does not.
     pub run_ahead: Option<Duration>,
+    /// How long before a stream's next expected step frame the frame loop rehearses the
+    /// stream's last step, while no frame waits, until shortly before the frame is expected (see
+    /// [`cogtraj_models::Predictor::rehearse`]); `None`: it does not.
+    pub rehearse: Option<Duration>,
     /// `Some(frame period)`: compute the cognitive features and send the targets' scores.
     pub features: Option<Duration>,
     /// Raw frames of history per agent.
@@ -506,6 +526,7 @@ mod tests {
         assert_eq!((c.cognitive.backend, c.cognitive.precision), (Backend::Engine, Precision::Int8));
         assert_eq!(c.cognitive.threads, 2);
         assert_eq!(c.run_ahead, Some(Duration::from_micros(DEFAULT_RUN_AHEAD_DELAY_US)));
+        assert_eq!(c.rehearse, Some(Duration::from_micros(DEFAULT_REHEARSE_US)));
         assert!(c.cognitive.weights.join("model.json").is_file(), "{}", c.cognitive.weights.display());
         assert_eq!(c.features, Some(Duration::from_millis(100)), "the cognitive model turns the features on");
         assert_eq!(c.evict_after, Duration::from_secs(1));
@@ -566,6 +587,7 @@ mod tests {
             ("backend = \"burn\"\nprecision = \"int8\"", "precision"),
             ("engine_threads = 3", "engine_threads"),
             ("run_ahead_delay_us = 1000001", "run_ahead_delay_us"),
+            ("rehearse_us = 100001", "rehearse_us"),
             ("frame_buffer = 0", "frame_buffer"),
             ("frame_buffer = 1025", "frame_buffer"),
             ("[limits]\nperception_publishers = 0", "limits.perception_publishers"),

@@ -22,6 +22,9 @@ pub enum Stage {
     /// Between frames: the work run ahead for the next ones ([`cogtraj_models::Predictor::prepare`];
     /// recorded when there was some, so its count is that of the preparations, not of frames).
     Ahead,
+    /// Between frames: a stream's last 5 Hz step rehearsed before its next step frame
+    /// ([`cogtraj_models::Predictor::rehearse`]; one record per spell of passes).
+    Rehearsal,
 }
 
 thread_local! {
@@ -44,8 +47,15 @@ pub(crate) fn enter(stage: Option<Stage>) {
 
 impl Stage {
     /// Every stage, in report order.
-    pub const ALL: [Stage; 6] =
-        [Stage::Receive, Stage::Features, Stage::Inference, Stage::Publish, Stage::EndToEnd, Stage::Ahead];
+    pub const ALL: [Stage; 7] = [
+        Stage::Receive,
+        Stage::Features,
+        Stage::Inference,
+        Stage::Publish,
+        Stage::EndToEnd,
+        Stage::Ahead,
+        Stage::Rehearsal,
+    ];
 
     /// The stage's name in reports.
     pub fn name(self) -> &'static str {
@@ -56,6 +66,7 @@ impl Stage {
             Stage::Publish => "publish",
             Stage::EndToEnd => "end_to_end",
             Stage::Ahead => "ahead",
+            Stage::Rehearsal => "rehearsal",
         }
     }
 }

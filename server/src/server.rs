@@ -43,7 +43,36 @@ struct Stream {
     last_sequence: u64,
     /// Frames in a row refused as behind the stream's last time.
     behind_in_a_row: u32,
+    /// When its next step frame is expected, and what rehearsing its last step reads.
+    rehearsal: Rehearsal,
 }
+
+/// What the frame loop needs to rehearse a stream's last 5 Hz step before its next step frame
+/// ([`Engine::rehearse`]).
+struct Rehearsal {
+    /// When the next frame that completes a step is expected: one step after the last one
+    /// arrived (perception is periodic), `None` once rehearsed for or when none is expected.
+    due: Option<Instant>,
+    /// The targets of the last step frame (room for the most a frame holds, so keeping them
+    /// never allocates).
+    targets: Vec<u32>,
+}
+
+/// When the frame loop starts rehearsing for a step frame `due`, `lead` being the configured
+/// `rehearse`: a millisecond earlier still, since the WaitSet wakes up to a millisecond late.
+fn rehearsal_start(due: Instant, lead: Duration) -> Instant {
+    due.checked_sub(lead + Duration::from_millis(1)).unwrap_or(due)
+}
+
+/// When a rehearsal for a step frame `due` stops at the latest: shortly before the frame is
+/// expected, so that the CPUs are free for the perception process that sends it (on a machine
+/// of two cores, rehearsing up to the frame delayed the sender by up to a millisecond).
+fn rehearsal_end(due: Instant) -> Instant {
+    due.checked_sub(Duration::from_micros(250)).unwrap_or(due)
+}
+
+/// A 5 Hz step.
+const STEP: Duration = Duration::from_nanos(cogtraj_models::features::stream::STEP_NS);
 
 /// Frames in a row behind a stream's last time after which the stream starts afresh from the
 /// last of them: one glitched timestamp (or a second sender on the same id) costs at most this
@@ -75,6 +104,8 @@ struct Engine {
     /// (later frames do not push it back, so a busy server still gets to it), cleared once the
     /// predictor had nothing more to do or frames came in.
     ahead_due: Option<Instant>,
+    /// How long before a stream's expected step frame its last step is rehearsed; `None`: never.
+    rehearse: Option<Duration>,
 }
 
 /// The cogtraj server: subscribes to agent frames, answers each with a prediction set.
@@ -157,6 +188,7 @@ impl Server {
             predictor_scores: predictor_needs_features,
             run_ahead: config.run_ahead,
             ahead_due: None,
+            rehearse: config.rehearse,
         };
         info!(namespace = %config.namespace, model = model.as_str(), wait = ?config.wait,
               zenoh = ?config.zenoh, "server ready");
@@ -210,9 +242,9 @@ impl Server {
         // Relaxed: the flag only asks the loop to stop; it orders no other memory.
         while !shutdown.load(Ordering::Relaxed) {
             let mut failure = None;
-            // Wake for the work run ahead when it falls due, if no frame comes first.
+            // Wake for the work between frames when it falls due, if no frame comes first.
             let timeout =
-                self.engine.ahead_due.map_or(TICK, |due| due.saturating_duration_since(Instant::now()).min(TICK));
+                self.engine.next_work().map_or(TICK, |due| due.saturating_duration_since(Instant::now()).min(TICK));
             let result = waitset
                 .wait_and_process_once_with_timeout(
                     |id| {
@@ -336,12 +368,60 @@ impl Engine {
         );
     }
 
+    /// When the next work between frames falls due: the work run ahead, or the first rehearsal.
+    fn next_work(&self) -> Option<Instant> {
+        let rehearsals = self.rehearse.into_iter().flat_map(|lead| {
+            self.streams.values().filter_map(move |s| s.rehearsal.due.map(|due| rehearsal_start(due, lead)))
+        });
+        self.ahead_due.into_iter().chain(rehearsals).min()
+    }
+
+    /// Between frames, for each stream whose next step frame is due within `rehearse`: its last
+    /// step's features and windows computed again ([`StreamFeatures::rehearse`],
+    /// [`Predictor::rehearse`]: the same numbers into the same buffers), pass after pass until a
+    /// frame waits or shortly before the expected arrival ([`rehearsal_end`]), so that the
+    /// step's code is in the core's caches and branch predictors when the frame comes. Each
+    /// spell is timed as [`Stage::Rehearsal`].
+    fn rehearse(&mut self, frames_waiting: &dyn Fn() -> bool) {
+        let Some(lead) = self.rehearse else { return };
+        for (&stream_id, stream) in &mut self.streams {
+            let (Some(due), Some(features)) = (stream.rehearsal.due, stream.features.as_mut()) else { continue };
+            let start = Instant::now();
+            if start < rehearsal_start(due, lead) {
+                continue;
+            }
+            let until = rehearsal_end(due);
+            if start < until && !frames_waiting() {
+                enter(Some(Stage::Rehearsal));
+                while !frames_waiting() && Instant::now() < until {
+                    features.rehearse();
+                    let last = Frame {
+                        stream_id,
+                        scene: &stream.scene,
+                        targets: &stream.rehearsal.targets,
+                        features: Some(features.features()),
+                        new_steps: 0,
+                    };
+                    self.predictor.rehearse(&last);
+                }
+                enter(None);
+                lock(&self.metrics).record(Stage::Rehearsal, start.elapsed());
+            }
+            // A frame waits: it may be the step frame (which sets the next due time), else the
+            // rehearsal goes on once it is served.
+            if Instant::now() >= until {
+                stream.rehearsal.due = None;
+            }
+        }
+    }
+
     /// Between frames, once the work run ahead is due (`run_ahead` after a frame served, so
     /// that the planner takes its answers before the server's threads get busy again): the
     /// predictor's work for the next frames, a stream at a time until none is left or a frame
     /// waits (then it waits for that frame to be served), timed as [`Stage::Ahead`] when there
     /// was some.
     fn between_frames(&mut self, frames_waiting: &dyn Fn() -> bool) {
+        self.rehearse(frames_waiting);
         if self.ahead_due.is_none_or(|due| Instant::now() < due) {
             return;
         }
@@ -428,6 +508,7 @@ impl Engine {
             scores: HashMap::new(),
             last_sequence: frame.sequence,
             behind_in_a_row: 0,
+            rehearsal: Rehearsal { due: None, targets: Vec::with_capacity(cogtraj_proto::AGENT_CAPACITY) },
         });
         stream.last_timestamp_ns = frame.timestamp_ns;
         stream.last_frame_at = received_at;
@@ -456,6 +537,11 @@ impl Engine {
             new_steps,
         };
         let features = self.predictor.update_features(&input);
+        if new_steps > 0 && self.rehearse.is_some() {
+            stream.rehearsal.due = Some(received_at + STEP);
+            stream.rehearsal.targets.clear();
+            stream.rehearsal.targets.extend_from_slice(targets);
+        }
         let t_features = Instant::now();
         enter(Some(Stage::Inference));
 

@@ -2,9 +2,10 @@
 //! asks the loop which stage it is in ([`cogtraj_server::metrics::current_stage`]). After a
 //! warm-up, over 1,000 frames of 100 agents at 10 Hz frame time (the cognitive model on
 //! engine-int8, shared memory and zenoh):
-//! - features and inference allocate nothing, and neither does the work run ahead between
-//!   frames, nor the helper threads that take half of their work (the shortest paths, half the
-//!   network's targets);
+//! - features and inference allocate nothing, and neither does the work between frames (run
+//!   ahead, and the steps rehearsed before the last frames, which come at a 10 Hz pace), nor the
+//!   helper threads that take half of their work (the shortest paths, half the network's
+//!   targets);
 //! - publish allocates exactly once per frame: iceoryx2 0.10 puts the state of every loaned
 //!   sample in an `Rc` (`ChunkMutInnerSharedState`), which no use of its API avoids;
 //! - receive is counted and printed (new streams and iceoryx2's own receive path).
@@ -21,7 +22,7 @@ use cogtraj_server::config::{RawConfig, RawZenoh};
 use cogtraj_server::metrics::{Stage, current_stage};
 
 /// Allocations per stage: receive, features, inference, publish; then on the helper threads,
-/// then between frames (run ahead).
+/// then between frames (run ahead, rehearsals).
 static COUNTS: [AtomicU64; 6] = [const { AtomicU64::new(0) }; 6];
 /// Counting is on only between warm-up and the end of the measured frames.
 static COUNTING: AtomicBool = AtomicBool::new(false);
@@ -57,7 +58,7 @@ fn count() {
         Some(Stage::Features) => 1,
         Some(Stage::Inference) => 2,
         Some(Stage::Publish) => 3,
-        Some(Stage::Ahead) => 5,
+        Some(Stage::Ahead | Stage::Rehearsal) => 5,
         // Helpers work only for the frame loop's features, inference and work run ahead.
         _ if on_helper_thread() => 4,
         _ => return,
@@ -108,13 +109,18 @@ fn features_inference_and_helpers_allocate_nothing_and_publish_once_per_frame() 
     let mut perception = PerceptionPublisher::new(&namespace, 0).unwrap();
     let mut scene =
         HighwayScene::new(HighwayConfig { vehicles: 100, lanes: 5, road_length: 320.0, ..Default::default() });
-    let (warm_up, frames) = (100, 1000);
+    // The last frames come 100 ms apart in wall time too, so that the server idles between them
+    // and rehearses each step before its frame.
+    let (warm_up, frames, paced) = (100, 1000, 12);
     // Frames 100 ms apart in their own time (as a 10 Hz replay), ending now: every other frame
     // completes a 5 Hz feature step and runs the network.
     let start_ns = cogtraj_proto::now_ns() - (warm_up + frames) * 100_000_000;
     for k in 0..warm_up + frames {
         if k == warm_up {
             COUNTING.store(true, Ordering::Relaxed);
+        }
+        if k >= warm_up + frames - paced {
+            std::thread::sleep(Duration::from_millis(100));
         }
         scene.step(0.1);
         let mut frame = perception.loan().unwrap();
@@ -146,5 +152,9 @@ fn features_inference_and_helpers_allocate_nothing_and_publish_once_per_frame() 
     // enough preparations run that their zero allocations mean something.
     let ahead = report.stage("ahead").expect("an ahead stage");
     assert!(ahead.count >= 20, "{} preparations over {} frames", ahead.count, warm_up + frames);
+    // Of the paced frames' six steps, the first has no step 200 ms before it; the others were
+    // rehearsed for unless the host held the frame loop past the rehearsal's window.
+    let rehearsals = report.stage("rehearsal").expect("a rehearsal stage");
+    assert!(rehearsals.count >= 3, "{} rehearsals before {} paced steps", rehearsals.count, paced / 2);
     assert_eq!(counts[3], frames, "publish allocated other than iceoryx2's one Rc per loan: {counts:?}");
 }

@@ -242,6 +242,30 @@ impl OnlineFeatures {
         // Every agent of the scene was just pushed: its ring's steps end at this step, and its
         // own features are written in place (1.6 KB each, which a push would move).
         self.own.resize_with(self.current.len(), Default::default);
+        self.fill_own();
+        Ok(())
+    }
+
+    /// Computes the last step's graph, centralities and own features again, into the buffers
+    /// they came from: the same numbers (every step's computation is deterministic), so nothing
+    /// a window or a later step reads changes. What it is for: a server idle between frames
+    /// loses the step's code from the core's caches and branch predictors within a few
+    /// milliseconds, and the next step then takes about half as long again; run in the last
+    /// millisecond before that step, this brings it back to its back-to-back time
+    /// (`docs/performance.md`, "Rehearsed before the frame"). Does nothing before the first step.
+    pub fn rehearse(&mut self) {
+        if self.current.is_empty() {
+            return;
+        }
+        // The last scene's states were checked when it was observed.
+        if self.graph.centralities_into(&self.current, &mut self.centralities).is_ok() {
+            self.fill_own();
+        }
+    }
+
+    /// Every agent's own features of the last step, from its ring (whose steps end there), in
+    /// the order of `current`; on two threads for large scenes.
+    fn fill_own(&mut self) {
         let rings = &self.rings;
         let fill = |pushed: &[usize], own: &mut [(usize, OwnFeatures)]| {
             for (&k, (ring, own)) in pushed.iter().zip(own) {
@@ -258,7 +282,6 @@ impl OnlineFeatures {
             || fill(pushed_first, own_first),
             || fill(pushed_second, own_second),
         );
-        Ok(())
     }
 
     fn push(&mut self, step: i64, agents: &[(u32, State)]) -> Result<(), FeatureError> {

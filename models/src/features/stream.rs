@@ -77,6 +77,11 @@ impl StreamFeatures {
         &self.features
     }
 
+    /// The last step's work again, changing nothing ([`OnlineFeatures::rehearse`]).
+    pub fn rehearse(&mut self) {
+        self.features.rehearse();
+    }
+
     /// Whether a frame at `t_ns` (as [`StreamFeatures::observe`] takes it) reaches a 5 Hz step
     /// after the last frame's, and so will compute a step unless it is refused or comes after
     /// too long a gap: what a server checks first, to wake the helper that the step's measures

@@ -144,6 +144,10 @@ struct LoadArgs {
     /// run ahead starts (default: the server's own, 2,000).
     #[arg(long)]
     server_run_ahead_delay_us: Option<u64>,
+    /// The server's `--rehearse-us`: microseconds before an expected step frame at which the
+    /// last step is rehearsed, 0 never (default: the server's own, 1,500).
+    #[arg(long)]
+    server_rehearse_us: Option<u64>,
 }
 
 impl LoadArgs {
@@ -168,6 +172,7 @@ impl LoadArgs {
             cpus: self.server_cpus.clone(),
             run_ahead: self.server_run_ahead,
             run_ahead_delay_us: self.server_run_ahead_delay_us,
+            rehearse_us: self.server_rehearse_us,
         }
     }
 }

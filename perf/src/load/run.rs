@@ -80,6 +80,10 @@ pub struct LoadConfig {
     /// starts, microseconds; `None`: the server's default.
     #[serde(default)]
     pub run_ahead_delay_us: Option<u64>,
+    /// The server's `--rehearse-us`: how long before an expected step frame the last step is
+    /// rehearsed, microseconds (0: not); `None`: the server's default.
+    #[serde(default)]
+    pub rehearse_us: Option<u64>,
 }
 
 fn on() -> bool {
@@ -108,6 +112,7 @@ impl Default for LoadConfig {
             cpus: String::new(),
             run_ahead: true,
             run_ahead_delay_us: None,
+            rehearse_us: None,
         }
     }
 }
@@ -288,6 +293,9 @@ pub fn run(
     }
     if let Some(delay_us) = config.run_ahead_delay_us {
         command.args(["--run-ahead-delay-us", &delay_us.to_string()]);
+    }
+    if let Some(rehearse_us) = config.rehearse_us {
+        command.args(["--rehearse-us", &rehearse_us.to_string()]);
     }
     if !config.weights.is_empty() {
         command.args(["--weights", &config.weights]);
