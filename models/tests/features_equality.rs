@@ -13,6 +13,16 @@ use support::synthetic;
 
 const TOLERANCE: f32 = 1e-5;
 
+/// The synthetic recording's first 400 steps that hold any agent: each step and its agents.
+fn synthetic_steps() -> Vec<(i64, Vec<(u32, State)>)> {
+    let dataset = Dataset::build(&[synthetic()], DatasetSpec::default());
+    let agents = &dataset.scenes[0].agents;
+    (0..400)
+        .map(|step| (step, agents.iter().filter_map(|a| a.at(step).map(|s| (a.vehicle, *s))).collect::<Vec<_>>()))
+        .filter(|(_, frame)| !frame.is_empty())
+        .collect()
+}
+
 #[test]
 fn online_equals_offline_on_synthetic_traffic() {
     let dataset = Dataset::build(&[synthetic()], DatasetSpec { window_stride: 1, ..DatasetSpec::default() });
@@ -26,16 +36,9 @@ fn online_equals_offline_on_synthetic_traffic() {
 /// numbers, to the bit, as from the assembled 40-slot window.
 #[test]
 fn samples_and_scores_from_slots_equal_those_from_the_window() {
-    let dataset = Dataset::build(&[synthetic()], DatasetSpec::default());
-    let scenes = &dataset.scenes[0];
     let mut online = OnlineFeatures::new();
     let (mut compared, mut slots) = (0, Vec::new());
-    for step in 0..400 {
-        let frame: Vec<(u32, State)> =
-            scenes.agents.iter().filter_map(|a| a.at(step).map(|s| (a.vehicle, *s))).collect();
-        if frame.is_empty() {
-            continue;
-        }
+    for (step, frame) in synthetic_steps() {
         online.observe(step, &frame).unwrap();
         for (id, _) in frame.iter().step_by(5) {
             let window = online.window(*id).unwrap();
@@ -56,17 +59,10 @@ fn samples_and_scores_from_slots_equal_those_from_the_window() {
 /// and every slot's own features, bit for bit as one that never does.
 #[test]
 fn rehearsing_a_step_changes_no_feature() {
-    let dataset = Dataset::build(&[synthetic()], DatasetSpec::default());
-    let scenes = &dataset.scenes[0];
     let (mut plain, mut rehearsed) = (OnlineFeatures::new(), OnlineFeatures::new());
     rehearsed.rehearse();
     let (mut compared, mut slots) = (0, Vec::new());
-    for step in 0..400 {
-        let frame: Vec<(u32, State)> =
-            scenes.agents.iter().filter_map(|a| a.at(step).map(|s| (a.vehicle, *s))).collect();
-        if frame.is_empty() {
-            continue;
-        }
+    for (step, frame) in synthetic_steps() {
         plain.observe(step, &frame).unwrap();
         rehearsed.observe(step, &frame).unwrap();
         for _ in 0..2 {
