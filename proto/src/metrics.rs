@@ -6,10 +6,12 @@ use serde::{Deserialize, Serialize};
 /// Latency percentiles of one stage, microseconds.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct StageSummary {
-    /// Stage name: `receive`, `features`, `inference`, `publish`, `end_to_end` or `ahead` (the
-    /// work run ahead between frames).
+    /// Stage name: `receive`, `features`, `inference`, `publish`, `end_to_end`, `ahead` (the
+    /// work run ahead between frames) or `rehearsal` (the last 5 Hz step rehearsed before the
+    /// next step frame).
     pub stage: String,
-    /// Frames recorded (for `ahead`: the times there was work to run ahead).
+    /// Frames recorded (for `ahead`: the times there was work to run ahead; for `rehearsal`:
+    /// the spells of rehearsing).
     pub count: u64,
     /// Median, microseconds.
     pub p50_us: f64,
@@ -85,7 +87,8 @@ pub struct MetricsReport {
     pub agents: usize,
     /// What was received, answered and refused.
     pub counters: Counters,
-    /// Per-stage latency, in the order receive, features, inference, publish, end_to_end, ahead.
+    /// Per-stage latency, in the order receive, features, inference, publish, end_to_end, ahead,
+    /// rehearsal.
     pub stages: Vec<StageSummary>,
 }
 

@@ -557,6 +557,13 @@ mod tests {
     }
 
     #[test]
+    fn rehearsing_is_turned_off_by_zero_and_set_in_microseconds() {
+        let parse = |toml: &str| toml::from_str::<RawConfig>(toml).unwrap().validate().unwrap().rehearse;
+        assert_eq!(parse("rehearse_us = 0"), None);
+        assert_eq!(parse("rehearse_us = 2500"), Some(Duration::from_micros(2500)));
+    }
+
+    #[test]
     fn unknown_keys_are_refused_with_their_line() {
         let dir = std::env::temp_dir().join(format!("cogtraj-config-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

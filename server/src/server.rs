@@ -393,7 +393,13 @@ impl Engine {
             let until = rehearsal_end(due);
             if start < until && !frames_waiting() {
                 enter(Some(Stage::Rehearsal));
-                while !frames_waiting() && Instant::now() < until {
+                // No pass starts that would end past `until` at the last pass's length.
+                let mut pass = Duration::ZERO;
+                loop {
+                    let began = Instant::now();
+                    if frames_waiting() || began + pass >= until {
+                        break;
+                    }
                     features.rehearse();
                     let last = Frame {
                         stream_id,
@@ -403,6 +409,7 @@ impl Engine {
                         new_steps: 0,
                     };
                     self.predictor.rehearse(&last);
+                    pass = began.elapsed();
                 }
                 enter(None);
                 lock(&self.metrics).record(Stage::Rehearsal, start.elapsed());
