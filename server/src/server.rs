@@ -391,13 +391,17 @@ impl Engine {
                 continue;
             }
             let until = rehearsal_end(due);
-            if start < until && !frames_waiting() {
+            // Whether a waiting frame cut the rehearsal short: it may be the step frame itself
+            // (which sets the next due time), else the rehearsal resumes once it is served.
+            let mut interrupted = frames_waiting();
+            if start < until && !interrupted {
                 enter(Some(Stage::Rehearsal));
                 // No pass starts that would end past `until` at the last pass's length.
                 let mut pass = Duration::ZERO;
                 loop {
                     let began = Instant::now();
-                    if frames_waiting() || began + pass >= until {
+                    interrupted = frames_waiting();
+                    if interrupted || began + pass >= until {
                         break;
                     }
                     features.rehearse();
@@ -414,9 +418,7 @@ impl Engine {
                 enter(None);
                 lock(&self.metrics).record(Stage::Rehearsal, start.elapsed());
             }
-            // A frame waits: it may be the step frame (which sets the next due time), else the
-            // rehearsal goes on once it is served.
-            if Instant::now() >= until {
+            if !interrupted {
                 stream.rehearsal.due = None;
             }
         }
