@@ -50,8 +50,8 @@ pub enum ModelChoice {
 pub const DEFAULT_RUN_AHEAD_DELAY_US: u64 = 2_000;
 
 /// How long before an expected step frame the frame loop starts rehearsing the last step, by
-/// default, microseconds: the WaitSet's whole milliseconds of wake-up and what it takes the
-/// rehearsal to bring the step's code back (the last millisecond's passes, measured).
+/// default, microseconds: the last millisecond's passes were measured to bring the step back to
+/// its back-to-back time, and the half millisecond more covers a frame that comes a little early.
 pub const DEFAULT_REHEARSE_US: u64 = 1_500;
 
 /// The longest `rehearse_us` accepted: half a 5 Hz step.
