@@ -41,5 +41,5 @@ pub mod weights;
 
 pub use baseline::{Extrapolation, Motion, UncertaintyGrowth};
 pub use cognitive::CognitivePredictor;
-pub use predictor::{Frame, PredictError, Predictor};
+pub use predictor::{Frame, PredictError, Predictor, rehearse_step};
 pub use scene::{AgentTrack, Scene, TimedState};

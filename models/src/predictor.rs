@@ -4,6 +4,7 @@ use cogtraj_proto::{ModelId, TargetPrediction};
 
 use crate::Scene;
 use crate::features::online::OnlineFeatures;
+use crate::features::stream::StreamFeatures;
 
 /// Why a predictor could not answer.
 #[derive(Debug, thiserror::Error)]
@@ -111,4 +112,20 @@ pub trait Predictor: Send {
     fn forget_stream(&mut self, stream_id: u32) {
         let _ = stream_id;
     }
+}
+
+/// One pass of rehearsing a stream's last 5 Hz step, as a server runs it before the stream's next
+/// step frame: the step's features again ([`StreamFeatures::rehearse`]), then the predictor's
+/// work on them for the last frame's `targets` ([`Predictor::rehearse`]). The same numbers into
+/// the same buffers: no answer changes.
+pub fn rehearse_step(
+    predictor: &mut dyn Predictor,
+    features: &mut StreamFeatures,
+    stream_id: u32,
+    scene: &Scene,
+    targets: &[u32],
+) {
+    features.rehearse();
+    let last = Frame { stream_id, scene, targets, features: Some(features.features()), new_steps: 0 };
+    predictor.rehearse(&last);
 }

@@ -5,7 +5,7 @@
 //! frames, two threads, 6 m of road per agent, no rehearsal; 256 agents on 600 m is the
 //! benches' jam). A pause shows what a server idle between frames pays (its helper asleep, its
 //! caches cooled), and `REHEARSE_US` what rehearsing the last step for that long just before
-//! each step frame wins back (`OnlineFeatures::rehearse`, as the server does by default);
+//! each step frame wins back (`cogtraj_models::rehearse_step`, as the server does by default);
 //! one thread (the shared helper held here) measures the work itself, which this noisy host
 //! repeats to within a few per cent where two threads vary by tens. The threads are pinned as
 //! the server pins them by default. It prints the median and 99th percentile of the step
@@ -19,7 +19,7 @@ use cogtraj_models::cognitive::Backend;
 use cogtraj_models::data::windows::State;
 use cogtraj_models::engine::Precision;
 use cogtraj_models::features::stream::{STEP_NS, StreamFeatures};
-use cogtraj_models::{CognitivePredictor, Frame, Predictor, Scene};
+use cogtraj_models::{CognitivePredictor, Frame, Predictor, Scene, rehearse_step};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -51,15 +51,7 @@ fn main() -> anyhow::Result<()> {
         if !rehearsal.is_zero() && stream.reaches_step(t_ns) {
             let until = Instant::now() + rehearsal;
             while Instant::now() < until {
-                stream.rehearse();
-                let last = Frame {
-                    stream_id: 0,
-                    scene: &scene,
-                    targets: &ids,
-                    features: Some(stream.features()),
-                    new_steps: 0,
-                };
-                predictor.rehearse(&last);
+                rehearse_step(&mut predictor, &mut stream, 0, &scene, &ids);
             }
         }
         highway.step(0.1);

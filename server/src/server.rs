@@ -10,7 +10,7 @@ use cogtraj_client::{ClientError, services};
 use cogtraj_models::data::State;
 use cogtraj_models::features::scores::target_scores;
 use cogtraj_models::features::stream::StreamFeatures;
-use cogtraj_models::{CognitivePredictor, Extrapolation, Frame, Predictor, Scene};
+use cogtraj_models::{CognitivePredictor, Extrapolation, Frame, Predictor, Scene, rehearse_step};
 use cogtraj_proto::{
     AgentFrame, BehaviourScores, ModelId, PredictionHeader, SafetyScores, StageTimings, TargetPrediction, names, now_ns,
 };
@@ -377,11 +377,10 @@ impl Engine {
     }
 
     /// Between frames, for each stream whose next step frame is due within `rehearse`: its last
-    /// step's features and windows computed again ([`StreamFeatures::rehearse`],
-    /// [`Predictor::rehearse`]: the same numbers into the same buffers), pass after pass until a
-    /// frame waits or shortly before the expected arrival ([`rehearsal_end`]), so that the
-    /// step's code is in the core's caches and branch predictors when the frame comes. Each
-    /// spell is timed as [`Stage::Rehearsal`].
+    /// step's features and windows computed again ([`rehearse_step`]: the same numbers into the
+    /// same buffers), pass after pass until a frame waits or shortly before the expected arrival
+    /// ([`rehearsal_end`]), so that the step's code is in the core's caches and branch predictors
+    /// when the frame comes. Each spell is timed as [`Stage::Rehearsal`].
     fn rehearse(&mut self, frames_waiting: &dyn Fn() -> bool) {
         let Some(lead) = self.rehearse else { return };
         for (&stream_id, stream) in &mut self.streams {
@@ -404,15 +403,8 @@ impl Engine {
                     if interrupted || began + pass >= until {
                         break;
                     }
-                    features.rehearse();
-                    let last = Frame {
-                        stream_id,
-                        scene: &stream.scene,
-                        targets: &stream.rehearsal.targets,
-                        features: Some(features.features()),
-                        new_steps: 0,
-                    };
-                    self.predictor.rehearse(&last);
+                    let targets = &stream.rehearsal.targets;
+                    rehearse_step(self.predictor.as_mut(), features, stream_id, &stream.scene, targets);
                     pass = began.elapsed();
                 }
                 enter(None);
